@@ -1,0 +1,29 @@
+# fstdyn: `make run` and `make test` set up the local virtual environment on first use.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+OUT    ?= results
+
+.PHONY: setup run test test-all bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: $(STAMP)
+	MPLBACKEND=Agg $(VENV)/bin/fstdyn qzs --out $(OUT)/qzs
+
+test: $(STAMP)
+	MPLBACKEND=Agg $(PY) -m pytest -q -m "not slow"
+
+test-all: $(STAMP)
+	MPLBACKEND=Agg $(PY) -m pytest -q
+
+clean:
+	rm -rf $(OUT) .pytest_cache
+	find generated -mindepth 1 -maxdepth 1 -type d ! -name __pycache__ -exec rm -rf {} +

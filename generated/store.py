@@ -1,0 +1,192 @@
+"""The artefact store: generated CasADi models, keyed by what defines them.
+
+One folder per artefact, `<kind>-<key[:16]>`, holding the serialised functions
+(`<name>.casadi.gz`, CasADi's serialisation, gzipped), `manifest.json` (spec, key, versions, names with units, file hashes) and
+any text files the generator writes (e.g. `equations.md`). The key is the SHA-256 of the
+canonical JSON of: schema version, kind, structural spec, a hash of the generator's source
+files, and the SymPy and CasADi versions — one recipe, in `artefact_key`.
+
+The runtime reaches the generator only through `load`, on a miss. An artefact whose manifest
+or files do not match is refused (`StaleArtefactError`), never silently reused.
+"""
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+SCHEMA_VERSION = 1
+FUNCTION_SUFFIX = ".casadi.gz"
+_GENERATOR_DIR = Path(__file__).resolve().parent.parent / "generator"
+
+
+class StaleArtefactError(RuntimeError):
+    """A stored artefact does not match the spec, the generator or its own files."""
+
+
+@dataclass
+class Artefact:
+    """What a generator builder returns and what `load` hands to the runtime."""
+    functions: dict[str, ca.Function]
+    manifest: dict = field(default_factory=dict)
+    texts: dict[str, str] = field(default_factory=dict)
+    arrays: dict[str, "np.ndarray"] = field(default_factory=dict)
+    path: Path | None = None
+
+    def __getitem__(self, name: str) -> ca.Function:
+        return self.functions[name]
+
+
+def store_dir() -> Path:
+    """Where artefacts live: $FSTDYN_GENERATED, else this package's folder."""
+    env = os.environ.get("FSTDYN_GENERATED")
+    return Path(env) if env else Path(__file__).resolve().parent
+
+
+def canonical_json(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+# The generator sources each kind depends on (None: all of them), so that editing the track
+# model does not invalidate the isolator artefact.
+_KIND_SOURCES = {"isolator": ("__init__.py", "emit.py", "qzs.py", "symbolic.py")}
+
+
+def generator_hash(kind: str | None = None) -> str:
+    """SHA-256 over the generator's source files for `kind` (names and contents, sorted)."""
+    h = hashlib.sha256()
+    names = _KIND_SOURCES.get(kind)
+    files = sorted(_GENERATOR_DIR.rglob("*.py"))
+    for p in files if names is None else [f for f in files if f.name in names]:
+        h.update(p.relative_to(_GENERATOR_DIR).as_posix().encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def versions() -> dict[str, str]:
+    return {"sympy": metadata.version("sympy"), "casadi": metadata.version("casadi")}
+
+
+def key_inputs(kind: str, spec: dict) -> dict:
+    return {"schema": SCHEMA_VERSION, "kind": kind, "spec": spec,
+            "generator": generator_hash(kind), **versions()}
+
+
+def artefact_key(kind: str, spec: dict) -> str:
+    """The one recipe for an artefact's key (hash only what defines the model)."""
+    return hashlib.sha256(canonical_json(key_inputs(kind, spec)).encode()).hexdigest()
+
+
+def artefact_path(kind: str, spec: dict) -> Path:
+    return store_dir() / f"{kind}-{artefact_key(kind, spec)[:16]}"
+
+
+def _sha256_file(p: Path) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final: Path) -> None:
+    """Write into a temporary folder beside `final`, then rename it into place (atomic)."""
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    try:
+        files = {}
+        for name, fn in art.functions.items():
+            f = tmp / f"{name}{FUNCTION_SUFFIX}"
+            f.write_bytes(gzip.compress(fn.serialize().encode(), 6))   # CasADi's text form is ~20× compressible
+            files[f.name] = _sha256_file(f)
+        if art.arrays:
+            np.savez_compressed(tmp / "constants.npz", **art.arrays)
+            files["constants.npz"] = _sha256_file(tmp / "constants.npz")
+        for name, text in art.texts.items():
+            (tmp / name).write_text(text)
+            files[name] = _sha256_file(tmp / name)
+        manifest = {**art.manifest, **key_inputs(kind, spec), "key": key,
+                    "functions": sorted(art.functions), "files": files,
+                    "generation_seconds": round(seconds, 3),
+                    "generated_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True))
+        try:
+            os.rename(tmp, final)
+        except OSError:                       # another process won the race: keep theirs
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _check(path: Path, kind: str, spec: dict, key: str) -> dict:
+    """Read and verify a stored manifest; raise StaleArtefactError on any mismatch."""
+    try:
+        manifest = json.loads((path / "manifest.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise StaleArtefactError(f"artefact {path} has no readable manifest ({exc}); "
+                                 f"delete the folder to regenerate it") from None
+    expected = {**key_inputs(kind, spec), "key": key}
+    for name, value in expected.items():
+        if manifest.get(name) != value:
+            raise StaleArtefactError(
+                f"artefact {path} does not match: manifest field '{name}' differs from the "
+                f"requested model; delete the folder to regenerate it")
+    for name, digest in manifest.get("files", {}).items():
+        f = path / name
+        if not f.is_file() or _sha256_file(f) != digest:
+            raise StaleArtefactError(f"artefact {path}: file {name} is missing or was modified; "
+                                     f"delete the folder to regenerate it")
+    return manifest
+
+
+def load(kind: str, spec: dict, generate: bool = True) -> Artefact:
+    """Load the artefact for (kind, spec); generate it on a miss (unless generate=False)."""
+    key = artefact_key(kind, spec)
+    path = store_dir() / f"{kind}-{key[:16]}"
+    if not path.exists():
+        if not generate:
+            raise FileNotFoundError(f"no generated {kind} artefact for this spec at {path}")
+        from fstdyn.generator.emit import build  # the runtime's only door into the generator
+        t0 = time.perf_counter()
+        art = build(kind, spec)
+        _write(art, kind, spec, key, time.perf_counter() - t0, path)
+    manifest = _check(path, kind, spec, key)
+    functions = {n: _read_function(path / f"{n}{FUNCTION_SUFFIX}") for n in manifest["functions"]}
+    arrays = {}
+    if (path / "constants.npz").exists():
+        with np.load(path / "constants.npz") as npz:
+            arrays = {n: npz[n] for n in npz.files}
+        functions = {n: bind_constants(f, arrays) for n, f in functions.items()}
+    texts = {n: (path / n).read_text() for n in manifest["files"]
+             if not n.endswith((FUNCTION_SUFFIX, ".npz"))}
+    return Artefact(functions=functions, manifest=manifest, texts=texts, arrays=arrays, path=path)
+
+
+def _read_function(f: Path) -> ca.Function:
+    return ca.Function.deserialize(gzip.decompress(f.read_bytes()).decode())
+
+
+def _dm_on(sparsity: ca.Sparsity, dense: np.ndarray) -> ca.DM:
+    """`dense` restricted to the nonzero pattern `sparsity` (the pattern the function was built on)."""
+    rows, cols = sparsity.get_triplet()
+    return ca.DM(sparsity, dense[np.asarray(rows, int), np.asarray(cols, int)])
+
+
+def bind_constants(fn: ca.Function, arrays: dict[str, np.ndarray]) -> ca.Function:
+    """Wrap fn so that its constant-matrix inputs are fixed: callers see (t, x, ..., p) only."""
+    names = fn.name_in()
+    free = [i for i, n in enumerate(names) if n not in arrays]
+    if len(free) == len(names):
+        return fn
+    syms = [ca.MX.sym(names[i], fn.sparsity_in(i)) for i in free]
+    args, it = [], iter(syms)
+    for i, n in enumerate(names):
+        args.append(_dm_on(fn.sparsity_in(i), arrays[n]) if n in arrays else next(it))
+    return ca.Function(fn.name(), syms, fn.call(args), [names[i] for i in free], fn.name_out())

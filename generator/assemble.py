@@ -1,0 +1,328 @@
+"""Assemble the vehicle–rail–slab–isolator model of a ModelSpec into CasADi functions.
+
+Derive small, evaluate wide: the element laws (isolator Eq. 14, Hertz contact, the car's
+Lagrange matrices) come from SymPy once and are applied elementwise or per car; the rail and
+slab couplings are constant matrices built here with NumPy (Eqs. 9–16):
+
+    q'' + 2 zeta_r w q' + w^2 q = -sum_i F_rs,i Y(x_i) + sum_j p_j Y(x_wj)        (Eq. 11)
+    M_s T'' + C_n T' + K_n T     =  sum_i F_rs,i X(x_i) - sum_g F_sf,g X(x_g)     (Eq. 15)
+    M u'' + C u' + K u           =  f_g - B p                                     (car)
+    F_rs = K_f (Z_r - Z_s) + C_f (Z_r' - Z_s') at the fasteners                  (Eq. 10)
+    p_j  = hertz(Z_wj - Z_r(x_wj) - eta(x_wj)),  x_wj = x_front0 + a_j + v t
+
+Rail shapes are Y_k = c_r sin(k pi x / l_r), c_r = sqrt(2 / (m_r l_r)) (Eq. 12). With the
+fastener matrix Phi = sin(k pi x_i / l_r) and the slab shapes at the fasteners S_f, the fastener
+terms need only G0 = Phi^T Phi (diagonal for equally spaced fasteners), A = Phi^T S_f (dense,
+rail × slab modes) and H = S_f^T S_f (block diagonal) — exact, and far cheaper than forming
+fastener forces one by one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+
+from . import beams, contact, qzs, vehicle
+from .spec import ModelSpec, check
+from .symbolic import to_casadi
+
+# Scalar runtime parameters: name -> (unit, meaning). Order is the order in the p vector.
+SCALARS = {
+    "E_r": ("Pa", "rail Young's modulus"), "I_r": ("m^4", "rail second moment of area"),
+    "m_r": ("kg/m", "rail mass per length"), "zeta_r": ("-", "rail modal damping ratio"),
+    "K_f": ("N/m", "fastener stiffness"), "C_f": ("N s/m", "fastener damping"),
+    "E_s": ("Pa", "slab Young's modulus"), "rho_s": ("kg/m^3", "slab density"),
+    "w_s": ("m", "slab width per rail (half slab)"), "t_s": ("m", "slab thickness"),
+    "zeta_s": ("-", "slab bending modal damping ratio"),
+    "Kv": ("N/m", "PSE stiffness per isolator"), "alpha": ("-", "NSE/PSE stiffness ratio nK_h/K_v"),
+    "L": ("m", "NSE free length"), "l_hat": ("-", "NSE length ratio l/L"),
+    "Cv": ("N s/m", "PSE damping per isolator"),
+    "M_c": ("kg", "car body mass per rail"), "J_c": ("kg m^2", "car body pitch inertia per rail"),
+    "M_t": ("kg", "bogie mass per rail"), "J_t": ("kg m^2", "bogie pitch inertia per rail"),
+    "M_w": ("kg", "wheelset mass per rail"), "K_pz": ("N/m", "primary stiffness per wheel"),
+    "C_pz": ("N s/m", "primary damping per wheel"), "K_sz": ("N/m", "secondary stiffness per bogie side"),
+    "C_sz": ("N s/m", "secondary damping per bogie side"), "g": ("m/s^2", "gravity"),
+    "contact": ("m/N^(2/3) or N/m", "Hertz constant G_H, or k_H for the linear law"),
+    "v": ("m/s", "train speed"), "x_front0": ("m", "first wheel position at t = 0"),
+}
+
+
+@dataclass
+class Layout:
+    """Sizes and index ranges of a model's state and parameter vectors."""
+    N: int          # rail modes
+    S: int          # slabs
+    Ms: int         # modes per slab (bounce, pitch, bending)
+    Nc: int         # cars
+    Nl: int         # constant moving loads
+    n_coef: int     # irregularity B-spline coefficients
+
+    @property
+    def nT(self) -> int:
+        return self.S * self.Ms
+
+    @property
+    def n_dof(self) -> int:
+        return self.N + self.nT + 10 * self.Nc
+
+    @property
+    def n_wheels(self) -> int:
+        return 4 * self.Nc
+
+
+def irregularity_knots(spec: ModelSpec) -> np.ndarray:
+    """Clamped cubic knot vector over the whole rail (m); n_coef = len(knots) - 4."""
+    n = max(1, int(np.ceil(spec.rail_length / spec.irregularity.knot_spacing)))
+    inner = np.linspace(0.0, spec.rail_length, n + 1)
+    return np.concatenate([[0.0] * 3, inner, [spec.rail_length] * 3])
+
+
+def layout(spec: ModelSpec) -> Layout:
+    return Layout(N=spec.rail.n_modes, S=spec.slab.n_slabs, Ms=2 + spec.slab.n_bending,
+                  Nc=spec.train.n_cars, Nl=spec.train.n_moving_loads,
+                  n_coef=len(irregularity_knots(spec)) - 4)
+
+
+def parameter_layout(spec: ModelSpec) -> list[tuple[str, int, str, str]]:
+    """(name, size, unit, meaning) of each block of the parameter vector p, in order."""
+    lay = layout(spec)
+    blocks = [(n, 1, u, m) for n, (u, m) in SCALARS.items()]
+    blocks += [("P_load", lay.Nl, "N", "constant moving loads (downward)"),
+               ("x_load0", lay.Nl, "m", "moving load positions at t = 0"),
+               ("eta_coef", lay.n_coef, "m", "irregularity B-spline coefficients (downward)")]
+    return blocks
+
+
+def state_names(spec: ModelSpec) -> list[tuple[str, str]]:
+    """(name, unit) of each state: displacements, then velocities."""
+    lay = layout(spec)
+    slab_modes = ["bounce", "pitch"] + [f"bend{n}" for n in range(1, lay.Ms - 1)]
+    d = [(f"q_{k}", "m kg^0.5") for k in range(1, lay.N + 1)]
+    d += [(f"T_{s}_{m}", "m") for s in range(lay.S) for m in slab_modes]
+    d += [(f"{n}_{c}", "rad" if n.startswith("beta") else "m")
+          for c in range(lay.Nc) for n in vehicle.COORDINATE_NAMES]
+    v = [(f"d{n}/dt", f"{u}/s") for n, u in d]
+    return d + v
+
+
+def _unpack(p: ca.MX, spec: ModelSpec) -> dict[str, ca.MX]:
+    out, i = {}, 0
+    for name, size, _, _ in parameter_layout(spec):
+        out[name] = p[i:i + size]
+        i += size
+    return out
+
+
+def parameter_size(spec: ModelSpec) -> int:
+    return sum(size for _, size, _, _ in parameter_layout(spec))
+
+
+@dataclass
+class TrackMatrices:
+    """Constant matrices of the rail–fastener–slab–isolator coupling (dimensionless shapes)."""
+    kpi: np.ndarray          # k pi / l_r (1/m), k = 1..N
+    G0: np.ndarray           # Phi^T Phi (N × N, sparse: diagonal for uniform fasteners)
+    A: np.ndarray            # Phi^T S_f (N × nT, dense)
+    H: np.ndarray            # S_f^T S_f (nT × nT, block diagonal)
+    Sg: np.ndarray           # slab shapes at the isolators (S n_iso × nT, block diagonal)
+    bend4: np.ndarray        # (beta_n L_s)^4 per slab mode, 0 for the rigid modes
+
+    def constants(self) -> dict[str, np.ndarray]:
+        """The large matrices, passed to the emitted functions as inputs (stored once, in npz)."""
+        return {name: getattr(self, name) for name in CONSTANTS}
+
+
+CONSTANTS = ("G0", "A", "H", "Sg")
+
+
+def track_matrices(spec: ModelSpec) -> TrackMatrices:
+    lay, sl = layout(spec), spec.slab
+    k = np.arange(1, lay.N + 1)
+    kpi = k * np.pi / spec.rail_length
+    d = spec.fastener_spacing
+    xf_local = (np.arange(sl.fasteners_per_slab) + 0.5) * d
+    xf = (np.arange(lay.S)[:, None] * sl.length + xf_local[None, :]).ravel()
+    Phi = np.sin(np.outer(xf, kpi))
+    G0 = Phi.T @ Phi
+    G0[np.abs(G0) < 1e-12 * np.abs(G0).max()] = 0.0          # exact zeros of the discrete orthogonality
+    Sf_block = beams.slab_shapes(sl.n_bending, sl.length, xf_local)
+    Sf = np.kron(np.eye(lay.S), Sf_block)
+    Sg_block = beams.slab_shapes(sl.n_bending, sl.length, np.asarray(sl.isolator_positions))
+    z = np.asarray(beams.free_free_roots(sl.n_bending))
+    H = Sf.T @ Sf
+    H[np.abs(H) < 1e-14 * np.abs(H).max()] = 0.0
+    return TrackMatrices(kpi=kpi, G0=G0, A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block),
+                         bend4=np.concatenate([[0.0, 0.0], z**4]))
+
+
+def _symbol_like(name: str, a: np.ndarray) -> ca.MX:
+    """An MX input with the nonzero pattern of `a`, so products with it stay sparse."""
+    return ca.MX.sym(name, ca.sparsify(ca.DM(a)).sparsity())
+
+
+def _elementwise(expr: sp.Expr, symbols: list[sp.Symbol]):
+    """A SymPy scalar law as a callable on CasADi vectors (elementwise)."""
+    return to_casadi(symbols, expr)
+
+
+def _car_matrices(P: dict[str, ca.MX], spec: ModelSpec):
+    """The car's M (diagonal), C, K, f_g, B as CasADi expressions of the parameters."""
+    car = vehicle.derive_car()
+    syms = [car.params[n] for n in vehicle.PARAMETER_NAMES]
+    t = spec.train
+    vals = {"l_c": t.bogie_spacing / 2, "l_t": t.wheelbase / 2}
+    args = [vals[n] if n in vals else P[n] for n in vehicle.PARAMETER_NAMES]
+
+    def mat(m: sp.ImmutableMatrix):
+        f = to_casadi(syms, list(m))
+        entries = f(*args)
+        return ca.vertcat(*[ca.horzcat(*entries[r * m.cols:(r + 1) * m.cols]) for r in range(m.rows)])
+
+    M = car.M
+    if any(M[i, j] != 0 for i in range(M.rows) for j in range(M.cols) if i != j):
+        raise AssertionError("the car's mass matrix is expected diagonal")
+    M_diag = mat(sp.ImmutableMatrix([M[i, i] for i in range(M.rows)]))
+    return M_diag, mat(car.C), mat(car.K), mat(car.f_g), ca.DM(np.array(car.B.tolist(), float))
+
+
+class ModelGraph:
+    """The symbolic model: states x, algebraic contact forces z, parameters p, time t."""
+
+    def __init__(self, spec: ModelSpec):
+        self.spec = check(spec)
+        self.lay = lay = layout(spec)
+        self.mats = mats = track_matrices(spec)
+        self.consts = {n: _symbol_like(n, a) for n, a in mats.constants().items()}
+        C = self.C = type("Consts", (), self.consts)
+        self.knots = irregularity_knots(spec)
+        self.t = ca.MX.sym("t")
+        self.x = ca.MX.sym("x", 2 * lay.n_dof)
+        self.z = ca.MX.sym("z", lay.n_wheels)
+        self.p = ca.MX.sym("p", parameter_size(spec))
+        P = self.P = _unpack(self.p, spec)
+        nd = lay.n_dof
+        d, v = self.x[:nd], self.x[nd:]
+        self.q, self.T, self.u = d[:lay.N], d[lay.N:lay.N + lay.nT], d[lay.N + lay.nT:]
+        self.qd, self.Td, self.ud = v[:lay.N], v[lay.N:lay.N + lay.nT], v[lay.N + lay.nT:]
+        sl = spec.slab
+        self.c_r = ca.sqrt(2.0 / (P["m_r"] * spec.rail_length))
+        self.I_s = P["w_s"] * P["t_s"] ** 3 / 12
+        self.M_s = P["rho_s"] * P["w_s"] * P["t_s"] * sl.length
+        self.omega2_r = P["E_r"] * P["I_r"] / P["m_r"] * ca.DM(mats.kpi ** 4)
+        bend4 = np.tile(mats.bend4, lay.S)
+        self.K_n = P["E_s"] * self.I_s / sl.length ** 3 * ca.DM(bend4)
+        # sqrt(K_n M_s) for modal damping, with the square root of the rigid modes' zero taken
+        # numerically: a symbolic sqrt(0) has an infinite derivative and poisons AD with NaN.
+        self.sqrt_KM_s = ca.sqrt(P["E_s"] * self.I_s / sl.length ** 3 * self.M_s) * ca.DM(np.sqrt(bend4))
+        a = np.asarray(spec.wheel_offsets()) if lay.Nc else np.zeros(0)
+        self.x_w = P["x_front0"] + ca.DM(a) + P["v"] * self.t
+        self.x_load = P["x_load0"] + P["v"] * self.t
+        self.W = ca.sin(ca.mtimes(self.x_w, ca.DM(mats.kpi).T))     # wheel sine table (n_w × N)
+        self.W_load = ca.sin(ca.mtimes(self.x_load, ca.DM(mats.kpi).T))
+
+    # --- element pieces ---------------------------------------------------------------
+    def eta(self) -> ca.MX:
+        """Irregularity under each wheel (m, downward), cubic B-spline in x_w."""
+        knots = [self.knots.tolist()]
+        return ca.vertcat(*[ca.bspline(self.x_w[j], self.P["eta_coef"], knots, [3], 1, {})
+                            for j in range(self.lay.n_wheels)])
+
+    def compression(self) -> ca.MX:
+        """dz = Z_w − Z_r(x_w) − eta(x_w) (m), positive when the wheel presses on the rail."""
+        Zw = ca.reshape(self.u, 10, self.lay.Nc)[6:, :]
+        Zr = self.c_r * ca.mtimes(self.W, self.q)
+        return ca.vec(Zw) - Zr - self.eta()
+
+    def contact_force(self) -> ca.MX:
+        law, const = contact.LAWS[self.spec.contact]
+        f = _elementwise(law(), [contact.dz, const])
+        return f(self.compression(), self.P["contact"])
+
+    def isolator_force(self) -> ca.MX:
+        """Eq. 14 at every isolator (N, upward on the slab)."""
+        f = _elementwise(qzs.isolator_force(), [qzs.x, qzs.xdot, qzs.Kv, qzs.alpha, qzs.L, qzs.l_hat, qzs.Cv])
+        z = ca.mtimes(self.C.Sg, self.T)
+        zd = ca.mtimes(self.C.Sg, self.Td)
+        P = self.P
+        return f(z, zd, P["Kv"], P["alpha"], P["L"], P["l_hat"], P["Cv"])
+
+    def accelerations(self, p_w: ca.MX) -> ca.MX:
+        """Generalised accelerations of rail, slabs and cars for wheel forces p_w (N)."""
+        P, m, lay = self.P, self.C, self.lay
+        q, qd, T, Td = self.q, self.qd, self.T, self.Td
+        rail_mix = P["K_f"] * q + P["C_f"] * qd                  # rail side of Eq. 10
+        slab_mix = P["K_f"] * T + P["C_f"] * Td                  # slab side of Eq. 10
+        w_r = ca.sqrt(P["E_r"] * P["I_r"] / P["m_r"]) * ca.DM(self.mats.kpi ** 2)
+        qdd = (-self.c_r * (self.c_r * ca.mtimes(m.G0, rail_mix) - ca.mtimes(m.A, slab_mix))
+               - self.omega2_r * q - 2 * P["zeta_r"] * w_r * qd
+               + self.c_r * ca.mtimes(self.W.T, p_w))
+        if lay.Nl:
+            qdd += self.c_r * ca.mtimes(self.W_load.T, P["P_load"])
+        F_iso = self.isolator_force()
+        Tdd = (self.c_r * ca.mtimes(m.A.T, rail_mix) - ca.mtimes(m.H, slab_mix)
+               - self.K_n * T - 2 * P["zeta_s"] * self.sqrt_KM_s * Td
+               - ca.mtimes(m.Sg.T, F_iso)) / self.M_s
+        parts = [qdd, Tdd]
+        if lay.Nc:
+            M_d, C, K, f_g, B = _car_matrices(P, self.spec)
+            U = ca.reshape(self.u, 10, lay.Nc)
+            Ud = ca.reshape(self.ud, 10, lay.Nc)
+            Pw = ca.reshape(p_w, 4, lay.Nc)
+            rhs = ca.repmat(f_g, 1, lay.Nc) - ca.mtimes(B, Pw) - ca.mtimes(C, Ud) - ca.mtimes(K, U)
+            parts.append(ca.vec(rhs / ca.repmat(M_d, 1, lay.Nc)))
+        return ca.vertcat(*parts)
+
+    # --- model functions ---------------------------------------------------------------
+    def ode(self) -> ca.MX:
+        nd = self.lay.n_dof
+        return ca.vertcat(self.x[nd:], self.accelerations(self.contact_force()))
+
+    def dae(self) -> tuple[ca.MX, ca.MX]:
+        """Semi-explicit DAE: contact forces z are algebraic states, 0 = z − law(dz(x))."""
+        nd = self.lay.n_dof
+        return ca.vertcat(self.x[nd:], self.accelerations(self.z)), self.z - self.contact_force()
+
+    def outputs(self) -> dict[str, ca.MX]:
+        """Responses at the observed slab (m, m/s^2, N) and the wheel–rail forces."""
+        spec, lay, P = self.spec, self.lay, self.P
+        o, sl = spec.observed_slab, spec.slab
+        pts = np.asarray(spec.output.slab_points)
+        Phi_o = beams.slab_shapes(sl.n_bending, sl.length, pts)
+        sel = slice(o * lay.Ms, (o + 1) * lay.Ms)
+        acc = self.accelerations(self.contact_force())
+        Tdd = acc[lay.N:lay.N + lay.nT]
+        x_pts = o * sl.length + pts
+        Y_pts = ca.DM(np.sin(np.outer(x_pts, self.mats.kpi)))
+        n_iso = len(sl.isolator_positions)
+        F_iso = self.isolator_force()[o * n_iso:(o + 1) * n_iso]
+        return {"Z_r": self.c_r * ca.mtimes(Y_pts, self.q),
+                "Z_s": ca.mtimes(ca.DM(Phi_o), self.T[sel]),
+                "A_s": ca.mtimes(ca.DM(Phi_o), Tdd[sel]),
+                "P_w": self.contact_force(),
+                "dz": self.compression(),
+                "F_iso": F_iso,
+                "F_iso_total": ca.sum1(F_iso)}
+
+    def functions(self) -> dict[str, ca.Function]:
+        """The emitted functions; each takes the constant matrices as trailing inputs."""
+        t, x, z, p = self.t, self.x, self.z, self.p
+        cs, cn = list(self.consts.values()), list(self.consts)
+        rhs = self.ode()
+        ode_alg = self.dae()
+        out = self.outputs()
+        xz = ca.vertcat(x, z)
+
+        def fn(name, ins, in_names, outs, out_names):
+            return ca.Function(name, ins + cs, outs, in_names + cn, out_names)
+
+        return {
+            "ode": fn("ode", [t, x, p], ["t", "x", "p"], [rhs], ["xdot"]),
+            "ode_jac": fn("ode_jac", [t, x, p], ["t", "x", "p"], [ca.jacobian(rhs, x)], ["jac_xdot_x"]),
+            "dae": fn("dae", [t, x, z, p], ["t", "x", "z", "p"], list(ode_alg), ["ode", "alg"]),
+            "dae_jac": fn("dae_jac", [t, x, z, p], ["t", "x", "z", "p"],
+                          [ca.jacobian(ode_alg[0], xz), ca.jacobian(ode_alg[1], xz)],
+                          ["jac_ode_xz", "jac_alg_xz"]),
+            "outputs": fn("outputs", [t, x, p], ["t", "x", "p"], list(out.values()), list(out)),
+        }

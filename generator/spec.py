@@ -1,0 +1,238 @@
+"""The model spec: the structural choices that define one generated model.
+
+Only structure lives here (mode counts, layout, geometry, contact law, output points); every
+physical value is a runtime parameter of the generated graph (DESIGN.md, "Structural vs
+parametric"). Lengths in m. Defaults reproduce DESIGN.md's default run: 43 slabs of 6 m
+(258 m of rail), 10 fasteners per slab at 0.6 m, 430 rail modes, 5 isolators per slab, four
+type A cars.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib
+
+
+class SpecError(ValueError):
+    """A model spec that cannot define a model; the message names the field and its value."""
+
+
+@dataclass(frozen=True)
+class RailSpec:
+    """Rail: simply supported at both ends of the modelled length (Eq. 12 modes)."""
+    n_modes: int = 430             # Ritz modes kept (Eq. 11)
+
+
+@dataclass(frozen=True)
+class SlabSpec:
+    """Floating slabs: independent free–free beams, laid end to end from x = 0."""
+    n_slabs: int = 43
+    length: float = 6.0                                    # L_s (m)
+    n_bending: int = 3                                     # free–free modes beyond bounce, pitch
+    fasteners_per_slab: int = 10                           # at (i + 1/2) L_s / n, i.e. 0.6 m
+    isolator_positions: tuple[float, ...] = (0.5, 1.75, 3.0, 4.25, 5.5)   # local x (m)
+
+
+@dataclass(frozen=True)
+class TrainSpec:
+    """Cars of one type, coupled only through the track (Zhai's vertical model)."""
+    n_cars: int = 4
+    car_length: float = 22.8       # m, distance between the centres of consecutive cars
+    bogie_spacing: float = 15.7    # m, 2 l_c
+    wheelbase: float = 2.5         # m, 2 l_t
+    n_moving_loads: int = 0        # constant point loads besides the cars (verification, load tests)
+
+
+@dataclass(frozen=True)
+class IrregularitySpec:
+    """Knots of the cubic B-spline that carries the vertical profile eta(x) (m)."""
+    knot_spacing: float = 0.02     # m; 5 knots per 0.1 m wavelength
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """Output points on the observed slab (default the middle slab), local x in m."""
+    observed_slab: int = -1        # -1: the middle slab
+    slab_points: tuple[float, ...] = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0)
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    rail: RailSpec = field(default_factory=RailSpec)
+    slab: SlabSpec = field(default_factory=SlabSpec)
+    train: TrainSpec = field(default_factory=TrainSpec)
+    irregularity: IrregularitySpec = field(default_factory=IrregularitySpec)
+    output: OutputSpec = field(default_factory=OutputSpec)
+    contact: str = "hertz"         # "hertz" (p = (dz/G)^1.5) or "linear" (p = k_H dz, tests)
+
+    # --- derived layout (not part of the hash: it follows from the fields above) ---
+    @property
+    def rail_length(self) -> float:
+        return self.slab.n_slabs * self.slab.length
+
+    @property
+    def n_fasteners(self) -> int:
+        return self.slab.n_slabs * self.slab.fasteners_per_slab
+
+    @property
+    def fastener_spacing(self) -> float:
+        return self.slab.length / self.slab.fasteners_per_slab
+
+    @property
+    def observed_slab(self) -> int:
+        o = self.output.observed_slab
+        return self.slab.n_slabs // 2 if o < 0 else o
+
+    @property
+    def n_wheels(self) -> int:
+        return 4 * self.train.n_cars
+
+    def structural(self) -> dict:
+        """Canonical, JSON-ready dict of the structure: the only thing hashed into the key."""
+        d = asdict(self)
+        d["slab"]["isolator_positions"] = list(self.slab.isolator_positions)
+        d["output"]["slab_points"] = list(self.output.slab_points)
+        return d
+
+    def wheel_offsets(self) -> list[float]:
+        """Wheel positions relative to the first (front) wheel, m (≤ 0, front to back)."""
+        t = self.train
+        car = [0.0, -t.wheelbase, -t.bogie_spacing, -t.bogie_spacing - t.wheelbase]
+        return [c - k * t.car_length for k in range(t.n_cars) for c in car]
+
+    def train_span(self) -> float:
+        """Distance from the first to the last wheel (m); 86.6 m for four type A cars."""
+        return -min(self.wheel_offsets()) if self.train.n_cars else 0.0
+
+    def modes_needed(self) -> int:
+        """Rail modes for a half-wavelength down to the fastener spacing."""
+        return math.ceil(self.rail_length / self.fastener_spacing)
+
+
+def _positive(name: str, value, integer: bool = False, allow_zero: bool = False) -> None:
+    ok = isinstance(value, int) if integer else isinstance(value, (int, float))
+    if not ok or isinstance(value, bool) or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        kind = "an integer" if integer else "a number"
+        rng = "≥ 0" if allow_zero else "> 0"
+        raise SpecError(f"{name} = {value!r}: must be {kind} {rng}")
+
+
+def validate(spec: ModelSpec) -> list[str]:
+    """Raise SpecError for a spec that cannot define a model; return warnings for weak ones."""
+    r, s, t = spec.rail, spec.slab, spec.train
+    _positive("rail.n_modes", r.n_modes, integer=True)
+    _positive("slab.n_slabs", s.n_slabs, integer=True)
+    _positive("slab.length", s.length)
+    _positive("slab.n_bending", s.n_bending, integer=True, allow_zero=True)
+    _positive("slab.fasteners_per_slab", s.fasteners_per_slab, integer=True)
+    if not s.isolator_positions:
+        raise SpecError("slab.isolator_positions is empty: a slab needs at least one isolator")
+    for i, xg in enumerate(s.isolator_positions):
+        if not (isinstance(xg, (int, float)) and 0.0 <= xg <= s.length):
+            raise SpecError(f"slab.isolator_positions[{i}] = {xg!r} m: outside the slab [0, {s.length}] m")
+    _positive("train.n_cars", t.n_cars, integer=True, allow_zero=True)
+    _positive("train.n_moving_loads", t.n_moving_loads, integer=True, allow_zero=True)
+    if t.n_cars == 0 and t.n_moving_loads == 0:
+        raise SpecError("train: n_cars = 0 and n_moving_loads = 0: nothing loads the track")
+    for name in ("car_length", "bogie_spacing", "wheelbase"):
+        _positive(f"train.{name}", getattr(t, name))
+    if t.wheelbase >= t.bogie_spacing:
+        raise SpecError(f"train.wheelbase = {t.wheelbase} m: must be < bogie_spacing = {t.bogie_spacing} m")
+    if t.bogie_spacing + t.wheelbase > t.car_length:
+        raise SpecError(f"train.bogie_spacing + wheelbase = {t.bogie_spacing + t.wheelbase} m: "
+                        f"longer than car_length = {t.car_length} m")
+    _positive("irregularity.knot_spacing", spec.irregularity.knot_spacing)
+    if spec.contact not in ("hertz", "linear"):
+        raise SpecError(f"contact = {spec.contact!r}: must be 'hertz' or 'linear'")
+    if not -1 <= spec.output.observed_slab < s.n_slabs:
+        raise SpecError(f"output.observed_slab = {spec.output.observed_slab}: must be -1 (middle) "
+                        f"or in [0, {s.n_slabs - 1}]")
+    for i, xo in enumerate(spec.output.slab_points):
+        if not 0.0 <= xo <= s.length:
+            raise SpecError(f"output.slab_points[{i}] = {xo} m: outside the slab [0, {s.length}] m")
+    notes = []
+    if r.n_modes < spec.modes_needed():
+        notes.append(f"rail.n_modes = {r.n_modes} resolves half-wavelengths down to "
+                     f"{spec.rail_length / r.n_modes:.3f} m, longer than the fastener spacing "
+                     f"{spec.fastener_spacing:.3f} m: {spec.modes_needed()} modes are needed")
+    if r.n_modes > spec.n_fasteners:
+        notes.append(f"rail.n_modes = {r.n_modes} exceeds the {spec.n_fasteners} fasteners: modes "
+                     f"above it alias at the fasteners (the rail–fastener block is no longer diagonal)")
+    return notes
+
+
+def check(spec: ModelSpec) -> ModelSpec:
+    """Validate, emit the warnings, and return the spec."""
+    for note in validate(spec):
+        warnings.warn(note, stacklevel=2)
+    return spec
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """A run over a model: not structural (speed and start are parameters), validated against it."""
+    speed: float = 80 / 3.6        # v (m/s)
+    duration: float = 6.5          # s
+    x_front0: float | None = None  # first wheel at t = 0 (m); None: last wheel at `margin`
+    margin: float = 10.0           # m, least distance of every wheel from the rail ends
+
+
+def run_start(model: ModelSpec, run: RunSpec) -> float:
+    """First-wheel position at t = 0 (m), default: the last wheel `margin` from the rail start."""
+    return run.x_front0 if run.x_front0 is not None else run.margin + model.train_span()
+
+
+def validate_run(model: ModelSpec, run: RunSpec) -> None:
+    """Refuse a run whose wheels would come closer than `margin` to the rail ends."""
+    _positive("run.speed", run.speed, allow_zero=True)
+    _positive("run.duration", run.duration)
+    x0 = run_start(model, run)
+    back = x0 - model.train_span()
+    front_end = x0 + run.speed * run.duration
+    lo, hi = run.margin, model.rail_length - run.margin
+    if back < lo or front_end > hi:
+        raise SpecError(
+            f"wheels leave the modelled rail: they span [{back:.1f}, {front_end:.1f}] m during the "
+            f"run but must stay within [{lo:.1f}, {hi:.1f}] m (rail {model.rail_length:.1f} m, "
+            f"margin {run.margin} m); lengthen the track (slab.n_slabs) or shorten the run")
+
+
+_SECTIONS = {"rail": RailSpec, "slab": SlabSpec, "train": TrainSpec,
+             "irregularity": IrregularitySpec, "output": OutputSpec}
+
+
+def from_dict(d: dict) -> ModelSpec:
+    """Build a ModelSpec from nested dicts (e.g. TOML); unknown keys are errors."""
+    spec = ModelSpec()
+    for key, value in d.items():
+        if key == "contact":
+            spec = replace(spec, contact=value)
+            continue
+        if key not in _SECTIONS:
+            raise SpecError(f"unknown spec section '{key}' (known: {', '.join([*_SECTIONS, 'contact'])})")
+        cls = _SECTIONS[key]
+        known = {f.name for f in fields(cls)}
+        if not isinstance(value, dict):
+            raise SpecError(f"spec section '{key}' must be a table")
+        for k in value:
+            if k not in known:
+                raise SpecError(f"unknown field '{key}.{k}' (known: {', '.join(sorted(known))})")
+        vals = {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+        spec = replace(spec, **{key: replace(getattr(spec, key), **vals)})
+    return spec
+
+
+def load_toml(path: str | Path) -> ModelSpec:
+    """Read a model spec from TOML ([rail], [slab], [train], [irregularity], [output], contact)."""
+    try:
+        with open(path, "rb") as f:
+            d = tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: malformed TOML ({exc})") from None
+    return from_dict(d.get("model", d))

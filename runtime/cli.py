@@ -1,0 +1,69 @@
+"""The `fstdyn` command: a dispatcher over subcommands, one module each.
+
+A subcommand module has `register(subparsers)`, which adds its parser and sets
+`func=<function(args) -> int>` as a default. To add one (generate, simulate, compare,
+optimize, ...), write the module and add its name to SUBCOMMANDS; nothing else changes here.
+
+Errors the user can cause (bad values, unknown names, unreadable or malformed files, bad
+arguments) end as one line on stderr and exit status 2, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import EXIT_INPUT, FstdynError
+
+SUBCOMMANDS = (
+    "fstdyn.runtime.qzs_report",     # fstdyn qzs
+)
+
+
+class _UsageError(Exception):
+    def __init__(self, prog: str, message: str):
+        super().__init__(f"{prog}: error: {message}")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (with a pointer to --help), not usage + exit."""
+
+    def error(self, message):
+        raise _UsageError(self.prog, f"{message} (see '{self.prog} --help')")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="fstdyn", description="Vehicle–floating-slab-track dynamics on "
+                     "nonlinear quasi-zero-stiffness isolators (Zhao et al.).")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in SUBCOMMANDS:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command; return the exit status (0 ok, 2 bad input)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = None
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if getattr(args, "func", None) is None:
+            parser.print_help(sys.stderr)
+            return EXIT_INPUT
+        return int(args.func(args) or 0)
+    except _UsageError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_INPUT
+    except FstdynError as exc:
+        cmd = getattr(args, "command", None)
+        prog = f"fstdyn {cmd}" if cmd else "fstdyn"
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("fstdyn: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

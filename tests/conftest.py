@@ -1,0 +1,38 @@
+"""Shared fixtures: a private artefact store per test session, and small model specs."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from fstdyn.generator.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _artefact_store(tmp_path_factory):
+    """Generate into a fresh folder: tests never reuse artefacts from the working tree."""
+    old = os.environ.get("FSTDYN_GENERATED")
+    os.environ["FSTDYN_GENERATED"] = str(tmp_path_factory.mktemp("generated"))
+    yield
+    if old is None:
+        os.environ.pop("FSTDYN_GENERATED", None)
+    else:
+        os.environ["FSTDYN_GENERATED"] = old
+
+
+def one_car_spec(**rail) -> ModelSpec:
+    """One type A car on 8 slabs (48 m of rail), 80 rail modes."""
+    return ModelSpec(rail=RailSpec(**{"n_modes": 80, **rail}), slab=SlabSpec(n_slabs=8),
+                     train=TrainSpec(n_cars=1))
+
+
+def load_spec(n_modes: int, n_slabs: int = 5, n_bending: int = 3) -> ModelSpec:
+    """A track with one constant moving load and no car."""
+    return ModelSpec(rail=RailSpec(n_modes=n_modes), slab=SlabSpec(n_slabs=n_slabs, n_bending=n_bending),
+                     train=TrainSpec(n_cars=0, n_moving_loads=1))
+
+
+@pytest.fixture(scope="session")
+def one_car_model():
+    from fstdyn.runtime.model import Model
+    return Model.load(one_car_spec())

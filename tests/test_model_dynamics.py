@@ -1,0 +1,109 @@
+"""Dynamic checks of the generated model: Frýba's moving load, Jacobians by finite differences."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from fstdyn.runtime import statics
+from fstdyn.runtime.model import Model
+
+from conftest import load_spec
+
+
+def fryba_midspan(P, v, EI, mu, l, t, n_terms=400):
+    """Closed-form deflection at x = l/2 of a simply supported beam under a moving constant load.
+
+    Frýba (1972), Eq. 1.26: w = w0 sum 1/(k^2 (k^2 - a^2)) [sin(k w t) - (a/k) sin(w_k t)]
+    sin(k pi x/l), w0 = 2 P l^3 / (pi^4 EI), w = pi v / l, w_k = k^2 pi^2 sqrt(EI/mu) / l^2,
+    a = w / w_1.
+    """
+    k = np.arange(1, n_terms + 1)[:, None]
+    w0 = 2 * P * l**3 / (np.pi**4 * EI)
+    om = np.pi * v / l
+    om_k = k**2 * np.pi**2 * np.sqrt(EI / mu) / l**2
+    a = om / om_k[0]
+    terms = (np.sin(k * om * t) - a / k * np.sin(om_k * t)) / (k**2 * (k**2 - a**2))
+    return w0 * np.sum(terms * np.sin(k * np.pi / 2), axis=0)
+
+
+def test_moving_load_on_simply_supported_rail_matches_fryba():
+    """Fasteners off: the rail is a simply supported beam crossed by a constant load."""
+    spec = load_spec(n_modes=20)          # Frýba's series converges as 1/k^4 at mid-span
+    m = Model.load(spec)
+    P, v = 10e3, 40.0
+    p = m.parameters(P_load=[P], x_load0=[0.0], v=v, K_f=0.0, C_f=0.0, x_front0=0.0)
+    l = spec.rail_length
+    t_end = l / v
+    grid = np.linspace(0.0, t_end, 301)
+    x, t = ca.MX.sym("x", m.n_x), ca.MX.sym("t")
+    dae = {"x": x, "t": t, "ode": m["ode"](t, x, p)}
+    F = ca.integrator("F", "cvodes", dae, 0.0, grid[1:], {"abstol": 1e-12, "reltol": 1e-8})
+    X = np.hstack([np.zeros((m.n_x, 1)), np.array(F(x0=np.zeros(m.n_x))["xf"])])
+    out = m["outputs"].map(len(grid))(grid.reshape(1, -1), X, p)
+    k_mid = list(spec.output.slab_points).index(3.0)        # middle slab's mid-point = l/2
+    w_model = np.array(out[m["outputs"].name_out().index("Z_r")])[k_mid]
+    w_ref = fryba_midspan(P, v, 2.06e11 * 3.217e-5, 60.64, l, grid)
+    err = np.max(np.abs(w_model - w_ref)) / np.max(np.abs(w_ref))
+    assert err < 0.01, err
+    print(f"Fryba: max error {err:.2e} of the peak {np.max(w_ref) * 1e3:.3f} mm")
+    assert np.max(w_ref) > 0
+
+
+def _fd_jacobian(f, x, h):
+    cols = []
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = h[i]
+        cols.append((f(x + e) - f(x - e)) / (2 * h[i]))
+    return np.column_stack(cols)
+
+
+def _rel_err(J, J_fd):
+    """Largest column-wise error relative to the column's largest entry."""
+    scale = np.maximum(np.max(np.abs(J), axis=0), 1e-300)
+    return float(np.max(np.max(np.abs(J - J_fd), axis=0) / scale))
+
+
+def _states_to_check(m: Model, rng):
+    p = m.parameters(x_front0=30.0, v=22.2, alpha=0.8, Kv=15e6, l_hat=0.6)
+    x0 = statics.solve(m, p, t0=0.01).x
+    scale = np.concatenate([np.full(m.n_dof, 1e-5), np.full(m.n_dof, 1e-3)])
+    near = x0 + scale * rng.standard_normal(m.n_x)
+    lifted = near.copy()
+    iw = statics.wheel_dofs(m)[0]
+    lifted[iw] -= 1e-3                             # wheel 1 lifted 1 mm: out of contact
+    return p, near, lifted, scale
+
+
+def test_ode_jacobian_matches_central_differences(one_car_model):
+    m = one_car_model
+    rng = np.random.default_rng(1)
+    p, near, lifted, scale = _states_to_check(m, rng)
+    t = 0.01
+    dz = np.array(m["outputs"](t, lifted, p)[m["outputs"].name_out().index("dz")]).ravel()
+    assert dz[0] < 0 < dz[1:].min()
+    f = lambda x: np.array(m["ode"](t, x, p)).ravel()
+    for x in (near, lifted):
+        J = np.array(m["ode_jac"](t, x, p))
+        err = _rel_err(J, _fd_jacobian(f, x, 1e-3 * scale))
+        assert err < 1e-6, err
+
+
+def test_dae_jacobian_matches_central_differences_and_ode(one_car_model):
+    m = one_car_model
+    rng = np.random.default_rng(2)
+    p, near, lifted, scale = _states_to_check(m, rng)
+    t = 0.01
+    for x in (near, lifted):
+        z = np.array(m["outputs"](t, x, p)[m["outputs"].name_out().index("P_w")]).ravel()
+        ode, alg = (np.array(v).ravel() for v in m["dae"](t, x, z, p))
+        assert np.allclose(ode, np.array(m["ode"](t, x, p)).ravel(), rtol=1e-12, atol=0)
+        assert np.max(np.abs(alg)) <= 1e-9 * np.max(np.abs(z))
+        xz = np.concatenate([x, z + rng.uniform(-100, 100, z.size)])
+        h = np.concatenate([1e-3 * scale, np.full(z.size, 1e-2)])
+        J_ode, J_alg = (np.array(v) for v in m["dae_jac"](t, xz[:m.n_x], xz[m.n_x:], p))
+        for k, J in enumerate((J_ode, J_alg)):
+            f = lambda y: np.array(m["dae"](t, y[:m.n_x], y[m.n_x:], p)[k]).ravel()
+            err = _rel_err(J, _fd_jacobian(f, xz, h))
+            assert err < 1e-6, (k, err)
