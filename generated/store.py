@@ -63,12 +63,16 @@ _KIND_SOURCES = {"isolator": ("__init__.py", "emit.py", "qzs.py", "symbolic.py")
 
 
 def generator_hash(kind: str | None = None) -> str:
-    """SHA-256 over the generator's source files for `kind` (names and contents, sorted)."""
+    """SHA-256 over the generator's source files for `kind` (names and contents, sorted),
+    plus the spec schema (generated/spec.py), whose derived layout the generator uses."""
     h = hashlib.sha256()
     names = _KIND_SOURCES.get(kind)
     files = sorted(_GENERATOR_DIR.rglob("*.py"))
-    for p in files if names is None else [f for f in files if f.name in names]:
-        h.update(p.relative_to(_GENERATOR_DIR).as_posix().encode())
+    files = files if names is None else [f for f in files if f.name in names]
+    if names is None:
+        files.append(Path(__file__).resolve().parent / "spec.py")
+    for p in files:
+        h.update(f"{p.parent.name}/{p.name}".encode())
         h.update(p.read_bytes())
     return h.hexdigest()
 

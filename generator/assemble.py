@@ -25,7 +25,7 @@ import numpy as np
 import sympy as sp
 
 from . import beams, contact, qzs, vehicle
-from .spec import ModelSpec, check
+from fstdyn.generated.spec import ModelSpec, check
 from .symbolic import to_casadi
 
 # Scalar runtime parameters: name -> (unit, meaning). Order is the order in the p vector.
@@ -219,8 +219,17 @@ class ModelGraph:
         a = np.asarray(spec.wheel_offsets()) if lay.Nc else np.zeros(0)
         self.x_w = P["x_front0"] + ca.DM(a) + P["v"] * self.t
         self.x_load = P["x_load0"] + P["v"] * self.t
-        self.W = ca.sin(ca.mtimes(self.x_w, ca.DM(mats.kpi).T))     # wheel sine table (n_w × N)
+        self.W = self._wheel_sines(P["x_front0"] + P["v"] * self.t, a)   # sin(k pi x_w / l_r), n_w × N
         self.W_load = ca.sin(ca.mtimes(self.x_load, ca.DM(mats.kpi).T))
+
+    def _wheel_sines(self, x_ref: ca.MX, offsets: np.ndarray) -> ca.MX:
+        """sin(k pi (x_ref + a_j) / l_r) by the addition theorem: 2N sines and cosines of the
+        reference position instead of n_w N sines, the offsets' part being constant."""
+        kpi = self.mats.kpi
+        ang = np.outer(offsets, kpi)
+        s = ca.repmat(ca.sin(x_ref * ca.DM(kpi)).T, len(offsets), 1)
+        c = ca.repmat(ca.cos(x_ref * ca.DM(kpi)).T, len(offsets), 1)
+        return s * ca.DM(np.cos(ang)) + c * ca.DM(np.sin(ang))
 
     # --- element pieces ---------------------------------------------------------------
     def eta(self) -> ca.MX:

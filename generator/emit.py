@@ -4,7 +4,7 @@ from __future__ import annotations
 from fstdyn.generated.store import Artefact
 
 from . import assemble, equations, qzs
-from .spec import from_dict
+from fstdyn.generated.spec import from_dict
 
 
 def build_isolator(spec: dict) -> Artefact:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import sympy as sp
 
 from . import beams, contact, qzs, vehicle
-from .spec import ModelSpec
+from fstdyn.generated.spec import ModelSpec
 
 
 def _eq(title: str, expr) -> list[str]:

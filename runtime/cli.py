@@ -13,10 +13,13 @@ import argparse
 import importlib
 import sys
 
+from fstdyn.generated.spec import SpecError
+
 from .errors import EXIT_INPUT, FstdynError
 
 SUBCOMMANDS = (
     "fstdyn.runtime.qzs_report",     # fstdyn qzs
+    "fstdyn.runtime.generate_cmd",   # fstdyn generate
 )
 
 
@@ -60,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
         prog = f"fstdyn {cmd}" if cmd else "fstdyn"
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return exc.exit_status
+    except SpecError as exc:
+        print(f"fstdyn {getattr(args, 'command', '')}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
     except KeyboardInterrupt:
         print("fstdyn: interrupted", file=sys.stderr)
         return 130

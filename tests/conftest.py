@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from fstdyn.generator.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
+from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -36,3 +36,10 @@ def load_spec(n_modes: int, n_slabs: int = 5, n_bending: int = 3) -> ModelSpec:
 def one_car_model():
     from fstdyn.runtime.model import Model
     return Model.load(one_car_spec())
+
+
+def reduced_run():
+    """The reduced end-to-end model: one car over 13 slabs (78 m), 130 rail modes, 1.75 s."""
+    from fstdyn.generated.spec import RunSpec
+    spec = ModelSpec(rail=RailSpec(n_modes=130), slab=SlabSpec(n_slabs=13), train=TrainSpec(n_cars=1))
+    return spec, RunSpec(duration=1.75)

@@ -5,7 +5,7 @@ from dataclasses import replace
 
 import pytest
 
-from fstdyn.generator.spec import (ModelSpec, RunSpec, SpecError, from_dict, validate,
+from fstdyn.generated.spec import (ModelSpec, RunSpec, SpecError, from_dict, validate,
                                    validate_run)
 
 

@@ -1,4 +1,4 @@
-"""The model spec: the structural choices that define one generated model.
+"""The model spec: the structural choices that define one generated model (the artefact key's input).
 
 Only structure lives here (mode counts, layout, geometry, contact law, output points); every
 physical value is a runtime parameter of the generated graph (DESIGN.md, "Structural vs

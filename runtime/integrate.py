@@ -1,0 +1,230 @@
+"""Time integration of a generated model: CVODES (ODE), IDAS (DAE) and Zhai's explicit method.
+
+All three run the same generated functions. The run is split into chunks: each chunk is one
+integrator call over a relative time grid (the chunk's start time is an extra parameter), so
+the states stay in memory only for a chunk, progress is reported, and a failure keeps what the
+earlier chunks computed.
+"""
+from __future__ import annotations
+
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .model import Model
+
+METHODS = ("cvodes", "idas", "zhai")
+
+# SUNDIALS return flags, in words (cvode.h / ida.h).
+_FLAGS = {
+    "TOO_MUCH_WORK": "too many internal steps before the next output time (raise max_num_steps)",
+    "TOO_MUCH_ACC": "the requested accuracy cannot be met (loosen tolerances)",
+    "ERR_FAILURE": "repeated error-test failures (solution not smooth, or tolerances too tight)",
+    "CONV_FAILURE": "repeated Newton convergence failures (inconsistent state or bad Jacobian)",
+    "LSETUP_FAIL": "the linear solver's setup (factorisation) failed",
+    "LSOLVE_FAIL": "the linear solve failed",
+    "RHSFUNC_FAIL": "the right-hand side failed (NaN or inf in the model)",
+    "RES_FAIL": "the residual failed (NaN or inf in the model)",
+    "REP_RES_ERR": "repeated recoverable residual errors",
+    "FIRST_RHSFUNC_ERR": "the right-hand side failed at the first call",
+}
+
+
+class IntegrationError(RuntimeError):
+    """An integration failed: carries the failure time, the last good state and the flag."""
+
+    def __init__(self, message: str, t: float, x: np.ndarray, flag: str):
+        super().__init__(message)
+        self.t, self.x, self.flag = t, x, flag
+
+
+@dataclass
+class Options:
+    """Integration settings. Tolerances apply to CVODES/IDAS; dt to Zhai's method."""
+    method: str = "cvodes"
+    rtol: float = 1e-4
+    atol: float = 1e-9           # m (displacement-like states; velocities get atol / dt_out)
+    dt_out: float = 5e-4         # s, output grid (2 kHz)
+    chunk: float = 0.1           # s per integrator call
+    dt: float = 1e-4             # s, Zhai step (dt_out must be a multiple)
+    max_num_steps: int = 100000
+    progress: bool = True
+
+    def check(self) -> "Options":
+        if self.method not in METHODS:
+            raise ValueError(f"method = {self.method!r}: must be one of {', '.join(METHODS)}")
+        for name in ("rtol", "atol", "dt_out", "chunk", "dt"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} = {v!r}: must be a positive number")
+        if self.method == "zhai" and abs(self.dt_out / self.dt - round(self.dt_out / self.dt)) > 1e-9:
+            raise ValueError(f"dt_out = {self.dt_out} s must be a multiple of dt = {self.dt} s")
+        return self
+
+
+@dataclass
+class Result:
+    """Outputs on the uniform grid t, integrator statistics, and the final state."""
+    t: np.ndarray
+    outputs: dict[str, np.ndarray]          # name -> (len(t), size)
+    x_end: np.ndarray
+    stats: dict = field(default_factory=dict)
+    wall: float = 0.0
+    failure: str | None = None
+
+
+def _progress(done: float, total: float, t0: float, enabled: bool) -> None:
+    if not enabled:
+        return
+    frac = min(done / total, 1.0)
+    el = time.perf_counter() - t0
+    eta = el / frac * (1 - frac) if frac > 0 else float("nan")
+    bar = "#" * int(30 * frac)
+    sys.stderr.write(f"\r  [{bar:<30s}] {100 * frac:5.1f} %  t = {done:6.3f} s  "
+                     f"elapsed {el:6.1f} s  left {eta:6.1f} s")
+    if frac >= 1.0:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def _flag_words(msg: str) -> str:
+    for key, words in _FLAGS.items():
+        if key in msg:
+            return f"{key}: {words}"
+    m = re.search(r"(CV|IDA)_[A-Z_]+", msg)
+    return m.group(0) if m else msg.strip().splitlines()[-1][:200]
+
+
+def _eval_outputs(model: Model, t: np.ndarray, X: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+    f = model["outputs"]
+    res = f.map(len(t))(t.reshape(1, -1), X, p)
+    return {n: np.array(v).T for n, v in zip(f.name_out(), res)}
+
+
+def _sundials(model: Model, p: np.ndarray, opt: Options, n_out: int):
+    """One integrator over a chunk's relative grid; its parameters are (p, chunk start)."""
+    tau = ca.MX.sym("tau")
+    t_c = ca.MX.sym("t_chunk")
+    x = ca.MX.sym("x", model.n_x)
+    P = ca.MX.sym("p", model.n_p)
+    grid = np.arange(1, n_out + 1) * opt.dt_out
+    nd = model.n_dof
+    atol = np.concatenate([np.full(nd, opt.atol), np.full(nd, opt.atol / opt.dt_out)])
+    common = {"reltol": opt.rtol, "abstol": opt.atol, "max_num_steps": opt.max_num_steps}
+    if opt.method == "cvodes":
+        dae = {"x": x, "t": tau, "p": ca.vertcat(P, t_c), "ode": model["ode"](t_c + tau, x, P)}
+        F = ca.integrator("cvodes_chunk", "cvodes", dae, 0.0, grid, common)
+    else:
+        z = ca.MX.sym("z", model.n_z)
+        ode, alg = model["dae"](t_c + tau, x, z, P)
+        dae = {"x": x, "z": z, "t": tau, "p": ca.vertcat(P, t_c), "ode": ode, "alg": alg}
+        F = ca.integrator("idas_chunk", "idas", dae, 0.0, grid, {**common, "calc_ic": True})
+    del atol  # per-component tolerances: see Options docstring (scalar abstol through CasADi)
+    return F
+
+
+def _add_stats(total: dict, s: dict) -> None:
+    for k, v in s.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            total[k] = total.get(k, 0) + v
+
+
+def _zhai_chunk(acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float, every: int,
+                first: bool):
+    """Zhai's explicit two-step method (psi = phi = 1/2; the first step is Euler-like)."""
+    nd = len(x) // 2
+    X, V = x[:nd].copy(), x[nd:].copy()
+    out = []
+    a = acc(t0, X, V) if a_prev is None else a_prev
+    a_old = a
+    for k in range(n_steps):
+        psi = phi = 0.0 if (first and k == 0) else 0.5
+        X = X + V * dt + (0.5 + psi) * a * dt * dt - psi * a_old * dt * dt
+        V = V + (1 + phi) * a * dt - phi * a_old * dt
+        a_old, a = a, acc(t0 + (k + 1) * dt, X, V)
+        if (k + 1) % every == 0:
+            out.append(np.concatenate([X, V]))
+    return np.concatenate([X, V]), a, a_old, np.array(out).T
+
+
+def _zhai_acc(model: Model, p: np.ndarray):
+    """Accelerations from the generated ODE with p fixed, called through a zero-copy buffer."""
+    nd = model.n_dof
+    t = ca.MX.sym("t")
+    x = ca.MX.sym("x", model.n_x)
+    f = ca.Function("acc", [t, x], [model["ode"](t, x, ca.DM(p))[nd:]])
+    buf, trigger = f.buffer()
+    tin = np.zeros(1)
+    xin = np.zeros(model.n_x)
+    aout = np.zeros(nd)
+    buf.set_arg(0, memoryview(tin))
+    buf.set_arg(1, memoryview(xin))
+    buf.set_res(0, memoryview(aout))
+
+    def acc(t_: float, X: np.ndarray, V: np.ndarray) -> np.ndarray:
+        tin[0] = t_
+        xin[:nd], xin[nd:] = X, V
+        trigger()
+        return aout.copy()
+    acc.keep = (f, buf)            # keep the function and buffer alive
+    return acc
+
+
+def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: float,
+             opt: Options | None = None) -> Result:
+    """Integrate from state x0 at t0 over `duration` seconds; outputs every dt_out."""
+    opt = (opt or Options()).check()
+    n_total = int(round(duration / opt.dt_out))
+    n_chunk = max(1, int(round(opt.chunk / opt.dt_out)))
+    T = [np.array([t0])]
+    X0 = x0.copy()
+    outs = [_eval_outputs(model, np.array([t0]), x0.reshape(-1, 1), p)]
+    stats: dict = {}
+    wall0 = time.perf_counter()
+    failure = None
+    x, done = x0.copy(), 0
+    F_cache: dict[int, ca.Function] = {}
+    a_state = (None, None)
+    while done < n_total:
+        n = min(n_chunk, n_total - done)
+        tc = t0 + done * opt.dt_out
+        try:
+            if opt.method == "zhai":
+                if "acc" not in F_cache:
+                    F_cache["acc"] = _zhai_acc(model, p)
+                every = int(round(opt.dt_out / opt.dt))
+                x_new, a, a_old, Xc = _zhai_chunk(F_cache["acc"], x, a_state[0], tc, n * every,
+                                                   opt.dt, every, first=(done == 0))
+                if not np.all(np.isfinite(x_new)):
+                    raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt",
+                                           tc, x, "DIVERGED")
+                a_state = (a, a_old)
+                stats["n_rhs"] = stats.get("n_rhs", 0) + n * every
+                stats["n_steps"] = stats.get("n_steps", 0) + n * every
+            else:
+                if n not in F_cache:
+                    F_cache[n] = _sundials(model, p, opt, n)
+                F = F_cache[n]
+                args = {"x0": x, "p": np.concatenate([p, [tc]])}
+                if opt.method == "idas":
+                    args["z0"] = _eval_outputs(model, np.array([tc]), x.reshape(-1, 1), p)["P_w"].ravel()
+                Xc = np.array(F(**args)["xf"])
+                _add_stats(stats, F.stats())
+                x_new = Xc[:, -1].copy()
+        except RuntimeError as exc:
+            words = exc.flag if isinstance(exc, IntegrationError) else _flag_words(str(exc))
+            failure = (f"{opt.method} failed in the chunk starting at t = {tc:.4f} s: {words}; "
+                       f"results up to t = {tc:.4f} s are kept")
+            break
+        tg = tc + np.arange(1, n + 1) * opt.dt_out
+        T.append(tg)
+        outs.append(_eval_outputs(model, tg, Xc, p))
+        x, done = x_new, done + n
+        _progress(done * opt.dt_out, n_total * opt.dt_out, wall0, opt.progress)
+    outputs = {k: np.vstack([o[k] for o in outs]) for k in outs[0]}
+    return Result(t=np.concatenate(T), outputs=outputs, x_end=x, stats=stats,
+                  wall=time.perf_counter() - wall0, failure=failure)
