@@ -123,9 +123,9 @@ def test_white_noise_band_energy_matches_its_share_of_the_variance():
     # flat one-sided PSD sigma²/(fs/2): the bands hold sigma² (223.87 − 0.891)/500
     expected_total = sigma ** 2 * (b.upper[-1] - b.lower[0]) / (fs / 2)
     assert ms.sum() == pytest.approx(expected_total, rel=0.03)   # ~14,600 bins: 1 sigma ~ 0.8 %
-    wide = b.centre >= 10                                        # >= 150 bins per band
+    wide = b.centre >= 19                    # >= 300 bins per band: 1 sigma <= 6 % (measured <= 7.5 %)
     per_band = sigma ** 2 * (b.upper - b.lower) / (fs / 2)
-    assert np.all(np.abs(ms[wide] / per_band[wide] - 1) < 0.3)
+    assert np.all(np.abs(ms[wide] / per_band[wide] - 1) < 0.25)
 
 
 def test_mean_is_removed_and_never_reaches_a_band():
