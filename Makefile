@@ -15,8 +15,10 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# Table 4 cases 1 and 4 on the default four-car run, and their comparison (the paper's
+# headline result); the default model is generated on first use, saved results are reused.
 run: $(STAMP)
-	MPLBACKEND=Agg $(VENV)/bin/fstdyn qzs --out $(OUT)/qzs
+	MPLBACKEND=Agg $(VENV)/bin/fstdyn compare case1 case4 --out $(OUT)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q -m "not slow"

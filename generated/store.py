@@ -15,12 +15,14 @@ import gzip
 import hashlib
 import json
 import os
+import platform
 import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -42,9 +44,23 @@ class Artefact:
     texts: dict[str, str] = field(default_factory=dict)
     arrays: dict[str, "np.ndarray"] = field(default_factory=dict)
     path: Path | None = None
+    build_hook: "Callable[[Path], dict] | None" = None   # extra files (e.g. compiled code)
 
     def __getitem__(self, name: str) -> ca.Function:
         return self.functions[name]
+
+
+def cpu_id() -> str:
+    """The machine and a hash of its CPU flags: what compiled code (-march=native) is tied to."""
+    flags = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                flags = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{platform.machine()}-{hashlib.sha256(flags.encode()).hexdigest()[:12]}"
 
 
 def store_dir() -> Path:
@@ -115,6 +131,10 @@ def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final
         for name, text in art.texts.items():
             (tmp / name).write_text(text)
             files[name] = _sha256_file(tmp / name)
+        if art.build_hook is not None:
+            art.manifest["build"] = record = art.build_hook(tmp)
+            if record.get("library"):
+                files[record["library"]] = _sha256_file(tmp / record["library"])
         manifest = {**art.manifest, **key_inputs(kind, spec), "key": key,
                     "functions": sorted(art.functions), "files": files,
                     "generation_seconds": round(seconds, 3),
@@ -169,7 +189,7 @@ def load(kind: str, spec: dict, generate: bool = True) -> Artefact:
             arrays = {n: npz[n] for n in npz.files}
         functions = {n: bind_constants(f, arrays) for n, f in functions.items()}
     texts = {n: (path / n).read_text() for n in manifest["files"]
-             if not n.endswith((FUNCTION_SUFFIX, ".npz"))}
+             if not n.endswith((FUNCTION_SUFFIX, ".npz", ".so"))}
     return Artefact(functions=functions, manifest=manifest, texts=texts, arrays=arrays, path=path)
 
 
@@ -183,8 +203,11 @@ def _dm_on(sparsity: ca.Sparsity, dense: np.ndarray) -> ca.DM:
     return ca.DM(sparsity, dense[np.asarray(rows, int), np.asarray(cols, int)])
 
 
-def bind_constants(fn: ca.Function, arrays: dict[str, np.ndarray]) -> ca.Function:
-    """Wrap fn so that its constant-matrix inputs are fixed: callers see (t, x, ..., p) only."""
+def bind_constants(fn: ca.Function, arrays: dict[str, np.ndarray], plain: bool = False) -> ca.Function:
+    """Wrap fn so that its constant-matrix inputs are fixed: callers see (t, x, ..., p) only.
+
+    plain=True inlines fn's graph (one flat function, e.g. for code generation) instead of
+    wrapping a call to it."""
     names = fn.name_in()
     free = [i for i, n in enumerate(names) if n not in arrays]
     if len(free) == len(names):
@@ -193,4 +216,5 @@ def bind_constants(fn: ca.Function, arrays: dict[str, np.ndarray]) -> ca.Functio
     args, it = [], iter(syms)
     for i, n in enumerate(names):
         args.append(_dm_on(fn.sparsity_in(i), arrays[n]) if n in arrays else next(it))
-    return ca.Function(fn.name(), syms, fn.call(args), [names[i] for i in free], fn.name_out())
+    out = fn.call(args, True, False) if plain else fn.call(args)
+    return ca.Function(fn.name(), syms, out, [names[i] for i in free], fn.name_out())

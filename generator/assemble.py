@@ -129,12 +129,22 @@ class TrackMatrices:
     Sg: np.ndarray           # slab shapes at the isolators (S n_iso × nT, block diagonal)
     bend4: np.ndarray        # (beta_n L_s)^4 per slab mode, 0 for the rigid modes
 
+    @property
+    def AT(self) -> np.ndarray:
+        return np.ascontiguousarray(self.A.T)
+
     def constants(self) -> dict[str, np.ndarray]:
         """The large matrices, passed to the emitted functions as inputs (stored once, in npz)."""
         return {name: getattr(self, name) for name in CONSTANTS}
 
 
-CONSTANTS = ("G0", "A", "H", "Sg")
+CONSTANTS = ("G0", "A", "AT", "H", "Sg")
+
+
+def _mv_t(MT, v):
+    """M v computed as (v^T M^T)^T from M^T: CasADi's dense kernel then runs over contiguous
+    columns (a plain M v is strided, and M^T v would first copy a transpose of M)."""
+    return ca.mtimes(v.T, MT).T
 
 
 def track_matrices(spec: ModelSpec) -> TrackMatrices:
@@ -158,8 +168,10 @@ def track_matrices(spec: ModelSpec) -> TrackMatrices:
 
 
 def _symbol_like(name: str, a: np.ndarray) -> ca.MX:
-    """An MX input with the nonzero pattern of `a`, so products with it stay sparse."""
-    return ca.MX.sym(name, ca.sparsify(ca.DM(a)).sparsity())
+    """An MX input with the nonzero pattern of `a`, so products with it stay sparse; a matrix
+    that is mostly nonzero gets a dense pattern, so CasADi uses its dense product kernel."""
+    sp = ca.sparsify(ca.DM(a)).sparsity()
+    return ca.MX.sym(name, *a.shape) if sp.nnz() > 0.5 * a.size else ca.MX.sym(name, sp)
 
 
 def _elementwise(expr: sp.Expr, symbols: list[sp.Symbol]):
@@ -219,16 +231,16 @@ class ModelGraph:
         a = np.asarray(spec.wheel_offsets()) if lay.Nc else np.zeros(0)
         self.x_w = P["x_front0"] + ca.DM(a) + P["v"] * self.t
         self.x_load = P["x_load0"] + P["v"] * self.t
-        self.W = self._wheel_sines(P["x_front0"] + P["v"] * self.t, a)   # sin(k pi x_w / l_r), n_w × N
+        self.WT = self._wheel_sines(P["x_front0"] + P["v"] * self.t, a)  # sin(k pi x_w / l_r), N × n_w
         self.W_load = ca.sin(ca.mtimes(self.x_load, ca.DM(mats.kpi).T))
 
     def _wheel_sines(self, x_ref: ca.MX, offsets: np.ndarray) -> ca.MX:
-        """sin(k pi (x_ref + a_j) / l_r) by the addition theorem: 2N sines and cosines of the
-        reference position instead of n_w N sines, the offsets' part being constant."""
+        """sin(k pi (x_ref + a_j) / l_r) as an N × n_w matrix, by the addition theorem: 2N sines
+        and cosines of the reference position instead of N n_w sines (the offsets are constant)."""
         kpi = self.mats.kpi
-        ang = np.outer(offsets, kpi)
-        s = ca.repmat(ca.sin(x_ref * ca.DM(kpi)).T, len(offsets), 1)
-        c = ca.repmat(ca.cos(x_ref * ca.DM(kpi)).T, len(offsets), 1)
+        ang = np.outer(kpi, offsets)
+        s = ca.repmat(ca.sin(x_ref * ca.DM(kpi)), 1, len(offsets))
+        c = ca.repmat(ca.cos(x_ref * ca.DM(kpi)), 1, len(offsets))
         return s * ca.DM(np.cos(ang)) + c * ca.DM(np.sin(ang))
 
     # --- element pieces ---------------------------------------------------------------
@@ -241,7 +253,7 @@ class ModelGraph:
     def compression(self) -> ca.MX:
         """dz = Z_w − Z_r(x_w) − eta(x_w) (m), positive when the wheel presses on the rail."""
         Zw = ca.reshape(self.u, 10, self.lay.Nc)[6:, :]
-        Zr = self.c_r * ca.mtimes(self.W, self.q)
+        Zr = self.c_r * _mv_t(self.WT, self.q)
         return ca.vec(Zw) - Zr - self.eta()
 
     def contact_force(self) -> ca.MX:
@@ -264,13 +276,13 @@ class ModelGraph:
         rail_mix = P["K_f"] * q + P["C_f"] * qd                  # rail side of Eq. 10
         slab_mix = P["K_f"] * T + P["C_f"] * Td                  # slab side of Eq. 10
         w_r = ca.sqrt(P["E_r"] * P["I_r"] / P["m_r"]) * ca.DM(self.mats.kpi ** 2)
-        qdd = (-self.c_r * (self.c_r * ca.mtimes(m.G0, rail_mix) - ca.mtimes(m.A, slab_mix))
+        qdd = (-self.c_r * (self.c_r * ca.mtimes(m.G0, rail_mix) - _mv_t(m.AT, slab_mix))
                - self.omega2_r * q - 2 * P["zeta_r"] * w_r * qd
-               + self.c_r * ca.mtimes(self.W.T, p_w))
+               + self.c_r * ca.mtimes(self.WT, p_w))
         if lay.Nl:
             qdd += self.c_r * ca.mtimes(self.W_load.T, P["P_load"])
         F_iso = self.isolator_force()
-        Tdd = (self.c_r * ca.mtimes(m.A.T, rail_mix) - ca.mtimes(m.H, slab_mix)
+        Tdd = (self.c_r * _mv_t(m.A, rail_mix) - ca.mtimes(m.H, slab_mix)
                - self.K_n * T - 2 * P["zeta_s"] * self.sqrt_KM_s * Td
                - ca.mtimes(m.Sg.T, F_iso)) / self.M_s
         parts = [qdd, Tdd]

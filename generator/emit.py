@@ -1,9 +1,10 @@
 """Builders that turn a (kind, spec) into CasADi functions for the artefact store."""
 from __future__ import annotations
 
-from fstdyn.generated.store import Artefact
+from fstdyn.generated.store import Artefact, bind_constants
 
 from . import assemble, equations, qzs
+from .compile import compile_library
 from fstdyn.generated.spec import from_dict
 
 
@@ -49,8 +50,15 @@ def build_model(spec_dict: dict) -> Artefact:
                          "dae_jac_alg": functions["dae_jac"].sparsity_out(1).nnz()},
     }
     manifest["constants"] = list(assemble.CONSTANTS)
-    return Artefact(functions=functions, manifest=manifest, arrays=graph.mats.constants(),
-                    texts={"equations.md": equations.markdown(spec)})
+    constants = graph.mats.constants()
+
+    def compile_hook(folder):
+        """ode, dae and outputs with the constant matrices built in, compiled (the fast path)."""
+        fast = {n: bind_constants(functions[n], constants, plain=True) for n in ("ode", "dae", "outputs")}
+        return compile_library(fast, folder)
+
+    return Artefact(functions=functions, manifest=manifest, arrays=constants,
+                    texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)
 
 
 BUILDERS = {"isolator": build_isolator, "model": build_model}

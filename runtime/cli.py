@@ -20,6 +20,7 @@ from .errors import EXIT_INPUT, FstdynError
 SUBCOMMANDS = (
     "fstdyn.runtime.qzs_report",     # fstdyn qzs
     "fstdyn.runtime.generate_cmd",   # fstdyn generate
+    "fstdyn.runtime.simulate_cmd",   # fstdyn simulate, fstdyn compare
 )
 
 

@@ -19,6 +19,12 @@ from .model import Model
 
 METHODS = ("cvodes", "idas", "zhai")
 
+# Steps are limited by accuracy (about 1e-4 s on the default model), where the system is not
+# stiff: BDF with functional iteration needs no Jacobian. IDAS has only Newton: GMRES with
+# exact Jacobian–vector products (forward AD, compiled) avoids factorising the dense Jacobian.
+CVODES_DEFAULTS = {"nonlinear_solver_iteration": "functional"}
+IDAS_DEFAULTS = {"newton_scheme": "gmres", "use_preconditioner": False, "calc_ic": True}
+
 # SUNDIALS return flags, in words (cvode.h / ida.h).
 _FLAGS = {
     "TOO_MUCH_WORK": "too many internal steps before the next output time (raise max_num_steps)",
@@ -47,12 +53,13 @@ class Options:
     """Integration settings. Tolerances apply to CVODES/IDAS; dt to Zhai's method."""
     method: str = "cvodes"
     rtol: float = 1e-4
-    atol: float = 1e-9           # m (displacement-like states; velocities get atol / dt_out)
+    atol: float = 1e-7           # absolute tolerance, every state (m, m/s; rail modes m kg^0.5)
     dt_out: float = 5e-4         # s, output grid (2 kHz)
     chunk: float = 0.1           # s per integrator call
     dt: float = 1e-4             # s, Zhai step (dt_out must be a multiple)
     max_num_steps: int = 100000
     progress: bool = True
+    solver_options: dict = field(default_factory=dict)   # passed on to CasADi's integrator
 
     def check(self) -> "Options":
         if self.method not in METHODS:
@@ -99,10 +106,34 @@ def _flag_words(msg: str) -> str:
     return m.group(0) if m else msg.strip().splitlines()[-1][:200]
 
 
+class _Outputs:
+    """The (compiled) outputs function called through a zero-copy buffer, one state at a time
+    (CasADi's map copies the parameter vector for every column: ~10× slower here)."""
+
+    def __init__(self, model: Model, p: np.ndarray):
+        self.f = model.fast("outputs")
+        self.buf, self.trigger = self.f.buffer()
+        self.t, self.x, self.p = np.zeros(1), np.zeros(model.n_x), np.array(p, float)
+        self.names = self.f.name_out()
+        self.res = [np.zeros(self.f.nnz_out(i)) for i in range(self.f.n_out())]
+        for i, a in enumerate((self.t, self.x, self.p)):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, t: np.ndarray, X: np.ndarray) -> dict[str, np.ndarray]:
+        out = [np.empty((len(t), r.size)) for r in self.res]
+        for k in range(len(t)):
+            self.t[0] = t[k]
+            self.x[:] = X[:, k]
+            self.trigger()
+            for o, r in zip(out, self.res):
+                o[k] = r
+        return dict(zip(self.names, out))
+
+
 def _eval_outputs(model: Model, t: np.ndarray, X: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-    f = model["outputs"]
-    res = f.map(len(t))(t.reshape(1, -1), X, p)
-    return {n: np.array(v).T for n, v in zip(f.name_out(), res)}
+    return _Outputs(model, p)(t, X)
 
 
 def _sundials(model: Model, p: np.ndarray, opt: Options, n_out: int):
@@ -112,19 +143,16 @@ def _sundials(model: Model, p: np.ndarray, opt: Options, n_out: int):
     x = ca.MX.sym("x", model.n_x)
     P = ca.MX.sym("p", model.n_p)
     grid = np.arange(1, n_out + 1) * opt.dt_out
-    nd = model.n_dof
-    atol = np.concatenate([np.full(nd, opt.atol), np.full(nd, opt.atol / opt.dt_out)])
-    common = {"reltol": opt.rtol, "abstol": opt.atol, "max_num_steps": opt.max_num_steps}
+    common = {"reltol": opt.rtol, "abstol": opt.atol, "max_num_steps": opt.max_num_steps,
+              **opt.solver_options}
     if opt.method == "cvodes":
-        dae = {"x": x, "t": tau, "p": ca.vertcat(P, t_c), "ode": model["ode"](t_c + tau, x, P)}
-        F = ca.integrator("cvodes_chunk", "cvodes", dae, 0.0, grid, common)
-    else:
-        z = ca.MX.sym("z", model.n_z)
-        ode, alg = model["dae"](t_c + tau, x, z, P)
-        dae = {"x": x, "z": z, "t": tau, "p": ca.vertcat(P, t_c), "ode": ode, "alg": alg}
-        F = ca.integrator("idas_chunk", "idas", dae, 0.0, grid, {**common, "calc_ic": True})
-    del atol  # per-component tolerances: see Options docstring (scalar abstol through CasADi)
-    return F
+        dae = {"x": x, "t": tau, "p": ca.vertcat(P, t_c), "ode": model.fast("ode")(t_c + tau, x, P)}
+        return ca.integrator("cvodes_chunk", "cvodes", dae, 0.0, grid, {**CVODES_DEFAULTS, **common})
+    z = ca.MX.sym("z", model.n_z)
+    ode, alg = model.fast("dae")(t_c + tau, x, z, P)
+    dae = {"x": x, "z": z, "t": tau, "p": ca.vertcat(P, t_c), "ode": ode, "alg": alg}
+    return ca.integrator("idas_chunk", "idas", dae, 0.0, grid,
+                         {**IDAS_DEFAULTS, **common})
 
 
 def _add_stats(total: dict, s: dict) -> None:
@@ -156,7 +184,7 @@ def _zhai_acc(model: Model, p: np.ndarray):
     nd = model.n_dof
     t = ca.MX.sym("t")
     x = ca.MX.sym("x", model.n_x)
-    f = ca.Function("acc", [t, x], [model["ode"](t, x, ca.DM(p))[nd:]])
+    f = ca.Function("acc", [t, x], [model.fast("ode")(t, x, ca.DM(p))[nd:]])
     buf, trigger = f.buffer()
     tin = np.zeros(1)
     xin = np.zeros(model.n_x)
@@ -182,7 +210,8 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
     n_chunk = max(1, int(round(opt.chunk / opt.dt_out)))
     T = [np.array([t0])]
     X0 = x0.copy()
-    outs = [_eval_outputs(model, np.array([t0]), x0.reshape(-1, 1), p)]
+    evaluate = _Outputs(model, p)
+    outs = [evaluate(np.array([t0]), x0.reshape(-1, 1))]
     stats: dict = {}
     wall0 = time.perf_counter()
     failure = None
@@ -211,7 +240,7 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                 F = F_cache[n]
                 args = {"x0": x, "p": np.concatenate([p, [tc]])}
                 if opt.method == "idas":
-                    args["z0"] = _eval_outputs(model, np.array([tc]), x.reshape(-1, 1), p)["P_w"].ravel()
+                    args["z0"] = evaluate(np.array([tc]), x.reshape(-1, 1))["P_w"].ravel()
                 Xc = np.array(F(**args)["xf"])
                 _add_stats(stats, F.stats())
                 x_new = Xc[:, -1].copy()
@@ -222,7 +251,7 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
             break
         tg = tc + np.arange(1, n + 1) * opt.dt_out
         T.append(tg)
-        outs.append(_eval_outputs(model, tg, Xc, p))
+        outs.append(evaluate(tg, Xc))
         x, done = x_new, done + n
         _progress(done * opt.dt_out, n_total * opt.dt_out, wall0, opt.progress)
     outputs = {k: np.vstack([o[k] for o in outs]) for k in outs[0]}

@@ -5,6 +5,7 @@ generates them on a miss (fstdyn.generated.store.load).
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -70,6 +71,33 @@ class Model:
 
     def __getitem__(self, name: str) -> ca.Function:
         return self.artefact.functions[name]
+
+    def fast(self, name: str) -> ca.Function:
+        """The compiled version of `name` ("ode" or "dae") if the artefact has a usable one,
+        else the interpreted function (with a warning saying why)."""
+        if name not in self._fast:
+            self._fast[name] = self._load_compiled(name)
+        return self._fast[name]
+
+    @cached_property
+    def _fast(self) -> dict:
+        return {}
+
+    def _load_compiled(self, name: str) -> ca.Function:
+        rec = self.manifest.get("build") or {}
+        why = None
+        if not rec.get("library") or name not in rec.get("functions", []):
+            why = rec.get("error", "no compiled library in this artefact")
+        elif rec.get("cpu") != store.cpu_id():
+            why = f"compiled for another CPU ({rec.get('cpu')}, this is {store.cpu_id()})"
+        if why is None:
+            try:
+                return ca.external(name, str(self.artefact.path / rec["library"]))
+            except RuntimeError as exc:
+                why = f"cannot load {rec['library']}: {str(exc).splitlines()[-1][:200]}"
+        warnings.warn(f"using the interpreted {name} function ({why}); it is several times slower",
+                      stacklevel=3)
+        return self[name]
 
     @cached_property
     def dof_slices(self) -> dict[str, slice]:

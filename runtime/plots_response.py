@@ -99,7 +99,11 @@ def _draw_time(ax, cases, quantity, limit=None, xlabel="time (s)") -> None:
     for name, data in cases.items():
         t, y = _xy(data)
         ax.plot(t, y * factor, lw=0.9, label=name)
-    if limit is not None:
+    if isinstance(limit, (tuple, list)):          # one-sided limits: the given levels only
+        for i, lv in enumerate(limit):
+            ax.axhline(lv * factor, color="0.35", ls=":", lw=1.0,
+                       label=f"limit {lv * factor:g}" if i == 0 else None)
+    elif limit is not None:
         for s in (-1, 1):
             ax.axhline(s * limit * factor, color="0.35", ls=":", lw=1.0,
                        label=f"limit ±{limit * factor:g}" if s > 0 else None)
@@ -124,7 +128,8 @@ def plot_panels(panels: Sequence[Mapping], title: str, stem, ncols: int | None =
     """One figure of panels (a), (b), … in a row (or `ncols` per row). Each panel is a mapping:
     ``kind`` "time" or "bands"; ``cases`` name → (x, y) in SI; ``quantity`` a key of
     QUANTITIES or a (factor, label) pair; optional ``subtitle``, ``limit`` (SI; drawn at ±limit
-    on time panels) and ``xlabel`` (time panels)."""
+    on time panels, or at exactly the levels of a tuple/list, e.g. ``(0.65,)``) and ``xlabel``
+    (time panels)."""
     n = len(panels)
     if n == 0:
         raise ValueError("no panels to draw")

@@ -2,23 +2,107 @@
 
 A case run = model (by spec) + isolator parameters + irregularity sample + static equilibrium
 + integration + post-processing (DESIGN.md, "What is reported, and how"). Results go to a
-folder a user can open: `summary.json`, `timeseries.npz`, `bands.csv`, and the figures are
-drawn by the compare command.
+folder a user can open (:func:`save`):
+
+- ``summary.json``  the configuration, every reported quantity (keys carry their unit, and
+  ``units`` maps each scalar key to it), per-band levels, safety checks, integrator statistics,
+  timings and the configuration key;
+- ``timeseries.npz`` the output time histories on the uniform grid (SI), the wheel positions,
+  the irregularity profile, ``units`` and ``meta`` (JSON strings: unit per array; layout,
+  observation points and analysis window);
+- ``bands.csv``     1/3-octave bands (nominal, centre, edges, FFT bins) with slab VAL, W_k-
+  weighted VAL and the band RMS supporting forces;
+- ``summary.csv``   the scalar results (quantity, value, unit, limit, check, description);
+- ``maxima.csv``    maxima per output point along the observed slab.
+
+Figures are drawn by :mod:`fstdyn.runtime.case_report`.
 """
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
+import math
+import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec, RunSpec, run_start, validate_run
 
 from . import groups, integrate, irregularity, metrics, statics
-from .model import Model, default_values
+from .errors import FstdynError, InputError
+from .model import Model, default_values, hertz_constant
+
+#: Bump when the meaning or layout of the saved results changes (saved results are then
+#: re-simulated rather than reused).
+RESULTS_VERSION = 2
+
+#: Runtime sources whose change can change a simulated result (hashed into the config key).
+_CODE_FILES = ("integrate.py", "statics.py", "model.py", "simulation.py", "metrics.py",
+               "irregularity.py")
+
+#: Unit of every array in timeseries.npz.
+ARRAY_UNITS = {"t": "s", "Z_r": "m", "Z_s": "m", "A_s": "m/s^2", "P_w": "N", "dz": "m",
+               "F_iso": "N", "F_iso_total": "N", "x_w": "m", "irr_x": "m", "irr_eta": "m"}
+ARRAY_DESCRIPTIONS = {
+    "t": "time",
+    "Z_r": "rail displacement at the slab_points of the observed slab (positive downward)",
+    "Z_s": "slab displacement at the slab_points of the observed slab (positive downward)",
+    "A_s": "slab vertical acceleration at the slab_points of the observed slab",
+    "P_w": "wheel-rail contact force per wheel (front to back)",
+    "dz": "Hertz compression per wheel (positive: in contact)",
+    "F_iso": "isolator force of the observed slab's isolators (vehicle-induced, upward on slab)",
+    "F_iso_total": "sum of the observed slab's isolator forces (the slab's supporting force)",
+    "x_w": "wheel positions along the rail",
+    "irr_x": "irregularity sample positions",
+    "irr_eta": "vertical irregularity (positive downward) used by the run",
+}
+
+#: (key, unit, description) of the scalars of a summary, in report order.
+SCALARS = (
+    ("max_rail_mid_mm", "mm", "max |rail displacement| at the observed slab's mid-point"),
+    ("max_rail_slab_mm", "mm", "max |rail displacement| over the observed slab's output points"),
+    ("max_slab_mid_mm", "mm", "max |slab displacement| at the observed slab's mid-point"),
+    ("max_slab_slab_mm", "mm", "max |slab displacement| over the observed slab's output points"),
+    ("max_wheel_force_kN", "kN", "max wheel-rail force, all wheels"),
+    ("min_wheel_force_kN", "kN", "min wheel-rail force, all wheels"),
+    ("static_wheel_load_kN", "kN", "static wheel load P0"),
+    ("wheel_load_reduction", "-", "wheel-load reduction ratio max (P0 - P_min) / P0"),
+    ("max_slab_acc_mid_m_s2", "m/s^2", "max |slab acceleration| at the mid-point"),
+    ("slab_acc_rms_m_s2", "m/s^2", "RMS slab acceleration at the mid-point"),
+    ("VLz_dB", "dB", "Z-weighted vibration level (ISO 2631-1 W_k) at the mid-point, re 1e-6 m/s^2"),
+    ("resonance_band_hz", "Hz", "resonance band: VAL peak band within 5-20 Hz"),
+    ("resonance_band_force_hz", "Hz", "supporting-force peak band within 5-20 Hz"),
+    ("max_isolator_force_kN", "kN", "max supporting force of the isolator nearest the mid-point"),
+    ("max_support_force_total_kN", "kN", "max total supporting force of the observed slab"),
+)
+UNITS = {k: u for k, u, _ in SCALARS}
+
+
+class RunError(FstdynError, RuntimeError):
+    """A case without a usable static equilibrium (failed solve, snap-through): the CLI prints
+    it as one line naming the cause and exits with status 1."""
+
+
+def code_hash() -> str:
+    """SHA-256 over the runtime sources that shape a result (see _CODE_FILES)."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in _CODE_FILES:
+        h.update(name.encode())
+        h.update((here / name).read_bytes())
+    return h.hexdigest()
+
+
+def _file_sha256(path) -> str:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return "unreadable"
 
 
 @dataclass
@@ -36,6 +120,7 @@ class CaseConfig:
     profile_csv: str | None = None
     integrator: integrate.Options = field(default_factory=integrate.Options)
     wheel_force_cutoff_hz: float | None = None
+    source: str = ""                            # where the case comes from (shown, not hashed)
 
     def isolator_values(self) -> dict:
         if self.isolator is not None:
@@ -44,16 +129,33 @@ class CaseConfig:
         Kv, alpha, L, l_hat = g.params
         return {"Kv": Kv, "alpha": alpha, "L": L, "l_hat": l_hat}
 
+    def irregularity_dict(self) -> dict:
+        """The irregularity settings (what `compare` keeps the same across cases)."""
+        if self.profile_csv:
+            return {"profile_csv": str(self.profile_csv),
+                    "profile_sha256": _file_sha256(self.profile_csv)}
+        return {"class": self.track_class, "seed": self.seed, "band_m": list(self.band),
+                "k": self.psd_k}
+
     def to_dict(self) -> dict:
         d = asdict(self)
+        d.pop("source", None)
         d["spec"] = self.spec.structural()
         d["isolator_values"] = self.isolator_values()
         d["integrator"].pop("progress", None)
+        if self.profile_csv:
+            d["profile_sha256"] = _file_sha256(self.profile_csv)
+        # what else decides the numbers: the generated model (structure + generator sources
+        # + SymPy/CasADi versions), the runtime code and the results layout
+        d["model_key"] = store.artefact_key("model", self.spec.structural())[:16]
+        d["code"] = code_hash()[:16]
+        d["results_version"] = RESULTS_VERSION
         return d
 
     def key(self) -> str:
         """Hash of the configuration: a stored result with the same key can be reused."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return hashlib.sha256(json.dumps(metrics._jsonable(self.to_dict()), sort_keys=True,
+                                         default=str).encode()).hexdigest()[:16]
 
 
 @dataclass
@@ -62,51 +164,146 @@ class CaseResult:
     t: np.ndarray
     outputs: dict
     summary: dict
+    arrays: dict = field(default_factory=dict)   # x_w, irr_x, irr_eta (m)
+    meta: dict = field(default_factory=dict)     # layout, observation points, window
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.summary.get("complete", False))
 
 
-def parameters(model: Model, cfg: CaseConfig) -> tuple[np.ndarray, dict]:
-    """The p vector of a case and a record of the irregularity used."""
+# ------------------------------------------------------------------------------ set-up
+def required_duration(spec: ModelSpec, run: RunSpec) -> float:
+    """Least simulated time (s) for the analysis window: the last wheel one slab length past
+    the observed slab (DESIGN.md, "What is reported, and how")."""
+    o_end = (spec.observed_slab + 1) * spec.slab.length
+    back0 = run_start(spec, run) - spec.train_span()
+    if run.speed <= 0:
+        return math.inf
+    return max(0.0, (o_end + spec.slab.length - back0) / run.speed)
+
+
+def check_run(spec: ModelSpec, run: RunSpec) -> None:
+    """SpecError if wheels would leave the rail; InputError if the run is too short to cover
+    the analysis window."""
+    validate_run(spec, run)
+    need = required_duration(spec, run)
+    if run.duration < need - 1e-9:
+        raise InputError("duration", run.duration,
+                         f">= {need:.3f} s: the last wheel must pass one slab length beyond the "
+                         f"observed slab (slab {spec.observed_slab}, "
+                         f"{spec.observed_slab * spec.slab.length:g}–"
+                         f"{(spec.observed_slab + 1) * spec.slab.length:g} m) within the run")
+
+
+def parameter_values(cfg: CaseConfig) -> dict:
+    """Physical parameter values (SI) of a case: track.toml, then overrides, then isolator."""
+    over = dict(cfg.overrides)
+    if "wheel_radius" in over:
+        over["contact"] = hertz_constant(float(over.pop("wheel_radius")))
+    return {**default_values(), **over, **cfg.isolator_values(), "v": cfg.run.speed}
+
+
+def parameters(model: Model, cfg: CaseConfig) -> tuple[np.ndarray, dict, tuple]:
+    """The p vector of a case, a record of the irregularity used and its samples (x, eta) in m."""
     x0 = run_start(cfg.spec, cfg.run)
     knots = model.knots()
     if cfg.profile_csv:
         xs, es = irregularity.load_csv(cfg.profile_csv)
         coef = irregularity.bspline_coefficients(knots, xs, es)
-        irr = {"source": str(cfg.profile_csv)}
+        irr = {"source": str(cfg.profile_csv), "rms_mm": float(np.sqrt(np.mean(es ** 2)) * 1e3)}
     else:
-        coef, xs, es = irregularity.profile_for_model(knots, cfg.track_class, cfg.seed, cfg.band, cfg.psd_k)
-        irr = {"source": f"FRA class {cfg.track_class}", "seed": cfg.seed, "band_m": list(cfg.band),
-               "k": cfg.psd_k, "rms_mm": float(np.std(es) * 1e3)}
-    vals = {**default_values(), **cfg.overrides, **cfg.isolator_values(),
-            "v": cfg.run.speed, "x_front0": x0, "eta_coef": coef}
-    return model.parameters(vals), irr
+        coef, xs, es = irregularity.profile_for_model(knots, cfg.track_class, cfg.seed, cfg.band,
+                                                      cfg.psd_k)
+        irr = {"source": f"FRA class {cfg.track_class}", "class": cfg.track_class,
+               "seed": cfg.seed, "band_m": list(cfg.band), "k": cfg.psd_k,
+               "rms_mm": float(np.std(es) * 1e3)}
+    vals = {**parameter_values(cfg), "x_front0": x0, "eta_coef": coef}
+    return model.parameters(vals), irr, (np.asarray(xs), np.asarray(es))
 
 
-def _window(model: Model, cfg: CaseConfig, t: np.ndarray, p: np.ndarray) -> metrics.Window:
+def wheel_positions(model: Model, p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """x_w(t) (m), shape (len(t), n_wheels): x_front0 + a_j + v t."""
+    b = model.parameter_blocks
+    a = np.asarray(model.layout["wheel_offsets"], float)
+    return p[b["x_front0"]][0] + a[None, :] + p[b["v"]][0] * np.asarray(t, float)[:, None]
+
+
+def layout_meta(model: Model, cfg: CaseConfig, p: np.ndarray) -> dict:
+    """What a reader of the results needs to place them: observation points, slab, wheels."""
     lay = model.layout
-    xw = np.array([model.wheel_positions(p, ti) for ti in t])
-    o = lay["observed_slab"] * lay["slab_length"]
-    return metrics.analysis_window(t, xw[:, 0], xw[:, -1], o, o + lay["slab_length"], lay["slab_length"])
+    pts = [float(x) for x in lay["slab_points"]]
+    L = float(lay["slab_length"])
+    mid = pts.index(min(pts, key=lambda x: abs(x - L / 2)))
+    iso = [float(x) for x in lay["isolator_positions"]]
+    k_iso = int(np.argmin(np.abs(np.asarray(iso) - L / 2)))
+    b = model.parameter_blocks
+    return {"slab_points_m": pts, "mid_index": mid, "isolator_positions_m": iso,
+            "isolator_index": k_iso, "observed_slab": int(lay["observed_slab"]),
+            "observed_slab_start_m": lay["observed_slab"] * L, "slab_length_m": L,
+            "rail_length_m": float(lay.get("rail_length", cfg.spec.rail_length)),
+            "wheel_offsets_m": [float(a) for a in lay["wheel_offsets"]],
+            "x_front0_m": float(p[b["x_front0"]][0]), "speed_m_s": float(p[b["v"]][0]),
+            "n_wheels": len(lay["wheel_offsets"])}
 
 
-def post_process(model: Model, cfg: CaseConfig, t: np.ndarray, out: dict, p: np.ndarray) -> dict:
-    """The reported quantities of one case (DESIGN.md, "What is reported, and how")."""
-    lay = model.layout
-    fs = 1.0 / cfg.integrator.dt_out
-    w = _window(model, cfg, t, p).slice
-    pts = list(lay["slab_points"])
-    mid = pts.index(min(pts, key=lambda x: abs(x - lay["slab_length"] / 2)))
-    iso = lay["isolator_positions"]
-    k_iso = int(np.argmin(np.abs(np.asarray(iso) - lay["slab_length"] / 2)))
+# ------------------------------------------------------------------------------ post-processing
+def _nan_if_empty(values, n_bins) -> np.ndarray:
+    v = np.asarray(values, float).copy()
+    v[np.asarray(n_bins) == 0] = np.nan
+    return v
+
+
+def post_process(model: Model, cfg: CaseConfig, t: np.ndarray, out: dict, p: np.ndarray,
+                 complete: bool = True) -> tuple[dict, dict]:
+    """The reported quantities of one case (DESIGN.md, "What is reported, and how") and the
+    layout record (observation points, analysis window).
+
+    With complete=False (a failed integration) the window is cut at the end of the record and
+    whatever it holds is evaluated; the summary says so.
+    """
+    meta = layout_meta(model, cfg, p)
+    t = np.asarray(t, float)
+    xw = wheel_positions(model, p, t)
+    o, L = meta["observed_slab_start_m"], meta["slab_length_m"]
+    try:
+        win = metrics.analysis_window(t, xw[:, 0], xw[:, -1], o, o + L, L)
+        partial = False
+    except ValueError:
+        if complete:
+            raise
+        enter = np.flatnonzero(xw[:, 0] >= o - L) if t.size else np.array([], int)
+        i0 = int(enter[0]) if enter.size else 0
+        win = metrics.Window(i0, t.size, float(t[i0]) if t.size else 0.0,
+                             float(t[-1]) if t.size else 0.0)
+        partial = True
+    meta["window"] = win.to_dict()
+    w = win.slice
+    n = win.stop - win.start
+    summary: dict = {"complete": complete and not partial,
+                     "window_s": [win.t_start, win.t_end]}
+    if n < 2:
+        summary["note"] = "no samples in the analysis window: nothing to evaluate"
+        return summary, meta
+    mid, k_iso = meta["mid_index"], meta["isolator_index"]
+    fs = 1.0 / float(np.median(np.diff(t)))
     Z_r, Z_s, A_s = out["Z_r"][w], out["Z_s"][w], out["A_s"][w]
     P_w, F_iso, F_tot = out["P_w"][w], out["F_iso"][w], out["F_iso_total"][w]
-    P0 = model.static_wheel_load({**default_values(), **cfg.overrides})
+    P0 = model.static_wheel_load(parameter_values(cfg))
     bands = metrics.third_octave_bands(1.0, 200.0)
-    val = metrics.val_db(metrics.band_rms(A_s[:, mid], fs, bands))
-    F_band = metrics.band_rms(F_iso[:, k_iso], fs, bands)
-    F_tot_band = metrics.band_rms(F_tot[:, 0], fs, bands)
+    n_bins = metrics.band_bin_counts(n, fs, bands)
+    val = _nan_if_empty(metrics.val_db(metrics.band_rms(A_s[:, mid], fs, bands)), n_bins)
+    F_band = _nan_if_empty(metrics.band_rms(F_iso[:, k_iso], fs, bands), n_bins)
+    F_tot_band = _nan_if_empty(metrics.band_rms(F_tot[:, 0], fs, bands), n_bins)
     vz = metrics.vlz(A_s[:, mid], fs, bands)
-    summary = {
-        "window_s": [float(t[w][0]), float(t[w][-1])],
+    wlr_w = np.max(metrics.wheel_load_reduction_history(P_w.T, P0, cfg.wheel_force_cutoff_hz, fs),
+                   axis=-1)
+
+    def peak(levels):
+        v = np.where(np.isfinite(levels), levels, -np.inf)
+        return metrics.resonance_band((bands.nominal, v))
+
+    summary.update({
         "max_rail_mid_mm": metrics.max_abs(Z_r[:, mid]) * 1e3,
         "max_rail_slab_mm": metrics.max_abs(Z_r) * 1e3,
         "max_slab_mid_mm": metrics.max_abs(Z_s[:, mid]) * 1e3,
@@ -114,75 +311,202 @@ def post_process(model: Model, cfg: CaseConfig, t: np.ndarray, out: dict, p: np.
         "max_wheel_force_kN": float(np.max(P_w)) / 1e3,
         "min_wheel_force_kN": float(np.min(P_w)) / 1e3,
         "static_wheel_load_kN": P0 / 1e3,
-        "wheel_load_reduction": metrics.wheel_load_reduction(P_w.T, P0, cfg.wheel_force_cutoff_hz, fs),
+        "wheel_load_reduction": float(np.max(wlr_w)),
+        "max_slab_acc_mid_m_s2": metrics.max_abs(A_s[:, mid]),
         "slab_acc_rms_m_s2": float(np.std(A_s[:, mid])),
         "VLz_dB": vz.overall_db,
+        "resonance_band_hz": peak(val),
+        "resonance_band_force_hz": peak(F_band),
         "max_isolator_force_kN": float(np.max(F_iso[:, k_iso])) / 1e3,
+        "max_support_force_total_kN": float(np.max(F_tot[:, 0])) / 1e3,
+    })
+    summary["units"] = dict(UNITS)
+    summary.update({
         "bands_hz": bands.nominal.tolist(),
-        "VAL_dB": np.asarray(val).tolist(),
+        "bands": {"nominal_hz": bands.nominal.tolist(), "centre_hz": bands.centre.tolist(),
+                  "lower_hz": bands.lower.tolist(), "upper_hz": bands.upper.tolist(),
+                  "n_bins": n_bins.tolist()},
+        "VAL_dB": val.tolist(),
+        "VLz_band_dB": _nan_if_empty(vz.band_db, n_bins).tolist(),
         "isolator_force_band_N": F_band.tolist(),
         "slab_support_force_band_N": F_tot_band.tolist(),
-        "resonance_band_hz": metrics.resonance_band((bands.nominal, val)),
-        "observed": {"slab": lay["observed_slab"], "point_m": pts[mid], "isolator_m": iso[k_iso]},
-    }
-    summary["safety"] = metrics.safety_checks(summary["max_slab_slab_mm"], summary["max_rail_slab_mm"],
+        "per_wheel": {"max_force_kN": (np.max(P_w, axis=0) / 1e3).tolist(),
+                      "min_force_kN": (np.min(P_w, axis=0) / 1e3).tolist(),
+                      "wheel_load_reduction": wlr_w.tolist()},
+        "along_slab": {"x_m": meta["slab_points_m"],
+                       "max_rail_mm": (metrics.max_abs(Z_r, axis=0) * 1e3).tolist(),
+                       "max_slab_mm": (metrics.max_abs(Z_s, axis=0) * 1e3).tolist(),
+                       "max_abs_acc_m_s2": metrics.max_abs(A_s, axis=0).tolist()},
+        "observed": {"slab": meta["observed_slab"], "point_m": meta["slab_points_m"][mid],
+                     "isolator_m": meta["isolator_positions_m"][k_iso],
+                     "slab_start_m": o, "slab_length_m": L},
+        "wheel_force_cutoff_hz": cfg.wheel_force_cutoff_hz,
+    })
+    summary["safety"] = metrics.safety_checks(summary["max_slab_slab_mm"],
+                                              summary["max_rail_slab_mm"],
                                               summary["wheel_load_reduction"])
-    return summary
+    return summary, meta
 
 
-def run_case(cfg: CaseConfig, model: Model | None = None, log=print) -> CaseResult:
-    """Simulate one case end to end; raises StaticError / IntegrationError with their cause."""
-    validate_run(cfg.spec, cfg.run)
+# ------------------------------------------------------------------------------ running
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def load_model(spec: ModelSpec, log=_stderr) -> tuple[Model, float]:
+    """Load (generating on a miss) the model of a spec, with a stage line; (model, seconds)."""
+    log = log or (lambda msg: None)
     t0 = time.perf_counter()
-    model = model or Model.load(cfg.spec)
-    t_load = time.perf_counter() - t0
-    p, irr = parameters(model, cfg)
+    path = store.artefact_path("model", spec.structural())
+    existed = path.exists()
+    if not existed:
+        log(f"[1/4] model: generating {path.name} (first use of this model spec) ...")
+    model = Model.load(spec)
+    dt = time.perf_counter() - t0
+    lay = model.layout
+    log(f"[1/4] model: {'loaded' if existed else 'generated'} {path.name} "
+        f"({lay['n_rail_modes']} rail modes, {lay['n_slabs']} slabs, {lay['n_cars']} car(s), "
+        f"{model.n_x} states) in {dt:.1f} s")
+    return model, dt
+
+
+def run_case(cfg: CaseConfig, model: Model | None = None, log=_stderr) -> CaseResult:
+    """Simulate one case end to end, logging one line per stage with its timing.
+
+    Raises SpecError (wheels leave the rail), InputError (run too short for the analysis
+    window), RunError (no usable static equilibrium: failed solve or snap-through). An
+    integration failure does not raise: what was computed is kept and post-processed as far as
+    it goes (summary["complete"] is False, summary["integrator"]["failure"] says why).
+    """
+    log = log or (lambda msg: None)
+    check_run(cfg.spec, cfg.run)
+    if model is None:
+        model, t_load = load_model(cfg.spec, log)
+    else:
+        t_load = 0.0
+    name = model.artefact.path.name if model.artefact.path else "model"
+    lay = model.layout
+    p, irr, (irr_x, irr_eta) = parameters(model, cfg)
     t1 = time.perf_counter()
-    st = statics.solve(model, p, t0=0.0)
+    P0 = model.static_wheel_load(parameter_values(cfg))
+    try:
+        st = statics.solve(model, p, t0=0.0, P0=P0)
+    except statics.StaticError as exc:
+        raise RunError(f"case {cfg.case!r}: {exc}") from None
     t_static = time.perf_counter() - t1
-    log(f"  static equilibrium: {st.iterations} Newton iterations, wheel loads "
-        f"{st.wheel_forces.min() / 1e3:.2f}–{st.wheel_forces.max() / 1e3:.2f} kN ({t_static:.1f} s)")
-    res = integrate.simulate(model, p, st.x, 0.0, cfg.run.duration, cfg.integrator)
+    log(f"[2/4] static equilibrium: {st.iterations} Newton iteration(s), wheel loads "
+        f"{st.wheel_forces.min() / 1e3:.2f}–{st.wheel_forces.max() / 1e3:.2f} kN, "
+        f"residual {st.residual:.1e} in {t_static:.1f} s")
+    opt = cfg.integrator
+    log(f"[3/4] integration: {opt.method}, {cfg.run.duration:g} s simulated at "
+        f"{cfg.run.speed * 3.6:g} km/h ...")
+    res = integrate.simulate(model, p, st.x, 0.0, cfg.run.duration, opt)
+    done = float(res.t[-1] - res.t[0]) if res.t.size else 0.0
+    steps = res.stats.get("n_steps", res.stats.get("nsteps"))
+    log(f"[3/4] integration: {done:g} of {cfg.run.duration:g} s in {res.wall:.1f} s "
+        f"({res.wall / max(done, 1e-12):.2f} s per simulated second"
+        + (f", {steps} steps" if steps else "") + ")")
     if res.failure:
-        log(f"  WARNING: {res.failure}")
+        log(f"      integration FAILED: {res.failure}")
     t2 = time.perf_counter()
-    summary = post_process(model, cfg, res.t, res.outputs, p) if not res.failure else {}
-    summary.update({"case": cfg.case, "isolator": cfg.isolator_values(), "irregularity": irr,
-                    "integrator": {"method": cfg.integrator.method, "stats": res.stats,
-                                   "failure": res.failure},
-                    "timing_s": {"model_load": t_load, "static": t_static, "integration": res.wall,
-                                 "post_processing": time.perf_counter() - t2,
-                                 "per_simulated_second": res.wall / cfg.run.duration},
+    summary, meta = post_process(model, cfg, res.t, res.outputs, p, complete=res.failure is None)
+    t_post = time.perf_counter() - t2
+    log(f"[4/4] post-processing: analysis window {summary['window_s'][0]:.3f}–"
+        f"{summary['window_s'][1]:.3f} s in {t_post:.1f} s")
+    meta["P0_N"] = P0
+    summary.update({"case": cfg.case, "source": cfg.source, "isolator": cfg.isolator_values(),
+                    "irregularity": irr,
+                    "run": {"speed_kmh": cfg.run.speed * 3.6, "duration_s": cfg.run.duration,
+                            "x_front0_m": meta["x_front0_m"]},
+                    "static": {"iterations": st.iterations, "residual_m_s2": st.residual,
+                               "min_eig_1_s2": st.min_eig,
+                               "wheel_loads_kN": (st.wheel_forces / 1e3).tolist()},
+                    "integrator": {"method": opt.method, "stats": res.stats,
+                                   "failure": res.failure, "simulated_s": done},
+                    "timing_s": {"model_load": t_load, "static": t_static,
+                                 "integration": res.wall, "post_processing": t_post,
+                                 "per_simulated_second": res.wall / max(done, 1e-12)},
+                    "model": {"artefact": name, "n_states": model.n_x,
+                              "n_rail_modes": lay["n_rail_modes"], "n_slabs": lay["n_slabs"],
+                              "n_cars": lay["n_cars"]},
                     "key": cfg.key()})
-    return CaseResult(config=cfg.to_dict(), t=res.t, outputs=res.outputs, summary=summary)
+    arrays = {"x_w": wheel_positions(model, p, res.t), "irr_x": irr_x, "irr_eta": irr_eta}
+    return CaseResult(config=cfg.to_dict(), t=res.t, outputs=res.outputs, summary=summary,
+                      arrays=arrays, meta=meta)
+
+
+# ------------------------------------------------------------------------------ files
+def _fmt(v) -> str:
+    if v is None:
+        return "nan"
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.12g}"
+    return str(v)
+
+
+def _summary_rows(s: dict) -> list[list]:
+    limits = {"max_slab_slab_mm": 0, "max_rail_slab_mm": 1, "wheel_load_reduction": 2}
+    safety = s.get("safety", [])
+    rows = [["quantity", "value", "unit", "limit", "check", "description"]]
+    for key, unit, desc in SCALARS:
+        if key not in s:
+            continue
+        lim, chk = "", ""
+        if key in limits and len(safety) == 3:
+            rec = safety[limits[key]]
+            lim, chk = _fmt(rec["limit"]), ("ok" if rec["ok"] else "EXCEEDED")
+        rows.append([key, _fmt(s[key]), unit, lim, chk, desc])
+    return rows
 
 
 def save(result: CaseResult, folder: Path) -> Path:
-    """Write summary.json, timeseries.npz (with the units) and bands.csv into `folder`."""
+    """Write summary.json, timeseries.npz, bands.csv, summary.csv and maxima.csv into `folder`."""
+    folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "summary.json").write_text(json.dumps(metrics._jsonable(
-        {"config": result.config, **result.summary}), indent=2))
-    units = {"t": "s", "Z_r": "m", "Z_s": "m", "A_s": "m/s^2", "P_w": "N", "dz": "m",
-             "F_iso": "N", "F_iso_total": "N"}
-    np.savez_compressed(folder / "timeseries.npz", t=result.t, units=json.dumps(units),
-                        **result.outputs)
     s = result.summary
-    if "bands_hz" in s:
-        rows = ["band_hz,VAL_dB,isolator_force_rms_N,slab_support_force_rms_N"]
-        rows += [f"{f:g},{v:.3f},{a:.3f},{b:.3f}" for f, v, a, b in
-                 zip(s["bands_hz"], s["VAL_dB"], s["isolator_force_band_N"], s["slab_support_force_band_N"])]
-        (folder / "bands.csv").write_text("\n".join(rows) + "\n")
+    (folder / "summary.json").write_text(json.dumps(metrics._jsonable(
+        {"config": result.config, **s}), indent=2, allow_nan=False))
+    arrays = {**result.outputs, **result.arrays}
+    units = {k: ARRAY_UNITS.get(k, "") for k in ["t", *arrays]}
+    meta = {**result.meta, "output_names": list(result.outputs), "extra_names": list(result.arrays),
+            "descriptions": {k: ARRAY_DESCRIPTIONS.get(k, "") for k in units}}
+    np.savez_compressed(folder / "timeseries.npz", t=result.t, units=json.dumps(units),
+                        meta=json.dumps(metrics._jsonable(meta)), **arrays)
+    if "VAL_dB" in s:
+        b = s["bands"]
+        with open(folder / "bands.csv", "w", newline="") as f:
+            wr = csv.writer(f)
+            wr.writerow(["band_hz", "centre_hz", "lower_hz", "upper_hz", "n_bins", "VAL_dB",
+                         "VLz_band_dB", "isolator_force_rms_N", "slab_support_force_rms_N"])
+            for row in zip(b["nominal_hz"], b["centre_hz"], b["lower_hz"], b["upper_hz"],
+                           b["n_bins"], s["VAL_dB"], s["VLz_band_dB"],
+                           s["isolator_force_band_N"], s["slab_support_force_band_N"]):
+                wr.writerow([_fmt(v) for v in row])
+    with open(folder / "summary.csv", "w", newline="") as f:
+        csv.writer(f).writerows(_summary_rows(s))
+    if "along_slab" in s:
+        a = s["along_slab"]
+        with open(folder / "maxima.csv", "w", newline="") as f:
+            wr = csv.writer(f)
+            wr.writerow(["x_m", "max_rail_mm", "max_slab_mm", "max_abs_acc_m_s2"])
+            for row in zip(a["x_m"], a["max_rail_mm"], a["max_slab_mm"], a["max_abs_acc_m_s2"]):
+                wr.writerow([_fmt(v) for v in row])
     return folder
 
 
 def load_saved(folder: Path) -> CaseResult | None:
     """A saved case (summary and time series), or None if absent or incomplete."""
+    folder = Path(folder)
     try:
         d = json.loads((folder / "summary.json").read_text())
         with np.load(folder / "timeseries.npz") as z:
-            outputs = {k: z[k] for k in z.files if k not in ("t", "units")}
+            meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+            names = meta.get("output_names") or [k for k in z.files if k not in ("t", "units", "meta")]
+            extra = meta.get("extra_names", [])
+            outputs = {k: z[k] for k in names}
+            arrays = {k: z[k] for k in extra if k in z.files}
             t = z["t"]
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, EOFError):
         return None
-    config = d.pop("config")
-    return CaseResult(config=config, t=t, outputs=outputs, summary=d)
+    config = d.pop("config", {})
+    return CaseResult(config=config, t=t, outputs=outputs, summary=d, arrays=arrays, meta=meta)

@@ -1,4 +1,5 @@
-"""Static equilibrium of the loaded system: Newton on the generated graph, then a stability check.
+"""Static equilibrium of the loaded system: Newton with the generated exact Jacobian, then a
+stability check.
 
 The run starts here: the train at speed, at t = t0, every velocity zero. The solve goes in two
 stages because Hertz contact has zero stiffness at zero compression: first with each wheel
@@ -10,7 +11,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from fstdyn.generated import store
@@ -31,12 +31,23 @@ class StaticState:
     wheel_forces: np.ndarray   # N
 
 
-def _newton(name: str, residual: ca.Function, d0: np.ndarray, p: np.ndarray):
-    rf = ca.rootfinder(name, "newton", residual,
-                       {"abstol": 1e-10, "abstolStep": 1e-16, "max_iter": 60, "error_on_fail": False})
-    d = np.array(rf(d0, p)).ravel()
-    stats = rf.stats()
-    return d, stats
+def _newton(residual, jacobian, d0: np.ndarray, max_iter: int = 40):
+    """Damped Newton: residual(d) -> r, jacobian(d) -> dr/dd (dense); converges on the step."""
+    d = d0.copy()
+    r = residual(d)
+    for it in range(1, max_iter + 1):
+        step = np.linalg.solve(jacobian(d), -r)
+        lam = 1.0
+        while True:                                   # halve the step until |r| decreases
+            d_new = d + lam * step
+            r_new = residual(d_new)
+            if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) <= np.linalg.norm(r) or lam < 1e-3:
+                break
+            lam /= 2
+        d, r = d_new, r_new
+        if np.max(np.abs(lam * step)) <= 1e-13 + 1e-10 * np.max(np.abs(d)):
+            return d, {"success": True, "iter_count": it}
+    return d, {"success": False, "iter_count": max_iter, "return_status": "no convergence"}
 
 
 def wheel_dofs(model: Model) -> np.ndarray:
@@ -45,43 +56,35 @@ def wheel_dofs(model: Model) -> np.ndarray:
     return np.array([u0 + 10 * c + 6 + j for c in range(model.layout["n_cars"]) for j in range(4)], int)
 
 
-def _acc(model: Model, t0: float) -> ca.Function:
-    n = model.n_dof
-    d = ca.MX.sym("d", n)
-    p = ca.MX.sym("p", model.n_p)
-    return ca.Function("acc", [d, p], [model["ode"](t0, ca.vertcat(d, ca.DM.zeros(n)), p)[n:]])
-
-
-def _acc_held_wheels(model: Model, t0: float) -> ca.Function:
-    """Residual of every equation but the wheels', with wheel forces and positions given."""
-    n, iw = model.n_dof, wheel_dofs(model)
-    free = np.setdiff1d(np.arange(n), iw)
-    S_free = ca.DM(ca.Sparsity.triplet(n, len(free), free.tolist(), list(range(len(free)))), 1.0)
-    S_w = ca.DM(ca.Sparsity.triplet(n, len(iw), iw.tolist(), list(range(len(iw)))), 1.0)
-    d_free = ca.MX.sym("d_free", len(free))
-    p = ca.MX.sym("p", model.n_p)
-    z = ca.MX.sym("z", model.n_z)
-    zw = ca.MX.sym("zw", len(iw))
-    d = ca.mtimes(S_free, d_free) + ca.mtimes(S_w, zw)
-    acc = model["dae"](t0, ca.vertcat(d, ca.DM.zeros(n)), z, p)[0][n:]
-    return ca.Function("acc_held", [d_free, ca.vertcat(p, z, zw)], [ca.mtimes(S_free.T, acc)]), free, iw
+def _full(model: Model, d: np.ndarray) -> np.ndarray:
+    return np.concatenate([d, np.zeros(model.n_dof)])
 
 
 def _initial_guess(model: Model, p: np.ndarray, t0: float, P0: float) -> np.ndarray:
-    """Track and cars under fixed wheel forces P0, wheels at the Hertz compression of P0."""
+    """Track and cars under fixed wheel forces P0, wheels at the Hertz compression of P0.
+
+    With the wheels held and their forces given, track, bodies and bogies form a nonsingular
+    system (the DAE form takes the contact forces as inputs)."""
     n, nz = model.n_dof, model.n_z
     d = np.zeros(n)
     if not nz:
         return d
-    G, free, iw = _acc_held_wheels(model, t0)
-    delta0 = (p[model.parameter_blocks["contact"]][0]) * P0 ** (2 / 3)     # Hertz: dz = G p^(2/3)
-    zw = np.zeros(len(iw))
+    iw = wheel_dofs(model)
+    free = np.setdiff1d(np.arange(n), iw)
+    z = np.full(nz, P0)
+    delta0 = p[model.parameter_blocks["contact"]][0] * P0 ** (2 / 3)      # Hertz: dz = G p^(2/3)
+
+    def res(df):
+        d[free] = df
+        return np.array(model["dae"](t0, _full(model, d), z, p)[0]).ravel()[n:][free]
+
+    def jac(df):
+        d[free] = df
+        return np.array(model["dae_jac"](t0, _full(model, d), z, p)[0])[n:, :n][np.ix_(free, free)]
     for _ in range(2):          # second pass: bodies and bogies consistent with the placed wheels
-        d_free, _ = _newton("static_held_wheels", G, d[free], np.concatenate([p, np.full(nz, P0), zw]))
-        d[free], d[iw] = d_free, zw
-        dz = _output(model, "dz", t0, np.concatenate([d, np.zeros(n)]), p)
-        zw = zw - dz + delta0
-    d[iw] = zw
+        d[free] = _newton(res, jac, d[free])[0]
+        dz = _output(model, "dz", t0, _full(model, d), p)
+        d[iw] = d[iw] - dz + delta0
     return d
 
 
@@ -123,7 +126,13 @@ def solve(model: Model, p: np.ndarray, t0: float = 0.0, P0: float | None = None)
     if P0 is None:
         P0 = model.static_wheel_load()
     d0 = _initial_guess(model, p, t0, P0)
-    d, stats = _newton("static", _acc(model, t0), d0, p)
+
+    def res(d):
+        return np.array(model["ode"](t0, _full(model, d), p)).ravel()[n:]
+
+    def jac(d):
+        return np.array(model["ode_jac"](t0, _full(model, d), p))[n:, :n]
+    d, stats = _newton(res, jac, d0)
     x = np.concatenate([d, np.zeros(n)])
     res = float(np.max(np.abs(np.array(model["ode"](t0, x, p))[n:]))) if n else 0.0
     if not stats.get("success", False) or not np.isfinite(res):

@@ -1,0 +1,92 @@
+"""Compile emitted functions to C with gcc: the fast path of the runtime.
+
+CasADi's generated C is used as it is, except its dense matrix product, whose innermost loop
+accumulates into memory that may alias its inputs; the replacement below accumulates in a
+register, which lets gcc vectorise the rail–slab products (about 5× faster on the default
+model). The sums are reassociated (-fassociative-math): results differ from the interpreted
+functions at round-off level (≈ 1e-12 relative), which the tests check.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import casadi as ca
+
+from fstdyn.generated.store import cpu_id
+
+CFLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros",
+          "-fno-trapping-math", "-fPIC", "-shared"]
+
+_DENSE_KERNEL = '''void casadi_mtimes_dense(const casadi_real* x, casadi_int nrow_x, casadi_int ncol_x,
+    const casadi_real* y, casadi_int ncol_y, casadi_real* z, casadi_int tr) {
+  /* fstdyn: register accumulators, so that gcc vectorises the products */
+  casadi_int i, j, k;
+  if (tr) {
+    for (i=0; i<ncol_y; ++i) {
+      for (j=0; j<ncol_x; ++j) {
+        casadi_real acc = 0;
+        for (k=0; k<nrow_x; ++k) acc += x[k + j*nrow_x] * y[k + i*nrow_x];
+        z[j + i*ncol_x] += acc;
+      }
+    }
+  } else if (nrow_x == 1) {
+    for (i=0; i<ncol_y; ++i) {
+      casadi_real acc = 0;
+      for (k=0; k<ncol_x; ++k) acc += x[k] * y[k + i*ncol_x];
+      z[i] += acc;
+    }
+  } else {
+    for (i=0; i<ncol_y; ++i) {
+      for (k=0; k<ncol_x; ++k) {
+        casadi_real yk = y[k + i*ncol_x];
+        for (j=0; j<nrow_x; ++j) z[j + i*nrow_x] += x[j + k*nrow_x] * yk;
+      }
+    }
+  }
+}
+'''
+_KERNEL_RE = re.compile(
+    r"void casadi_mtimes_dense\(const casadi_real\* x, casadi_int nrow_x, casadi_int ncol_x,\s*"
+    r"const casadi_real\* y, casadi_int ncol_y, casadi_real\* z, casadi_int tr\) \{\n.*?\n\}\n", re.S)
+
+
+def c_source(functions: dict[str, ca.Function], name: str) -> tuple[str, bool]:
+    """C code of the functions and their forward derivatives; (source, kernel replaced)."""
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for f in functions.values():
+        cg.add(f)
+        cg.add(f.forward(1))          # fwd1_<name>: exact Jacobian–vector products
+    src = cg.dump()
+    new, n = _KERNEL_RE.subn(lambda _: _DENSE_KERNEL, src, count=1)
+    return new, n == 1
+
+
+def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled") -> dict:
+    """Write <name>.c and compile <name>.so in `folder`; a record for the manifest.
+
+    Never raises for a missing or failing compiler: the record says why, and the runtime then
+    uses the interpreted functions.
+    """
+    rec = {"functions": sorted(functions), "library": None, "cflags": CFLAGS, "cpu": cpu_id()}
+    gcc = shutil.which("gcc") or shutil.which("cc")
+    if gcc is None:
+        rec["error"] = "no C compiler (gcc/cc) on PATH"
+        return rec
+    src, patched = c_source(functions, name)
+    rec["dense_kernel"] = "fstdyn" if patched else "casadi"
+    c_path, so_path = folder / f"{name}.c", folder / f"{name}.so"
+    c_path.write_text(src)
+    t0 = time.perf_counter()
+    proc = subprocess.run([gcc, *CFLAGS, str(c_path), "-o", str(so_path), "-lm"],
+                          capture_output=True, text=True)
+    rec["compile_seconds"] = round(time.perf_counter() - t0, 2)
+    c_path.unlink()                                       # the source is reproducible; keep it small
+    if proc.returncode != 0:
+        rec["error"] = f"{Path(gcc).name} failed: {proc.stderr.strip()[-300:]}"
+        return rec
+    rec["library"] = so_path.name
+    return rec
