@@ -26,6 +26,9 @@ test: $(STAMP)
 test-all: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
+bench: $(STAMP)
+	MPLBACKEND=Agg $(PY) -m fstdyn.runtime.bench --out $(OUT)/bench.json
+
 clean:
 	rm -rf $(OUT) .pytest_cache
 	find generated -mindepth 1 -maxdepth 1 -type d ! -name __pycache__ -exec rm -rf {} +

@@ -58,7 +58,7 @@ def c_source(functions: dict[str, ca.Function], name: str) -> tuple[str, bool]:
     """C code of the functions and their forward derivatives; (source, kernel replaced)."""
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     for f in functions.values():
-        cg.add(f)
+        cg.add(f, True)              # with its Jacobian sparsity: saves a dense colouring at start
         cg.add(f.forward(1))          # fwd1_<name>: exact Jacobian–vector products
     src = cg.dump()
     new, n = _KERNEL_RE.subn(lambda _: _DENSE_KERNEL, src, count=1)

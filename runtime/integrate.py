@@ -55,7 +55,7 @@ class Options:
     rtol: float = 1e-4
     atol: float = 1e-7           # absolute tolerance, every state (m, m/s; rail modes m kg^0.5)
     dt_out: float = 5e-4         # s, output grid (2 kHz)
-    chunk: float = 0.1           # s per integrator call
+    chunk: float = 0.25          # s per integrator call (CVODES/IDAS restart at each)
     dt: float = 1e-4             # s, Zhai step (dt_out must be a multiple)
     max_num_steps: int = 100000
     progress: bool = True

@@ -1,0 +1,52 @@
+"""CVODES, IDAS and Zhai's explicit method agree on the same generated model (reduced run)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fstdyn.runtime import integrate, metrics, simulation, statics
+from fstdyn.runtime.model import Model
+
+from conftest import reduced_run
+
+DURATION = 0.4      # s: the car crosses two slabs
+
+
+@pytest.fixture(scope="module")
+def runs():
+    spec, run = reduced_run()
+    m = Model.load(spec)
+    cfg = simulation.CaseConfig(case="case4", spec=spec, run=run)
+    p = simulation.parameters(m, cfg)[0]
+    x0 = statics.solve(m, p).x
+    out = {}
+    for method in integrate.METHODS:
+        opt = integrate.Options(method=method, progress=False, chunk=DURATION)
+        r = integrate.simulate(m, p, x0, 0.0, DURATION, opt)
+        assert r.failure is None, r.failure
+        out[method] = r
+    return out
+
+
+def _max(r, name):
+    return float(np.max(np.abs(r.outputs[name])))
+
+
+@pytest.mark.parametrize("a, b", [("cvodes", "zhai"), ("idas", "zhai"), ("cvodes", "idas")])
+def test_integrators_agree(runs, a, b):
+    ra, rb = runs[a], runs[b]
+    assert np.allclose(ra.t, rb.t)
+    for name in ("Z_r", "Z_s"):                                   # displacements within 1 %
+        assert _max(ra, name) == pytest.approx(_max(rb, name), rel=0.01), name
+    assert _max(ra, "P_w") == pytest.approx(_max(rb, "P_w"), rel=0.02)   # wheel force within 2 %
+    fs = 1.0 / (ra.t[1] - ra.t[0])
+    bands = metrics.third_octave_bands(10.0, 100.0)              # 0.4 s resolves 10 Hz and up
+    va = metrics.val_db(metrics.band_rms(ra.outputs["A_s"][:, 6], fs, bands))
+    vb = metrics.val_db(metrics.band_rms(rb.outputs["A_s"][:, 6], fs, bands))
+    assert np.max(np.abs(va - vb)) < 0.5
+
+
+def test_the_run_is_not_trivial(runs):
+    r = runs["cvodes"]
+    assert np.ptp(r.outputs["P_w"]) > 1e3                        # the irregularity excites the wheels
+    assert r.stats["nsteps"] > 100
