@@ -95,6 +95,8 @@ def bench_default(duration: float, repeats: int, idas_duration: float) -> dict:
         if wall is not None:
             rec["wall_s"] = wall
             rec["wall_per_simulated_s"] = wall / dur
+            rec["setup_s"] = r.stats.get("setup_s", 0.0)       # CasADi integrator construction
+            rec["wall_per_simulated_s_without_setup"] = (wall - rec["setup_s"]) / dur
             if dur == duration:
                 rec["accuracy_vs_reference"] = _accuracy(_metrics(r), ref)
         out["integrators"][name] = rec
@@ -106,6 +108,7 @@ def bench_default(duration: float, repeats: int, idas_duration: float) -> dict:
 
 
 def bench_modes(counts: list[int], duration: float) -> list[dict]:
+    """Wall time against rail modes on a short window (integrator construction excluded)."""
     rows = []
     for n in counts:
         spec = replace(ModelSpec(), rail=replace(ModelSpec().rail, n_modes=n))
@@ -115,8 +118,9 @@ def bench_modes(counts: list[int], duration: float) -> list[dict]:
         for name, opt in (("zhai", integrate.Options(method="zhai", dt=dt, progress=False, chunk=duration)),
                           ("cvodes", integrate.Options(method="cvodes", progress=False, chunk=duration))):
             wall, r = _run(m, p, x0, opt, duration, 1)
-            row[name] = {"wall_per_simulated_s": None if wall is None else wall / duration,
-                         "stats": r.stats, "failure": r.failure}
+            setup = r.stats.get("setup_s", 0.0)
+            row[name] = {"wall_per_simulated_s": None if wall is None else (wall - setup) / duration,
+                         "setup_s": setup, "stats": r.stats, "failure": r.failure}
         zw, cw = row["zhai"]["wall_per_simulated_s"], row["cvodes"]["wall_per_simulated_s"]
         row["ratio_explicit_over_cvodes"] = zw / cw if zw and cw else None
         rows.append(row)
@@ -128,9 +132,9 @@ def bench_modes(counts: list[int], duration: float) -> list[dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m fstdyn.runtime.bench", description=__doc__)
     ap.add_argument("--out", default="results/bench.json")
-    ap.add_argument("--duration", type=float, default=1.0, help="simulated seconds per run")
+    ap.add_argument("--duration", type=float, default=6.5, help="simulated seconds per run (the default run)")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--idas-duration", type=float, default=0.1)
+    ap.add_argument("--idas-duration", type=float, default=0.25, help="IDAS is slow here: a window")
     ap.add_argument("--modes", default="215,430,645,860")
     ap.add_argument("--modes-duration", type=float, default=0.2)
     a = ap.parse_args(argv)

@@ -236,7 +236,9 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                 stats["n_steps"] = stats.get("n_steps", 0) + n * every
             else:
                 if n not in F_cache:
+                    ts = time.perf_counter()
                     F_cache[n] = _sundials(model, p, opt, n)
+                    stats["setup_s"] = stats.get("setup_s", 0.0) + time.perf_counter() - ts
                 F = F_cache[n]
                 args = {"x0": x, "p": np.concatenate([p, [tc]])}
                 if opt.method == "idas":
