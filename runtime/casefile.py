@@ -43,15 +43,9 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:                                              # pragma: no cover
-    import tomli as tomllib
 
 from fstdyn.generated import spec as model_spec
 
@@ -144,18 +138,7 @@ def _safe_name(name: str) -> str:
 
 
 # ------------------------------------------------------------------------------ reading
-def read_toml(path) -> dict:
-    p = Path(path)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise FileInputError(p, f"cannot be read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise FileInputError(p, "is not UTF-8 text") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise FileInputError(p, f"malformed TOML: {exc}") from None
+read_toml = groups.read_toml
 
 
 def from_file(path) -> Settings:

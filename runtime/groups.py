@@ -241,8 +241,8 @@ def parse_groups(data: dict, origin: str) -> GroupSet:
     return out
 
 
-def load_file(path) -> GroupSet:
-    """Groups from a user TOML file; any problem is an InputError/FileInputError."""
+def read_toml(path) -> dict:
+    """A user TOML file as a dict; unreadable, non-UTF-8 or malformed → FileInputError."""
     p = Path(path)
     try:
         text = p.read_bytes().decode("utf-8")
@@ -251,10 +251,14 @@ def load_file(path) -> GroupSet:
     except UnicodeDecodeError:
         raise FileInputError(p, "is not UTF-8 text") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise FileInputError(p, f"malformed TOML: {exc}") from None
-    return parse_groups(data, origin=f"file {str(p)!r}")
+
+
+def load_file(path) -> GroupSet:
+    """Groups from a user TOML file; any problem is an InputError/FileInputError."""
+    return parse_groups(read_toml(path), origin=f"file {str(Path(path))!r}")
 
 
 @lru_cache(maxsize=1)
