@@ -132,10 +132,6 @@ class _Outputs:
         return dict(zip(self.names, out))
 
 
-def _eval_outputs(model: Model, t: np.ndarray, X: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
-    return _Outputs(model, p)(t, X)
-
-
 def _sundials(model: Model, p: np.ndarray, opt: Options, n_out: int):
     """One integrator over a chunk's relative grid; its parameters are (p, chunk start)."""
     tau = ca.MX.sym("tau")
