@@ -205,7 +205,6 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
     n_total = int(round(duration / opt.dt_out))
     n_chunk = max(1, int(round(opt.chunk / opt.dt_out)))
     T = [np.array([t0])]
-    X0 = x0.copy()
     evaluate = _Outputs(model, p)
     outs = [evaluate(np.array([t0]), x0.reshape(-1, 1))]
     stats: dict = {}
@@ -228,8 +227,8 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                     raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt",
                                            tc, x, "DIVERGED")
                 a_state = (a, a_old)
-                stats["n_rhs"] = stats.get("n_rhs", 0) + n * every
-                stats["n_steps"] = stats.get("n_steps", 0) + n * every
+                stats["nsteps"] = stats.get("nsteps", 0) + n * every      # SUNDIALS' names:
+                stats["nfevals"] = stats.get("nfevals", 0) + n * every    # one RHS per step
             else:
                 if n not in F_cache:
                     ts = time.perf_counter()

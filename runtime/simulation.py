@@ -402,7 +402,7 @@ def run_case(cfg: CaseConfig, model: Model | None = None, log=_stderr) -> CaseRe
         f"{cfg.run.speed * 3.6:g} km/h ...")
     res = integrate.simulate(model, p, st.x, 0.0, cfg.run.duration, opt)
     done = float(res.t[-1] - res.t[0]) if res.t.size else 0.0
-    steps = res.stats.get("n_steps", res.stats.get("nsteps"))
+    steps = res.stats.get("nsteps")
     log(f"[3/4] integration: {done:g} of {cfg.run.duration:g} s in {res.wall:.1f} s "
         f"({res.wall / max(done, 1e-12):.2f} s per simulated second"
         + (f", {steps} steps" if steps else "") + ")")
