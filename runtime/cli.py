@@ -21,6 +21,7 @@ SUBCOMMANDS = (
     "fstdyn.runtime.qzs_report",     # fstdyn qzs
     "fstdyn.runtime.generate_cmd",   # fstdyn generate
     "fstdyn.runtime.simulate_cmd",   # fstdyn simulate, fstdyn compare
+    "fstdyn.runtime.study_cmd",      # fstdyn ensemble, fstdyn sweep
 )
 
 

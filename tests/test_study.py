@@ -1,0 +1,279 @@
+"""Studies (fstdyn.runtime.study, `fstdyn ensemble`, `fstdyn sweep`) on the reduced model
+(1 car, 13 slabs, 130 rail modes, 1.75 s: the least run covering the analysis window is
+1.71 s) with Zhai's method: statistics, reproducibility, resume after an interrupt, failed
+runs, LocalCluster against serial, sweeps, and the t quantiles and Latin hypercube."""
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import math
+import os
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fstdyn.runtime import cli, integrate, simulation, study
+
+from conftest import reduced_run
+
+SPEC = "[model.rail]\nn_modes = 130\n[model.slab]\nn_slabs = 13\n[model.train]\nn_cars = 1\n"
+SEEDS = [11, 12]
+
+
+def run_cli(monkeypatch, argv):
+    if "fstdyn.runtime.study_cmd" not in cli.SUBCOMMANDS:
+        monkeypatch.setattr(cli, "SUBCOMMANDS", cli.SUBCOMMANDS + ("fstdyn.runtime.study_cmd",))
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()
+
+
+def opts(work, out):
+    return ["--spec", work / "reduced.toml", "--duration", "1.75", "--method", "zhai",
+            "--out", out, "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    d = tmp_path_factory.mktemp("study")
+    (d / "reduced.toml").write_text(SPEC)
+    spec, _ = reduced_run()
+    study.prepare_models([spec], log=None)          # generate once, in the client
+    return d
+
+
+def base_cfg(case="case1", seed=1):
+    spec, run = reduced_run()
+    return simulation.CaseConfig(case=case, spec=spec, run=run, seed=seed,
+                                 integrator=integrate.Options(method="zhai", progress=False))
+
+
+def read_rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+# ------------------------------------------------------------------------------ statistics
+def test_t_quantile_known_values():
+    for df, t in ((1, 12.706), (2, 4.303), (5, 2.571), (10, 2.228), (30, 2.042)):
+        assert study.t_quantile(0.975, df) == pytest.approx(t, abs=5e-4)
+    assert study.t_quantile(0.975, 1) == pytest.approx(math.tan(0.475 * math.pi), rel=1e-12)
+    assert study.t_quantile(0.975, 2) == pytest.approx(0.95 / math.sqrt(2 * 0.975 * 0.025),
+                                                       rel=1e-12)
+    assert study.t_quantile(0.95, 4) == pytest.approx(2.132, abs=5e-4)
+    assert study.t_quantile(0.975, 120) == pytest.approx(1.980, abs=5e-4)
+    assert study.t_quantile(0.975, 1000) == pytest.approx(1.962, abs=5e-4)   # Cornish-Fisher
+    assert study.t_quantile(0.975, 10 ** 7) == pytest.approx(1.959964, abs=1e-6)
+    assert study.t_quantile(0.025, 5) == pytest.approx(-study.t_quantile(0.975, 5))
+    for df in (1, 2, 3, 7, 30, 299):
+        assert study.t_cdf(study.t_quantile(0.9, df), df) == pytest.approx(0.9, abs=1e-12)
+
+
+def test_describe_and_seeds_needed():
+    d = study.describe([1.0, 2.0, 3.0, 4.0, float("nan")])
+    assert d["n"] == 4 and d["mean"] == 2.5
+    assert d["std"] == pytest.approx(math.sqrt(5 / 3))
+    assert d["half_width"] == pytest.approx(3.182446 * math.sqrt(5 / 3) / 2, rel=1e-6)
+    assert math.isnan(study.describe([1.0])["half_width"])
+    s, h = 2.0, 0.5
+    n = study.seeds_needed(s, h)
+    assert study.t_quantile(0.975, n - 1) * s / math.sqrt(n) <= h
+    assert study.t_quantile(0.975, n - 2) * s / math.sqrt(n - 1) > h
+    assert n > (1.96 * s / h) ** 2 and n == 64
+
+
+def test_latin_hypercube_one_point_per_stratum():
+    n, d = 12, 4
+    u = study.latin_hypercube(n, d, seed=5)
+    assert u.shape == (n, d) and np.all((u >= 0) & (u < 1))
+    for j in range(d):
+        assert sorted(np.floor(u[:, j] * n).astype(int)) == list(range(n))
+    assert np.array_equal(u, study.latin_hypercube(n, d, seed=5))
+    assert not np.array_equal(u, study.latin_hypercube(n, d, seed=6))
+
+
+# ------------------------------------------------------------------------------ ensembles
+@pytest.fixture(scope="module")
+def ensemble(work):
+    """The same two-case, two-seed ensemble, serial, twice into separate folders."""
+    mp = pytest.MonkeyPatch()
+    out = []
+    try:
+        for name in ("a", "b"):
+            rc, so, err = run_cli(mp, ["ensemble", "case1", "case4", "--seeds", 2, "--seed0",
+                                       SEEDS[0], "--serial", *opts(work, work / name)])
+            assert rc == 0, err
+            out.append((work / name / "ensemble_case1_case4", so))
+    finally:
+        mp.undo()
+    return out
+
+
+def test_ensemble_files_and_paired_changes(ensemble):
+    folder, text = ensemble[0]
+    for f in ("runs.csv", "timing.csv", "summary.csv", "summary.json", "summary.md",
+              "ensemble_spectra.png", "ensemble_changes.pdf"):
+        assert (folder / f).is_file(), f
+    assert len(list((folder / "runs").glob("*.json"))) == 4
+    rows = read_rows(folder / "runs.csv")
+    assert [(r["case"], int(r["seed"])) for r in rows] == \
+        [("case1", 11), ("case1", 12), ("case4", 11), ("case4", 12)]
+    assert all(r["status"] == "ok" for r in rows)
+    by = {(r["case"], int(r["seed"])): r for r in rows}
+    for s in SEEDS:          # changes are formed seed by seed against the baseline
+        for band in ("8", "10", "12.5"):
+            assert float(by["case4", s][f"dVAL_{band}Hz_dB"]) == pytest.approx(
+                float(by["case4", s][f"VAL_{band}Hz_dB"]) - float(by["case1", s][f"VAL_{band}Hz_dB"]))
+            ratio = float(by["case4", s][f"F_iso_{band}Hz_N"]) / float(by["case1", s][f"F_iso_{band}Hz_N"])
+            assert float(by["case4", s][f"dF_iso_{band}Hz_pct"]) == pytest.approx(100 * (ratio - 1))
+        assert by["case1", s]["dVAL_10Hz_dB"] == ""
+    # the seeds are different realisations: the levels differ between them
+    assert by["case1", 11]["VAL_10Hz_dB"] != by["case1", 12]["VAL_10Hz_dB"]
+    summ = json.loads((folder / "summary.json").read_text())
+    st = summ["stats"]["case4"]["dVAL_10Hz_dB"]
+    vals = [float(by["case4", s]["dVAL_10Hz_dB"]) for s in SEEDS]
+    assert st["n"] == 2 and st["mean"] == pytest.approx(np.mean(vals))
+    assert st["half_width"] == pytest.approx(12.7062 * np.std(vals, ddof=1) / math.sqrt(2),
+                                             rel=1e-4)
+    assert "needs" in text and "seeds" in text
+
+
+def test_same_seeds_give_identical_statistics(ensemble):
+    (a, _), (b, _) = ensemble
+    assert (a / "runs.csv").read_bytes() == (b / "runs.csv").read_bytes()
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    assert sa["stats"] == sb["stats"] and sa["bands"] == sb["bands"]
+
+
+def test_local_cluster_gives_the_serial_table(work, ensemble, monkeypatch):
+    rc, _, err = run_cli(monkeypatch, ["ensemble", "case1", "case4", "--seeds", 2, "--seed0",
+                                       SEEDS[0], "--workers", 2, "--no-plots",
+                                       *opts(work, work / "dask")])
+    assert rc == 0, err
+    folder = work / "dask" / "ensemble_case1_case4"
+    assert (folder / "runs.csv").read_bytes() == (ensemble[0][0] / "runs.csv").read_bytes()
+    timing = read_rows(folder / "timing.csv")
+    workers = {r["worker"] for r in timing}
+    assert 1 <= len(workers) <= 2 and f":{os.getpid()}" not in "".join(workers)
+    # each worker process loads the model once, on its first task
+    loads = [r["worker"] for r in timing if float(r["model_load_s"]) > 0]
+    assert sorted(loads) == sorted(workers)
+
+
+def test_interrupted_study_resumes_without_redoing_runs(work, monkeypatch):
+    tasks = study.ensemble_tasks({"case1": base_cfg()}, [21, 22, 23, 24])
+    calls = []
+    real = study.execute
+
+    def interrupt_after_two(cfg):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(cfg.seed)
+        return real(cfg)
+
+    monkeypatch.setattr(study, "execute", interrupt_after_two)
+    folder = work / "resume"
+    out = study.run_study(tasks, folder, study.SerialBackend(), log=None)
+    assert out.interrupted and out.executed == 2 and len(out.records) == 2
+    files = sorted((folder / "runs").iterdir())
+    assert len(files) == 2 and not any(f.name.startswith(".") for f in files)
+    stamp = {f.name: f.read_bytes() for f in files}
+
+    calls.clear()
+    monkeypatch.setattr(study, "execute", lambda cfg: (calls.append(cfg.seed), real(cfg))[1])
+    out = study.run_study(tasks, folder, study.SerialBackend(), max_runs=1, log=None)
+    assert calls == [23] and out.reused == 2 and out.remaining == 1
+    out = study.run_study(tasks, folder, study.SerialBackend(), log=None)
+    assert calls == [23, 24] and out.reused == 3 and out.remaining == 0
+    assert len(out.records) == 4 and not out.failed
+    for name, data in stamp.items():                # finished runs were not written again
+        assert (folder / "runs" / name).read_bytes() == data
+    out = study.run_study(tasks, folder, study.SerialBackend(), log=None)
+    assert out.executed == 0 and calls == [23, 24]
+
+
+def test_failed_run_is_recorded_and_the_study_goes_on(work, monkeypatch):
+    # T1-4 (l_hat = 0.3) is bistable: no usable static equilibrium (RunError in the task)
+    cfgs = {"case1": base_cfg("case1"), "T1-4": base_cfg("T1-4")}
+    tasks = study.ensemble_tasks(cfgs, [31, 32])
+    tasks.insert(1, study.RunTask(replace(base_cfg("case4", 31),
+                                          overrides={"E_r": float("nan")})))   # injected failure
+    folder = work / "failing"
+    out = study.run_study(tasks, folder, study.SerialBackend(), log=None)
+    assert out.executed == 5 and out.failed == 3
+    recs = [out.records[t.key] for t in tasks]
+    assert [r["status"] for r in recs] == ["ok", "failed", "ok", "failed", "failed"]
+    for r in recs[3:]:
+        assert "RunError" in r["error"] and "Traceback" in r["traceback"]
+    assert "non-finite" in recs[1]["error"]
+    on_disk = json.loads((folder / "runs" / tasks[3].filename).read_text())
+    assert on_disk["status"] == "failed" and on_disk["traceback"] == recs[3]["traceback"]
+    res = study.ensemble_result(cfgs, "case1", [31, 32], out.records)
+    assert res.failed == 2 and res.stats["T1-4"]["VAL_peak_dB"]["n"] == 0
+    assert res.stats["case1"]["VAL_peak_dB"]["n"] == 2
+    # failed runs are kept on a restart (deterministic), simulated again on request
+    calls = []
+    real = study.execute
+    monkeypatch.setattr(study, "execute", lambda cfg: (calls.append(cfg.case), real(cfg))[1])
+    assert study.run_study(tasks, folder, study.SerialBackend(), log=None).executed == 0
+    study.run_study(tasks, folder, study.SerialBackend(), retry_failed=True, log=None)
+    assert sorted(calls) == ["T1-4", "T1-4", "case4"]
+
+
+# ------------------------------------------------------------------------------ sweeps
+SWEEP = """name = "map"
+base = "case4"
+baseline = "case1"
+[design]
+method = "grid"
+[parameters]
+Kv_kN_per_mm = [10.0, 15.0]
+alpha = [0.0, 0.5]
+[run]
+duration_s = 1.75
+[integrator]
+method = "zhai"
+""" + SPEC
+
+
+def test_sweep_grid_table_and_design_map(work, monkeypatch):
+    (work / "sweep.toml").write_text(SWEEP)
+    rc, out, err = run_cli(monkeypatch, ["sweep", work / "sweep.toml", "--serial", "--quiet",
+                                         "--out", work / "sw"])
+    assert rc == 0, err
+    folder = work / "sw" / "sweep_map"
+    rows = read_rows(folder / "sweep.csv")
+    assert len(rows) == 5 and [r["point"] for r in rows] == ["0", "1", "2", "3", "baseline"]
+    pts = {(float(r["Kv_kN_per_mm"]), float(r["alpha"])): r for r in rows[:4]}
+    assert set(pts) == {(10.0, 0.0), (10.0, 0.5), (15.0, 0.0), (15.0, 0.5)}
+    assert all(r["status"] == "ok" and r["speed_kmh"] == "80.0" for r in rows)
+    # Kv 10 kN/mm with alpha 0 is case 1's linear spring: no change against the baseline
+    assert float(pts[10.0, 0.0]["dVAL_peak_dB"]) == 0.0
+    assert float(pts[15.0, 0.5]["dVAL_peak_dB"]) != 0.0
+    # a stiffer spring deflects less
+    assert float(pts[15.0, 0.0]["max_slab_slab_mm"]) < float(pts[10.0, 0.0]["max_slab_slab_mm"])
+    assert len(read_rows(folder / "points.csv")) == 4
+    assert (folder / "design_map.png").is_file() and (folder / "sweep.json").is_file()
+
+
+def test_sweep_lhs_points(work):
+    (work / "lhs.toml").write_text(
+        'base = "case4"\nseeds = 2\n[design]\nmethod = "lhs"\nsamples = 6\nseed = 4\n'
+        '[parameters]\nKv_kN_per_mm = [8.0, 16.0]\nalpha = [0.0, 1.0]\nclass = [4, 5, 6]\n'
+        'speed_kmh = {values = [60.0, 100.0]}\n[run]\nduration_s = 1.75\n' + SPEC)
+    sw = study.read_sweep(work / "lhs.toml")
+    assert len(sw.points) == 6
+    kv = np.array([p["Kv_kN_per_mm"] for p in sw.points])
+    assert sorted(np.floor((kv - 8.0) / 8.0 * 6).astype(int)) == list(range(6))
+    assert {p["class"] for p in sw.points} <= {4, 5, 6}
+    assert {p["speed_kmh"] for p in sw.points} <= {60.0, 100.0}
+    pts, bases = study.sweep_tasks(sw)
+    assert len(pts) == 12 and not bases
+    c = study.point_config(sw, 0, 7)
+    assert c.seed == 7 and c.track_class == sw.points[0]["class"]
+    # the same travel distance at another speed
+    assert c.run.duration * c.run.speed == pytest.approx(sw.base.run.duration * sw.base.run.speed)
