@@ -4,6 +4,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
+# One BLAS thread: the dense solves here are small, and a threaded OpenBLAS on a shared
+# 2-core machine made them up to 10× slower.
+export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup run test test-all bench clean
 

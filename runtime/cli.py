@@ -22,6 +22,7 @@ SUBCOMMANDS = (
     "fstdyn.runtime.generate_cmd",   # fstdyn generate
     "fstdyn.runtime.simulate_cmd",   # fstdyn simulate, fstdyn compare
     "fstdyn.runtime.study_cmd",      # fstdyn ensemble, fstdyn sweep
+    "fstdyn.runtime.optimize_cmd",   # fstdyn optimize
 )
 
 

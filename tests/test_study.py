@@ -24,8 +24,6 @@ SEEDS = [11, 12]
 
 
 def run_cli(monkeypatch, argv):
-    if "fstdyn.runtime.study_cmd" not in cli.SUBCOMMANDS:
-        monkeypatch.setattr(cli, "SUBCOMMANDS", cli.SUBCOMMANDS + ("fstdyn.runtime.study_cmd",))
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         rc = cli.main([str(a) for a in argv])
