@@ -122,7 +122,8 @@ def method(name: str, value, where: str | None = None) -> str:
     return value
 
 
-def _table(d, key: str, allowed: tuple, where: str) -> dict:
+def toml_table(d, key: str, allowed, where: str) -> dict:
+    """Table `key` of a parsed TOML dict (empty if absent); wrong type or unknown keys → InputError."""
     t = d.get(key, {})
     if not isinstance(t, dict):
         raise InputError(f"[{key}]", t, "a table", where)
@@ -152,7 +153,7 @@ def from_file(path) -> Settings:
     name = d.get("name", p.stem)
     if not isinstance(name, str) or not name.strip():
         raise InputError("name", name, "a non-empty string", where)
-    iso = _table(d, "isolator", _ISO, where)
+    iso = toml_table(d, "isolator", _ISO, where)
     if "isolator" not in d:
         raise InputError("[isolator]", groups.MISSING, "a table with Kv_kN_per_mm, alpha "
                          "(and L_mm, l_hat when alpha > 0)", where)
@@ -165,12 +166,12 @@ def from_file(path) -> Settings:
     if not isinstance(model, dict):
         raise InputError("[model]", model, "a table of model spec tables ([model.rail], ...)", where)
     s.model = model
-    run = _table(d, "run", _RUN, where)
+    run = toml_table(d, "run", _RUN, where)
     if "speed_kmh" in run:
         s.speed_kmh = positive("[run] speed_kmh", run["speed_kmh"], where, "km/h")
     if "duration_s" in run:
         s.duration_s = positive("[run] duration_s", run["duration_s"], where, "s")
-    irr = _table(d, "irregularity", _IRR, where)
+    irr = toml_table(d, "irregularity", _IRR, where)
     if "class" in irr:
         s.track_class = track_class("[irregularity] class", irr["class"], where)
     if "seed" in irr:
@@ -194,11 +195,11 @@ def from_file(path) -> Settings:
                              "profile or class/seed/band_m/k, not both", where)
         prof = Path(irr["profile"])
         s.profile = str(prof if prof.is_absolute() else p.parent / prof)
-    integ = _table(d, "integrator", _INT, where)
+    integ = toml_table(d, "integrator", _INT, where)
     for k, v in integ.items():
         s.integrator[k] = method(f"[integrator] {k}", v, where) if k == "method" else \
             positive(f"[integrator] {k}", v, where, "s" if k.startswith("dt") else "")
-    params = _table(d, "parameters", tuple(parameter_names()) + tuple(_ELSEWHERE), where)
+    params = toml_table(d, "parameters", tuple(parameter_names()) + tuple(_ELSEWHERE), where)
     for k, v in params.items():
         if k in _ELSEWHERE:
             raise InputError("[parameters] key", k, f"set it as {_ELSEWHERE[k]}", where)

@@ -72,6 +72,7 @@ from pathlib import Path
 from fstdyn.generated import spec as model_spec
 
 from . import casefile, groups, integrate, metrics, optimize
+from .casefile import toml_table
 from .errors import FileInputError, InputError
 from .groups import KN_PER_MM, MM
 
@@ -96,16 +97,6 @@ _BY_USER = {u: n for n, (u, _, _) in optimize.USER.items()}
 
 
 # ------------------------------------------------------------------------------ parsing
-def _table(d: dict, key: str, allowed, where: str) -> dict:
-    t = d.get(key, {})
-    if not isinstance(t, dict):
-        raise InputError(f"[{key}]", t, "a table", where)
-    for k in t:
-        if k not in allowed:
-            raise InputError(f"[{key}] key", k, f"one of {', '.join(allowed)}", where)
-    return t
-
-
 def _num(label: str, v, where: str, positive: bool = True) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise InputError(label, v, "a finite number", where)
@@ -132,7 +123,7 @@ def parse_design(d: dict, kind: str, base: str, where: str) -> optimize.Design:
     if "design" not in d:
         free = optimize.VARIABLES if kind == "static" else ("Kv", "alpha", "l_hat")
         return optimize.default_design(base, free)
-    t = _table(d, "design", tuple(_BY_USER), where)
+    t = toml_table(d, "design", tuple(_BY_USER), where)
     free, fixed, start = {}, {}, {}
     for u, n in _BY_USER.items():
         f, unit = optimize.USER[n][1], optimize.USER[n][2]
@@ -175,7 +166,7 @@ def parse_design(d: dict, kind: str, base: str, where: str) -> optimize.Design:
 
 
 def _constraints(d: dict, kind: str, where: str) -> dict:
-    t = _table(d, "constraints", tuple(_CONSTRAINTS[kind]), where)
+    t = toml_table(d, "constraints", tuple(_CONSTRAINTS[kind]), where)
     out = {}
     for k, v in t.items():
         conv = _CONSTRAINTS[kind][k]
@@ -190,7 +181,7 @@ def _constraints(d: dict, kind: str, where: str) -> dict:
 
 
 def _solver(d: dict, kind: str, where: str) -> dict:
-    t = _table(d, "solver", _SOLVER[kind], where)
+    t = toml_table(d, "solver", _SOLVER[kind], where)
     out = {}
     if "max_iter" in t:
         out["max_iter"] = _int("[solver] max_iter", t["max_iter"], where, 1)
@@ -207,7 +198,7 @@ def _solver(d: dict, kind: str, where: str) -> dict:
 
 
 def _cases(d: dict, where: str, default) -> tuple:
-    t = _table(d, "compare", ("cases",), where)
+    t = toml_table(d, "compare", ("cases",), where)
     cases = t.get("cases", list(default))
     if not isinstance(cases, list) or not all(isinstance(c, str) for c in cases):
         raise InputError("[compare] cases", cases, "a list of shipped group names", where)
@@ -243,7 +234,7 @@ def load(path) -> tuple[str, str, object, dict]:
     sol = _solver(d, kind, where)
     extras: dict = {"spec_file": str(p)}
     if kind == "static":
-        op = _table(d, "operating_point", ("F_op_kN", "case", "model"), where)
+        op = toml_table(d, "operating_point", ("F_op_kN", "case", "model"), where)
         kw: dict = {"design": design, **cons, **{k: v for k, v in sol.items()
                                                   if k != "ipopt_options"}}
         F = op.get("F_op_kN", "model")
@@ -264,7 +255,7 @@ def load(path) -> tuple[str, str, object, dict]:
         raise InputError("[model]", model, "a table of model spec tables", where)
     spec, notes = casefile.build_spec(model)
     extras["notes"] = notes
-    run_t = _table(d, "run", ("speed_kmh", "duration_s", "margin_m"), where)
+    run_t = toml_table(d, "run", ("speed_kmh", "duration_s", "margin_m"), where)
     run = model_spec.RunSpec()
     if "speed_kmh" in run_t:
         run = replace(run, speed=_num("[run] speed_kmh", run_t["speed_kmh"], where) / 3.6)
@@ -273,13 +264,13 @@ def load(path) -> tuple[str, str, object, dict]:
     if "margin_m" in run_t:
         run = replace(run, margin=_num("[run] margin_m", run_t["margin_m"], where, False))
     kw = {"design": design, "spec": spec, "run": run, **cons, **sol}
-    win = _table(d, "window", ("start_s", "end_s"), where)
+    win = toml_table(d, "window", ("start_s", "end_s"), where)
     if win:
         if set(win) != {"start_s", "end_s"}:
             raise InputError("[window]", win, "both start_s and end_s", where)
         kw["window"] = (_num("[window] start_s", win["start_s"], where, False),
                         _num("[window] end_s", win["end_s"], where))
-    irr = _table(d, "irregularity", ("class", "seed", "band_m", "k"), where)
+    irr = toml_table(d, "irregularity", ("class", "seed", "band_m", "k"), where)
     if "class" in irr:
         kw["track_class"] = casefile.track_class("[irregularity] class", irr["class"], where)
     if "seed" in irr:
@@ -293,7 +284,7 @@ def load(path) -> tuple[str, str, object, dict]:
         kw["band_m"] = (float(b[0]), float(b[1]))
     if "k" in irr:
         kw["psd_k"] = _num("[irregularity] k", irr["k"], where)
-    obj = _table(d, "objective", ("quantity", "bands_hz", "point"), where)
+    obj = toml_table(d, "objective", ("quantity", "bands_hz", "point"), where)
     if "quantity" in obj:
         if obj["quantity"] not in optimize.QUANTITIES:
             raise InputError("[objective] quantity", obj["quantity"],
@@ -314,15 +305,15 @@ def load(path) -> tuple[str, str, object, dict]:
         kw["bands"] = tuple(float(b) for b in bl)
     if "point" in obj:
         kw["point"] = _int("[objective] point", obj["point"], where, 0)
-    integ = _table(d, "integrator", ("rtol", "atol", "dt_out"), where)
+    integ = toml_table(d, "integrator", ("rtol", "atol", "dt_out"), where)
     for k in integ:
         kw[k] = _num(f"[integrator] {k}", integ[k], where)
     if kw.get("dt_out", 5e-4) > casefile.MAX_DT_OUT * (1 + 1e-9):
         raise InputError("[integrator] dt_out", kw["dt_out"], f"<= {casefile.MAX_DT_OUT:g} s",
                          where)
-    params = _table(d, "parameters", tuple(casefile.parameter_names()), where)
+    params = toml_table(d, "parameters", tuple(casefile.parameter_names()), where)
     kw["overrides"] = {k: casefile._parameter(k, v, where) for k, v in params.items()}
-    chk = _table(d, "check", ("full_model", "method"), where)
+    chk = toml_table(d, "check", ("full_model", "method"), where)
     extras["full_model"] = _bool("[check] full_model", chk.get("full_model", True), where)
     extras["method"] = casefile.method("[check] method", chk.get("method", "cvodes"), where)
     extras["cases"] = _cases(d, where, ("case1", "case4"))

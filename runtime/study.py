@@ -851,12 +851,12 @@ def read_sweep(path, args=None) -> Sweep:
     def settings(case):
         s = casefile.resolve(case_path(case))
         s.model = casefile._merge(s.model, d.get("model", {}))
-        run = casefile._table(d, "run", casefile._RUN, where)
+        run = casefile.toml_table(d, "run", casefile._RUN, where)
         if "speed_kmh" in run:
             s.speed_kmh = casefile.positive("[run] speed_kmh", run["speed_kmh"], where, "km/h")
         if "duration_s" in run:
             s.duration_s = casefile.positive("[run] duration_s", run["duration_s"], where, "s")
-        for k, v in casefile._table(d, "integrator", casefile._INT, where).items():
+        for k, v in casefile.toml_table(d, "integrator", casefile._INT, where).items():
             s.integrator[k] = casefile.method(f"[integrator] {k}", v, where) if k == "method" \
                 else casefile.positive(f"[integrator] {k}", v, where)
         if args is not None:
@@ -873,7 +873,7 @@ def read_sweep(path, args=None) -> Sweep:
     if isinstance(seeds_n, bool) or not isinstance(seeds_n, int) or seeds_n < 1:
         raise InputError("seeds", seeds_n, "an integer >= 1 (realisations per point)", where)
     seed0 = casefile.seed("seed0", d.get("seed0", irregularity.DEFAULT_SEED), where)
-    design = casefile._table(d, "design", ("method", "samples", "seed"), where)
+    design = casefile.toml_table(d, "design", ("method", "samples", "seed"), where)
     method = design.get("method", "grid")
     if method not in ("grid", "lhs"):
         raise InputError("[design] method", method, "grid or lhs", where)
@@ -906,7 +906,7 @@ def read_sweep(path, args=None) -> Sweep:
                 pt[k] = v[0] + x * (v[1] - v[0]) if isinstance(v, tuple) else \
                     v[min(int(x * len(v)), len(v) - 1)]
             points.append(pt)
-    plot = casefile._table(d, "plot", ("x", "y", "z"), where)
+    plot = casefile.toml_table(d, "plot", ("x", "y", "z"), where)
     names = list(values)
     plot = {"x": plot.get("x", names[0]), "y": plot.get("y", names[1] if len(names) > 1 else None),
             "z": plot.get("z", "dVAL_peak_dB" if baseline else "VAL_peak_dB")}
