@@ -142,17 +142,25 @@ def _safe_name(name: str) -> str:
 read_toml = groups.read_toml
 
 
-def from_file(path) -> Settings:
-    """The settings of a TOML case file (validated, user units; isolator in SI)."""
+def read_named(path, top_keys) -> tuple[dict, str, str]:
+    """A user TOML file whose top-level keys must be among `top_keys`: (dict, where, name),
+    name from its `name` key or the file's stem."""
     p = Path(path)
     d = read_toml(p)
     where = f"file {str(p)!r}"
     for k in d:
-        if k not in _TOP:
-            raise InputError("top-level key", k, f"one of {', '.join(_TOP)}", where)
+        if k not in top_keys:
+            raise InputError("top-level key", k, f"one of {', '.join(top_keys)}", where)
     name = d.get("name", p.stem)
     if not isinstance(name, str) or not name.strip():
         raise InputError("name", name, "a non-empty string", where)
+    return d, where, name
+
+
+def from_file(path) -> Settings:
+    """The settings of a TOML case file (validated, user units; isolator in SI)."""
+    p = Path(path)
+    d, where, name = read_named(p, _TOP)
     iso = toml_table(d, "isolator", _ISO, where)
     if "isolator" not in d:
         raise InputError("[isolator]", groups.MISSING, "a table with Kv_kN_per_mm, alpha "

@@ -415,15 +415,19 @@ def static_report(res: optimize.StaticResult) -> str:
     return "\n".join(lines)
 
 
+def _write_result(folder: Path, res, text: str) -> list[str]:
+    """Print the report and write result.json and report.txt; the files written."""
+    print(text)
+    _write(folder, "result.json", json.dumps(res.to_dict(), indent=2, allow_nan=False))
+    _write(folder, "report.txt", text + "\n")
+    return ["result.json", "report.txt"]
+
+
 def _run_static(name: str, prob: optimize.StaticProblem, extras: dict, args) -> int:
     folder = Path(args.out) / name
     prog = None if args.quiet else _err
     res = optimize.solve_static(prob, progress=prog, log=_err)
-    text = static_report(res)
-    print(text)
-    _write(folder, "result.json", json.dumps(res.to_dict(), indent=2, allow_nan=False))
-    _write(folder, "report.txt", text + "\n")
-    files = ["result.json", "report.txt"]
+    files = _write_result(folder, res, static_report(res))
     if not args.no_plots:
         from . import plots_optimize
         designs = {"optimum": res.optimum.values}
@@ -517,11 +521,7 @@ def _run_dynamic(name: str, prob: optimize.DynamicProblem, extras: dict, args) -
         optimize.full_model_check(res, extras["cases"], log=_err,
                                   integrator=integrate.Options(method=extras["method"],
                                                                progress=False))
-    text = dynamic_report(res)
-    print(text)
-    _write(folder, "result.json", json.dumps(res.to_dict(), indent=2, allow_nan=False))
-    _write(folder, "report.txt", text + "\n")
-    files = ["result.json", "report.txt"]
+    files = _write_result(folder, res, dynamic_report(res))
     if not args.no_plots:
         from . import plots_optimize
         designs = {"optimum": res.optimum["values"], "case1": optimize.group_values("case1"),

@@ -833,14 +833,7 @@ def read_sweep(path, args=None) -> Sweep:
     if not p.is_file():
         from .errors import FileInputError
         raise FileInputError(p, "no such sweep file")
-    d = casefile.read_toml(p)
-    where = f"file {str(p)!r}"
-    for k in d:
-        if k not in SWEEP_TOP:
-            raise InputError("top-level key", k, f"one of {', '.join(SWEEP_TOP)}", where)
-    name = d.get("name", p.stem)
-    if not isinstance(name, str) or not name.strip():
-        raise InputError("name", name, "a non-empty string", where)
+    d, where, name = casefile.read_named(p, SWEEP_TOP)
 
     def case_path(c):
         if not isinstance(c, str):
