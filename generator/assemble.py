@@ -269,20 +269,25 @@ class ModelGraph:
         P = self.P
         return f(z, zd, P["Kv"], P["alpha"], P["L"], P["l_hat"], P["Cv"])
 
-    def accelerations(self, p_w: ca.MX) -> ca.MX:
-        """Generalised accelerations of rail, slabs and cars for wheel forces p_w (N)."""
+    def accelerations(self, p_w: ca.MX, coupled: bool = True) -> ca.MX:
+        """Generalised accelerations of rail, slabs and cars for wheel forces p_w (N).
+
+        coupled=False drops the rail–slab fastener coupling (the dense A blocks): what is left
+        has a block-diagonal Jacobian, the Newton-matrix approximation of generator/newton.py."""
         P, m, lay = self.P, self.C, self.lay
         q, qd, T, Td = self.q, self.qd, self.T, self.Td
         rail_mix = P["K_f"] * q + P["C_f"] * qd                  # rail side of Eq. 10
         slab_mix = P["K_f"] * T + P["C_f"] * Td                  # slab side of Eq. 10
         w_r = ca.sqrt(P["E_r"] * P["I_r"] / P["m_r"]) * ca.DM(self.mats.kpi ** 2)
-        qdd = (-self.c_r * (self.c_r * ca.mtimes(m.G0, rail_mix) - _mv_t(m.AT, slab_mix))
+        rail_from_slab = _mv_t(m.AT, slab_mix) if coupled else 0
+        slab_from_rail = self.c_r * _mv_t(m.A, rail_mix) if coupled else 0
+        qdd = (-self.c_r * (self.c_r * ca.mtimes(m.G0, rail_mix) - rail_from_slab)
                - self.omega2_r * q - 2 * P["zeta_r"] * w_r * qd
                + self.c_r * ca.mtimes(self.WT, p_w))
         if lay.Nl:
             qdd += self.c_r * ca.mtimes(self.W_load.T, P["P_load"])
         F_iso = self.isolator_force()
-        Tdd = (self.c_r * _mv_t(m.A, rail_mix) - ca.mtimes(m.H, slab_mix)
+        Tdd = (slab_from_rail - ca.mtimes(m.H, slab_mix)
                - self.K_n * T - 2 * P["zeta_s"] * self.sqrt_KM_s * Td
                - ca.mtimes(m.Sg.T, F_iso)) / self.M_s
         parts = [qdd, Tdd]

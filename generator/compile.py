@@ -54,29 +54,35 @@ _KERNEL_RE = re.compile(
     r"const casadi_real\* y, casadi_int ncol_y, casadi_real\* z, casadi_int tr\) \{\n.*?\n\}\n", re.S)
 
 
-def c_source(functions: dict[str, ca.Function], name: str) -> tuple[str, bool]:
-    """C code of the functions and their forward derivatives; (source, kernel replaced)."""
+def c_source(functions: dict[str, ca.Function], name: str,
+             plain: dict[str, ca.Function] | None = None) -> tuple[str, bool]:
+    """C code of the functions and their forward derivatives, plus `plain` functions without
+    derivatives (e.g. jac_dae_idas, which CasADi finds by name); (source, kernel replaced)."""
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     for f in functions.values():
         cg.add(f, True)              # with its Jacobian sparsity: saves a dense colouring at start
         cg.add(f.forward(1))          # fwd1_<name>: exact Jacobian–vector products
+    for f in (plain or {}).values():
+        cg.add(f)
     src = cg.dump()
     new, n = _KERNEL_RE.subn(lambda _: _DENSE_KERNEL, src, count=1)
     return new, n == 1
 
 
-def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled") -> dict:
+def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
+                    plain: dict[str, ca.Function] | None = None) -> dict:
     """Write <name>.c and compile <name>.so in `folder`; a record for the manifest.
 
     Never raises for a missing or failing compiler: the record says why, and the runtime then
     uses the interpreted functions.
     """
-    rec = {"functions": sorted(functions), "library": None, "cflags": CFLAGS, "cpu": cpu_id()}
+    rec = {"functions": sorted([*functions, *(plain or {})]), "library": None, "cflags": CFLAGS,
+           "cpu": cpu_id()}
     gcc = shutil.which("gcc") or shutil.which("cc")
     if gcc is None:
         rec["error"] = "no C compiler (gcc/cc) on PATH"
         return rec
-    src, patched = c_source(functions, name)
+    src, patched = c_source(functions, name, plain)
     rec["dense_kernel"] = "fstdyn" if patched else "casadi"
     c_path, so_path = folder / f"{name}.c", folder / f"{name}.so"
     c_path.write_text(src)

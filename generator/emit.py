@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from fstdyn.generated.store import Artefact, bind_constants
 
-from . import assemble, equations, qzs
+from . import assemble, equations, newton, qzs
 from .compile import compile_library
 from fstdyn.generated.spec import from_dict
 
@@ -53,9 +53,10 @@ def build_model(spec_dict: dict) -> Artefact:
     constants = graph.mats.constants()
 
     def compile_hook(folder):
-        """ode, dae and outputs with the constant matrices built in, compiled (the fast path)."""
+        """ode, dae and outputs with the constant matrices built in, compiled (the fast path),
+        and the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py)."""
         fast = {n: bind_constants(functions[n], constants, plain=True) for n in ("ode", "dae", "outputs")}
-        return compile_library(fast, folder)
+        return compile_library(fast, folder, plain=newton.idas_functions(graph))
 
     return Artefact(functions=functions, manifest=manifest, arrays=constants,
                     texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)

@@ -75,7 +75,7 @@ def case_setup(spec: ModelSpec, case: str = "case4"):
     return m, p, x0, time.perf_counter() - t0
 
 
-def bench_default(duration: float, repeats: int, idas_duration: float) -> dict:
+def bench_default(duration: float, repeats: int) -> dict:
     t0 = time.perf_counter()
     m, p, x0, t_static = case_setup(ModelSpec())
     out = {"model": {"n_states": m.n_x, "rail_modes": m.layout["n_rail_modes"],
@@ -85,11 +85,10 @@ def bench_default(duration: float, repeats: int, idas_duration: float) -> dict:
     ref_opt = integrate.Options(method="zhai", dt=1.25e-5, progress=False, chunk=duration)
     ref = _metrics(integrate.simulate(m, p, x0, 0.0, duration, ref_opt))
     out["reference"] = {"method": "zhai", "dt": 1.25e-5, **ref}
-    configs = {"zhai": (integrate.Options(method="zhai", progress=False, chunk=duration), duration),
-               "cvodes": (integrate.Options(method="cvodes", progress=False, chunk=duration), duration),
-               "idas": (integrate.Options(method="idas", progress=False, chunk=idas_duration), idas_duration)}
+    configs = {k: (integrate.Options(method=k, progress=False, chunk=duration), duration)
+               for k in ("zhai", "cvodes", "idas")}
     for name, (opt, dur) in configs.items():
-        wall, r = _run(m, p, x0, opt, dur, repeats if name != "idas" else 1)
+        wall, r = _run(m, p, x0, opt, dur, repeats)
         rec = {"simulated_s": dur, "options": {k: v for k, v in vars(opt).items() if k != "progress"},
                "stats": r.stats, "failure": r.failure}
         if wall is not None:
@@ -115,18 +114,55 @@ def bench_modes(counts: list[int], duration: float) -> list[dict]:
         m, p, x0, _ = case_setup(spec)
         dt = _stable_zhai_dt(m, p, x0, duration)
         row = {"rail_modes": n, "half_wavelength_m": m.layout["rail_length"] / n, "zhai_dt": dt}
+        ref_opt = integrate.Options(method="zhai", dt=dt / 8, progress=False, chunk=duration)
+        ref = _metrics(integrate.simulate(m, p, x0, 0.0, duration, ref_opt))
         for name, opt in (("zhai", integrate.Options(method="zhai", dt=dt, progress=False, chunk=duration)),
-                          ("cvodes", integrate.Options(method="cvodes", progress=False, chunk=duration))):
+                          ("cvodes", integrate.Options(method="cvodes", progress=False, chunk=duration)),
+                          ("idas", integrate.Options(method="idas", progress=False, chunk=duration))):
             wall, r = _run(m, p, x0, opt, duration, 1)
             setup = r.stats.get("setup_s", 0.0)
             row[name] = {"wall_per_simulated_s": None if wall is None else (wall - setup) / duration,
-                         "setup_s": setup, "stats": r.stats, "failure": r.failure}
-        zw, cw = row["zhai"]["wall_per_simulated_s"], row["cvodes"]["wall_per_simulated_s"]
-        row["ratio_explicit_over_cvodes"] = zw / cw if zw and cw else None
+                         "setup_s": setup, "stats": r.stats, "failure": r.failure,
+                         "accuracy_vs_reference": None if wall is None else _accuracy(_metrics(r), ref)}
+        zw = row["zhai"]["wall_per_simulated_s"]
+        for k in ("cvodes", "idas"):
+            w = row[k]["wall_per_simulated_s"]
+            row[f"ratio_explicit_over_{k}"] = zw / w if zw and w else None
         rows.append(row)
-        print(f"  {n} modes: zhai dt {dt:.2e} s, {zw and round(zw, 2)} s/s; cvodes {cw and round(cw, 2)} s/s",
-              flush=True)
+        print(f"  {n} modes: zhai dt {dt:.2e} s, " + ", ".join(
+            f"{k} {row[k]['wall_per_simulated_s'] and round(row[k]['wall_per_simulated_s'], 2)} s/s"
+            for k in ("zhai", "cvodes", "idas")), flush=True)
     return rows
+
+
+BOUNDS = {"max_slab_rel": 0.01, "max_wheel_force_rel": 0.02, "VAL_max_dB": 0.5}
+
+
+def targets(report: dict) -> dict:
+    """The issue's performance targets, each with the numbers it is judged on."""
+    d = report["default_run_case4"]["integrators"]
+    wall = {k: v.get("wall_per_simulated_s") for k, v in d.items()}
+    accurate = {k: all(v.get("accuracy_vs_reference", {}).get(b, np.inf) <= lim
+                       for b, lim in BOUNDS.items()) for k, v in d.items()}
+    best = min((k for k in ("cvodes", "idas") if wall.get(k) and accurate[k]),
+               key=lambda k: wall[k], default=None)
+    out = {"explicit_at_1e-4_s_per_s": {"value": wall.get("zhai"), "limit": 2.0,
+                                         "met": bool(wall.get("zhai") and wall["zhai"] <= 2.0)},
+           "within_accuracy_bounds": {"bounds": BOUNDS, **accurate}}
+    ratio = wall["zhai"] / wall[best] if best else None
+    out["default_explicit_over_implicit"] = {"implicit": best, "ratio": ratio, "limit": 0.5,
+                                             "met": bool(ratio and ratio >= 0.5)}
+    scan = report.get("rail_modes_scan", [])
+    base = report["default_run_case4"]["model"]["rail_modes"]
+    twice = [r for r in scan if r["rail_modes"] == 2 * base]
+    if twice:
+        r = twice[0]
+        ws = {k: r[k]["wall_per_simulated_s"] for k in ("zhai", "cvodes", "idas")}
+        fastest = min((k for k in ("cvodes", "idas") if ws[k]), key=lambda k: ws[k], default=None)
+        out["twice_the_rail_modes_implicit_faster"] = {
+            "rail_modes": r["rail_modes"], "zhai_dt": r["zhai_dt"], "wall_per_simulated_s": ws,
+            "implicit": fastest, "met": bool(fastest and ws["zhai"] and ws[fastest] < ws["zhai"])}
+    return out
 
 
 def main(argv=None) -> int:
@@ -134,17 +170,18 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/bench.json")
     ap.add_argument("--duration", type=float, default=6.5, help="simulated seconds per run (the default run)")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--idas-duration", type=float, default=0.25, help="IDAS is slow here: a window")
     ap.add_argument("--modes", default="215,430,645,860")
     ap.add_argument("--modes-duration", type=float, default=0.2)
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     report = {"machine": {"python": platform.python_version(), "machine": platform.machine(),
                           "cpu_count": __import__("os").cpu_count()},
-              "default_run_case4": bench_default(a.duration, a.repeats, a.idas_duration)}
+              "default_run_case4": bench_default(a.duration, a.repeats)}
     print(json.dumps({k: v.get("wall_per_simulated_s") for k, v in
                       report["default_run_case4"]["integrators"].items()}), flush=True)
     report["rail_modes_scan"] = bench_modes([int(c) for c in a.modes.split(",")], a.modes_duration)
+    report["targets"] = targets(report)
+    print(json.dumps(report["targets"], indent=1), flush=True)
     report["peak_memory_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     report["bench_wall_s"] = time.perf_counter() - t0
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)

@@ -19,11 +19,16 @@ from .model import Model
 
 METHODS = ("cvodes", "idas", "zhai")
 
-# Steps are limited by accuracy (about 1e-4 s on the default model), where the system is not
-# stiff: BDF with functional iteration needs no Jacobian. IDAS has only Newton: GMRES with
-# exact Jacobian–vector products (forward AD, compiled) avoids factorising the dense Jacobian.
+# CVODES: BDF with functional iteration needs no Jacobian; its steps (about 7e-5 s on the
+# default model) are limited by accuracy and, at more rail modes, by the iteration's convergence.
 CVODES_DEFAULTS = {"nonlinear_solver_iteration": "functional"}
-IDAS_DEFAULTS = {"newton_scheme": "gmres", "use_preconditioner": False, "calc_ic": True}
+# IDAS: modified Newton with a direct sparse LU of the Newton-matrix approximation compiled with
+# the model (generator/newton.py); the contact forces are left out of the error test (they follow
+# from the states). Without a compiled library: Newton–GMRES with exact Jacobian–vector products.
+IDAS_DEFAULTS = {"newton_scheme": "direct", "linear_solver": "csparse", "suppress_algebraic": True,
+                 "calc_ic": True}
+IDAS_FALLBACK = {"newton_scheme": "gmres", "use_preconditioner": False, "calc_ic": True}
+Z_ATOL = 1.0                     # N, contact forces (outside the error test by default)
 
 # SUNDIALS return flags, in words (cvode.h / ida.h).
 _FLAGS = {
@@ -53,7 +58,9 @@ class Options:
     """Integration settings. Tolerances apply to CVODES/IDAS; dt to Zhai's method."""
     method: str = "cvodes"
     rtol: float = 1e-4
-    atol: float = 1e-7           # absolute tolerance, every state (m, m/s; rail modes m kg^0.5)
+    atol: float = 1e-7           # absolute tolerance: IDAS displacements in m (rail modes scaled
+                                 # to m by c_r); CVODES every state as it is (m, rad, m kg^0.5)
+    atol_v: float = 1e-6         # m/s, IDAS absolute tolerance on velocities (scaled like atol)
     dt_out: float = 5e-4         # s, output grid (2 kHz)
     chunk: float = 0.25          # s per integrator call (CVODES/IDAS restart at each)
     dt: float = 1e-4             # s, Zhai step (dt_out must be a multiple)
@@ -64,7 +71,7 @@ class Options:
     def check(self) -> "Options":
         if self.method not in METHODS:
             raise ValueError(f"method = {self.method!r}: must be one of {', '.join(METHODS)}")
-        for name in ("rtol", "atol", "dt_out", "chunk", "dt"):
+        for name in ("rtol", "atol", "atol_v", "dt_out", "chunk", "dt"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} = {v!r}: must be a positive number")
@@ -144,11 +151,24 @@ def _sundials(model: Model, p: np.ndarray, opt: Options, n_out: int):
     if opt.method == "cvodes":
         dae = {"x": x, "t": tau, "p": ca.vertcat(P, t_c), "ode": model.fast("ode")(t_c + tau, x, P)}
         return ca.integrator("cvodes_chunk", "cvodes", dae, 0.0, grid, {**CVODES_DEFAULTS, **common})
+    oracle = model.idas_oracle()
+    if oracle is not None:
+        common.pop("abstol")
+        return ca.integrator("idas_chunk", "idas", oracle, 0.0, grid,
+                             {**IDAS_DEFAULTS, "abstolv": idas_abstol(model, p, opt), **common})
     z = ca.MX.sym("z", model.n_z)
     ode, alg = model.fast("dae")(t_c + tau, x, z, P)
     dae = {"x": x, "z": z, "t": tau, "p": ca.vertcat(P, t_c), "ode": ode, "alg": alg}
     return ca.integrator("idas_chunk", "idas", dae, 0.0, grid,
-                         {**IDAS_DEFAULTS, **common})
+                         {**IDAS_FALLBACK, **common})
+
+
+def idas_abstol(model: Model, p: np.ndarray, opt: Options) -> list[float]:
+    """Per-component absolute tolerances in physical units: atol (m) on displacements, atol_v
+    (m/s) on velocities, with the mass-normalised rail modes scaled by 1/c_r, so that a rail
+    mode's tolerance is atol metres of rail deflection (not atol m kg^0.5: 88× tighter)."""
+    s = 1.0 / model.dof_scale(p)
+    return np.concatenate([opt.atol * s, opt.atol_v * s, np.full(model.n_z, Z_ATOL)]).tolist()
 
 
 def _add_stats(total: dict, s: dict) -> None:

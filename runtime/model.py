@@ -79,6 +79,30 @@ class Model:
             self._fast[name] = self._load_compiled(name)
         return self._fast[name]
 
+    def idas_oracle(self) -> ca.Function | None:
+        """The compiled IDAS oracle dae_idas(t, x, z, [p; t_chunk], u) whose Jacobian is the sparse
+        Newton-matrix approximation jac_dae_idas (generator/newton.py); None without one.
+
+        CasADi is told to take all its derivatives from that Jacobian (enable_forward False):
+        it then builds the Newton matrix with one call instead of colouring through forward
+        AD. The Jacobian is approximate, so this function is for the integrator only."""
+        rec = self.manifest.get("build") or {}
+        if not rec.get("library") or "jac_dae_idas" not in rec.get("functions", []) \
+                or rec.get("cpu") != store.cpu_id():
+            return None
+        if "dae_idas" not in self._fast:
+            self._fast["dae_idas"] = ca.external("dae_idas", str(self.artefact.path / rec["library"]),
+                                                 {"enable_forward": False, "max_num_dir": 4096})
+        return self._fast["dae_idas"]
+
+    def dof_scale(self, p: np.ndarray) -> np.ndarray:
+        """Metres per unit of each displacement coordinate: c_r = sqrt(2 / (m_r l_r)) for the
+        mass-normalised rail modes (Eq. 12), 1 for slab and car coordinates (m or rad)."""
+        c_r = np.sqrt(2.0 / (p[self.parameter_blocks["m_r"]][0] * self.layout["rail_length"]))
+        s = np.ones(self.n_dof)
+        s[self.dof_slices["q"]] = c_r
+        return s
+
     @cached_property
     def _fast(self) -> dict:
         return {}

@@ -1,0 +1,72 @@
+"""The model in the signature of CasADi's integrators, with a sparse Newton-matrix Jacobian.
+
+SUNDIALS' BDF methods solve a linear system with the Newton matrix cj*I - J at every
+iteration. The exact J of this model is dense: every rail mode couples to every slab mode
+through the fasteners (A = Phi^T S_f) and, in ODE form, to every other rail mode through the
+contact. Factorising it costs about 1 s on the default model.
+
+In DAE form (contact forces p_w algebraic) and without the rail–slab fastener coupling, J is
+sparse: diagonal for the rail (G0 = Phi^T Phi is diagonal), 5×5 blocks per slab, 10×10 per
+car, and 16 dense contact rows and columns. A sparse LU of it is cheap. The dropped coupling
+is weak at BDF step sizes: scaled by the Newton matrix's diagonal, the fastener block is
+K_f |A| / (cj^2 sqrt(m_q M_s)) ~ 3e-3 at h = 1e-4 s, so the modified Newton iteration converges
+about as fast as with the exact J. Only the iteration matrix is approximate: the residual
+(and so the solution, to the tolerances) is exact; jtimes products stay exact too.
+
+CasADi takes the Jacobian of an external function from the symbol jac_<name> in the same
+library, so the compiled library carries `dae_idas` and `jac_dae_idas` (generator/compile.py).
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from .assemble import ModelGraph
+
+DYN_IN = ("t", "x", "z", "p", "u")          # casadi.dyn_in()
+DYN_OUT = ("ode", "alg", "quad", "zero")    # casadi.dyn_out()
+
+
+def _bound(graph: ModelGraph, fn: ca.Function, args: list) -> list:
+    """Call fn (inputs ..., constant matrices) inlined, with the constants as DM values."""
+    consts = [ca.DM(a) for a in graph.mats.constants().values()]
+    return fn.call(args + consts, True, False)
+
+
+def idas_functions(graph: ModelGraph) -> dict[str, ca.Function]:
+    """dae_idas(t, x, z, p_ext, u) -> (ode, alg, quad, zero) and its Jacobian jac_dae_idas.
+
+    Time is relative to a chunk start t_c, which is the last entry of p_ext = [p; t_c]: one
+    integrator then serves every chunk of a run (runtime/integrate.py)."""
+    g = graph
+    nd = g.lay.n_dof
+    cs, cn = list(g.consts.values()), list(g.consts)
+    ins = [g.t, g.x, g.z, g.p]
+    ode, alg = g.dae()
+    ode_approx = ca.vertcat(g.x[nd:], g.accelerations(g.z, coupled=False))
+    blocks = {"ode_x": ca.jacobian(ode_approx, g.x), "ode_z": ca.jacobian(ode, g.z),
+              "alg_x": ca.jacobian(alg, g.x), "alg_z": ca.jacobian(alg, g.z)}
+    f_exact = ca.Function("f", ins + cs, [ode, alg])
+    f_jac = ca.Function("fj", ins + cs, list(blocks.values()))
+
+    tau, u = ca.MX.sym("t"), ca.MX.sym("u", 0)
+    x, z = ca.MX.sym("x", g.x.numel()), ca.MX.sym("z", g.z.numel())
+    p_ext = ca.MX.sym("p", g.p.numel() + 1)
+    args = [p_ext[-1] + tau, x, z, p_ext[:-1]]
+    o_ode, o_alg = _bound(g, f_exact, args)
+    empty = ca.MX(0, 1)
+    dae = ca.Function("dae_idas", [tau, x, z, p_ext, u], [o_ode, o_alg, empty, empty],
+                      list(DYN_IN), list(DYN_OUT))
+
+    J = dict(zip(blocks, _bound(g, f_jac, args)))
+    outs_in = [ca.MX.sym(f"out_{n}", dae.sparsity_out(i)) for i, n in enumerate(DYN_OUT)]
+    sizes_in = {n: dae.numel_in(i) for i, n in enumerate(DYN_IN)}
+    sizes_out = {n: dae.numel_out(i) for i, n in enumerate(DYN_OUT)}
+    res, names = [], []
+    for o in DYN_OUT:
+        for i in DYN_IN:
+            key = f"{o}_{i}"
+            res.append(J[key] if key in J else ca.MX(ca.Sparsity(sizes_out[o], sizes_in[i])))
+            names.append(f"jac_{key}")
+    jac = ca.Function("jac_dae_idas", [tau, x, z, p_ext, u] + outs_in, res,
+                      list(DYN_IN) + [f"out_{n}" for n in DYN_OUT], names)
+    return {"dae_idas": dae, "jac_dae_idas": jac}

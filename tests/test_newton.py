@@ -1,0 +1,101 @@
+"""The IDAS oracle and its sparse Newton-matrix Jacobian (generator/newton.py).
+
+The oracle must be the model (same residual as dae), and the Jacobian must be the exact one
+minus precisely the rail–slab fastener coupling; IDAS must factorise that matrix, not one CasADi
+derives by colouring (which would be garbage on the reduced pattern)."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from fstdyn.generated.store import bind_constants
+from fstdyn.runtime import integrate, simulation, statics
+
+from conftest import one_car_spec
+
+T_C, TAU = 0.3, 0.0125        # chunk start and time inside the chunk (s)
+
+
+@pytest.fixture(scope="module")
+def setup(one_car_model):
+    m = one_car_model
+    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=one_car_spec()))[0]
+    x = statics.solve(m, p).x
+    rng = np.random.default_rng(3)
+    x = x + 1e-5 * rng.standard_normal(x.size) * np.abs(x).max()
+    z = integrate._Outputs(m, p)(np.array([T_C + TAU]), x.reshape(-1, 1))["P_w"].ravel()
+    z = z * (1 + 0.05 * rng.standard_normal(z.size))      # not consistent: alg != 0
+    oracle = m.idas_oracle()
+    assert oracle is not None, "the artefact has no compiled IDAS oracle"
+    return m, p, x, z, oracle
+
+
+def _exact_jacobian(m, p, x, z):
+    J = bind_constants(m["dae_jac"], m.artefact.arrays)(T_C + TAU, x, z, p)
+    return np.array(J[0]), np.array(J[1])
+
+
+def _approx_blocks(oracle, p, x, z):
+    pe = np.concatenate([p, [T_C]])
+    J = oracle.jacobian()
+    vals = J(TAU, x, z, pe, [], *oracle(TAU, x, z, pe, []))
+    d = {n: np.array(ca.densify(v)) for n, v in zip(J.name_out(), vals)}
+    return d
+
+
+def test_oracle_residual_is_the_model(setup):
+    m, p, x, z, oracle = setup
+    ode, alg = m.fast("dae")(T_C + TAU, x, z, p)
+    o = oracle(TAU, x, z, np.concatenate([p, [T_C]]), [])
+    assert np.allclose(np.array(o[0]), np.array(ode), rtol=1e-10, atol=1e-9)
+    assert np.allclose(np.array(o[1]), np.array(alg), rtol=1e-10, atol=1e-6)
+
+
+def test_newton_jacobian_is_exact_but_for_the_fastener_coupling(setup):
+    m, p, x, z, oracle = setup
+    Jo, Ja = _exact_jacobian(m, p, x, z)
+    d = _approx_blocks(oracle, p, x, z)
+    nx, nd = m.n_x, m.n_dof
+    q, T = m.dof_slices["q"], m.dof_slices["T"]
+    coupling = np.zeros_like(Jo[:, :nx], dtype=bool)
+    for rows, cols in ((q, T), (T, q)):                         # accelerations (v rows) only
+        for off in (0, nd):                                     # wrt displacements and velocities
+            coupling[nd + rows.start:nd + rows.stop, off + cols.start:off + cols.stop] = True
+    scale = np.abs(Jo[:, :nx]).max()
+    assert np.abs(d["jac_ode_x"] - np.where(coupling, 0.0, Jo[:, :nx])).max() < 1e-10 * scale
+    assert np.abs(Jo[:, :nx][coupling]).max() > 1e-3 * scale    # what is dropped is not nothing
+    assert np.allclose(d["jac_ode_z"], Jo[:, nx:], rtol=1e-10, atol=0)
+    assert np.allclose(d["jac_alg_x"], Ja[:, :nx], rtol=1e-10, atol=1e-12 * np.abs(Ja).max())
+    assert np.allclose(d["jac_alg_z"], Ja[:, nx:])
+    assert not d["jac_ode_p"].any() and not d["jac_ode_t"].any()
+
+
+def test_idas_factorises_the_compiled_jacobian(setup):
+    """CasADi must call jac_dae_idas, not derive a Jacobian by AD on its sparsity pattern."""
+    m, p, x, z, oracle = setup
+    F = ca.integrator("F", "idas", oracle, 0.0, [5e-4], integrate.IDAS_DEFAULTS)
+    r = F.get_function("jacF")(t=TAU, x=x, z=z, p=np.concatenate([p, [T_C]]), u=[])
+    d = _approx_blocks(oracle, p, x, z)
+    for name in ("jac_ode_x", "jac_ode_z", "jac_alg_x", "jac_alg_z"):
+        assert np.array_equal(np.array(ca.densify(r[name])), d[name]), name
+
+
+def test_newton_matrix_is_sparse(setup):
+    m, p, x, z, oracle = setup
+    nnz = oracle.jacobian().sparsity_out(1).nnz()              # jac_ode_x
+    exact = m.manifest["jacobian_nnz"]["dae_jac_ode"]
+    assert nnz < 0.2 * exact, (nnz, exact)
+
+
+def test_abstol_is_physical(setup):
+    """A rail mode's tolerance is atol metres of deflection: atol / c_r in modal units."""
+    m, p, *_ = setup
+    opt = integrate.Options(method="idas", atol=2e-7, atol_v=3e-6)
+    a = np.array(integrate.idas_abstol(m, p, opt))
+    c_r = np.sqrt(2 / (p[m.parameter_blocks["m_r"]][0] * m.layout["rail_length"]))
+    q, T = m.dof_slices["q"], m.dof_slices["T"]
+    assert a[q] == pytest.approx(2e-7 / c_r)
+    assert a[T] == pytest.approx(2e-7)
+    assert a[m.n_dof + q.start] == pytest.approx(3e-6 / c_r)
+    assert a.size == m.n_x + m.n_z
