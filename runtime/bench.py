@@ -37,8 +37,12 @@ def _metrics(r: integrate.Result) -> dict:
 
 def _accuracy(m: dict, ref: dict) -> dict:
     rel = lambda k: abs(m[k] - ref[k]) / abs(ref[k])
-    dval = np.max(np.abs(np.array(m["VAL_10_100_dB"]) - np.array(ref["VAL_10_100_dB"])))
-    dF = np.max(np.abs(20 * np.log10(np.array(m["F_iso_band_N"]) / np.array(ref["F_iso_band_N"]))))
+    a, b = np.array(m["VAL_10_100_dB"]), np.array(ref["VAL_10_100_dB"])
+    ok = np.isfinite(a) & np.isfinite(b)                 # a short window leaves low bands empty
+    dval = np.max(np.abs(a - b)[ok]) if ok.any() else np.nan
+    fa, fb = np.array(m["F_iso_band_N"]), np.array(ref["F_iso_band_N"])
+    ok = (fa > 0) & (fb > 0)
+    dF = np.max(np.abs(20 * np.log10(fa[ok] / fb[ok]))) if ok.any() else np.nan
     return {"max_wheel_force_rel": rel("max_wheel_force_N"), "max_slab_rel": rel("max_slab_mm"),
             "slab_acc_rms_rel": rel("slab_acc_rms"), "VAL_max_dB": float(dval),
             "iso_force_bands_max_dB": float(dF)}
@@ -107,7 +111,8 @@ def bench_default(duration: float, repeats: int) -> dict:
 
 
 def bench_modes(counts: list[int], duration: float) -> list[dict]:
-    """Wall time against rail modes on a short window (integrator construction excluded)."""
+    """Wall time and accuracy against rail modes on a short window (integrator construction
+    excluded; the reference is Zhai at an eighth of the stable step)."""
     rows = []
     for n in counts:
         spec = replace(ModelSpec(), rail=replace(ModelSpec().rail, n_modes=n))
@@ -118,24 +123,27 @@ def bench_modes(counts: list[int], duration: float) -> list[dict]:
         ref = _metrics(integrate.simulate(m, p, x0, 0.0, duration, ref_opt))
         for name, opt in (("zhai", integrate.Options(method="zhai", dt=dt, progress=False, chunk=duration)),
                           ("cvodes", integrate.Options(method="cvodes", progress=False, chunk=duration)),
-                          ("idas", integrate.Options(method="idas", progress=False, chunk=duration))):
+                          ("idas", integrate.Options(method="idas", progress=False, chunk=duration)),
+                          ("idas_bdf5", integrate.Options(method="idas", progress=False, chunk=duration,
+                                                          max_order=5))):
             wall, r = _run(m, p, x0, opt, duration, 1)
             setup = r.stats.get("setup_s", 0.0)
             row[name] = {"wall_per_simulated_s": None if wall is None else (wall - setup) / duration,
                          "setup_s": setup, "stats": r.stats, "failure": r.failure,
                          "accuracy_vs_reference": None if wall is None else _accuracy(_metrics(r), ref)}
         zw = row["zhai"]["wall_per_simulated_s"]
-        for k in ("cvodes", "idas"):
+        for k in IMPLICIT:
             w = row[k]["wall_per_simulated_s"]
             row[f"ratio_explicit_over_{k}"] = zw / w if zw and w else None
         rows.append(row)
         print(f"  {n} modes: zhai dt {dt:.2e} s, " + ", ".join(
             f"{k} {row[k]['wall_per_simulated_s'] and round(row[k]['wall_per_simulated_s'], 2)} s/s"
-            for k in ("zhai", "cvodes", "idas")), flush=True)
+            for k in ("zhai", *IMPLICIT)), flush=True)
     return rows
 
 
 BOUNDS = {"max_slab_rel": 0.01, "max_wheel_force_rel": 0.02, "VAL_max_dB": 0.5}
+IMPLICIT = ("cvodes", "idas", "idas_bdf5")     # idas: BDF order by idas_max_order; idas_bdf5: 5
 
 
 def targets(report: dict) -> dict:
@@ -157,10 +165,13 @@ def targets(report: dict) -> dict:
     twice = [r for r in scan if r["rail_modes"] == 2 * base]
     if twice:
         r = twice[0]
-        ws = {k: r[k]["wall_per_simulated_s"] for k in ("zhai", "cvodes", "idas")}
-        fastest = min((k for k in ("cvodes", "idas") if ws[k]), key=lambda k: ws[k], default=None)
+        ws = {k: r[k]["wall_per_simulated_s"] for k in ("zhai", *IMPLICIT)}
+        ok = {k: all((r[k]["accuracy_vs_reference"] or {}).get(b, np.inf) <= lim for b, lim in BOUNDS.items())
+              for k in IMPLICIT}
+        fastest = min((k for k in ("cvodes", "idas") if ws[k] and ok[k]), key=lambda k: ws[k], default=None)
         out["twice_the_rail_modes_implicit_faster"] = {
             "rail_modes": r["rail_modes"], "zhai_dt": r["zhai_dt"], "wall_per_simulated_s": ws,
+            "within_accuracy_bounds": ok,
             "implicit": fastest, "met": bool(fastest and ws["zhai"] and ws[fastest] < ws["zhai"])}
     return out
 
@@ -171,7 +182,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=6.5, help="simulated seconds per run (the default run)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--modes", default="215,430,645,860")
-    ap.add_argument("--modes-duration", type=float, default=0.2)
+    ap.add_argument("--modes-duration", type=float, default=0.5)
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     report = {"machine": {"python": platform.python_version(), "machine": platform.machine(),

@@ -30,6 +30,7 @@ runtime/data/groups.toml) or a TOML case file. Every table of a case file is opt
     method = "zhai"             # cvodes | idas | zhai
     rtol = 1e-4
     atol = 1e-9
+    atol_v = 1e-6               # m/s, IDAS velocity tolerance
     dt = 1e-4                   # s, Zhai step
     dt_out = 5e-4               # s, output step (<= 5e-4: >= 2 kHz)
 
@@ -60,7 +61,7 @@ MAX_DT_OUT = 5e-4
 _TOP = ("name", "isolator", "model", "run", "irregularity", "integrator", "parameters")
 _RUN = ("speed_kmh", "duration_s")
 _IRR = ("class", "seed", "band_m", "k", "profile")
-_INT = ("method", "rtol", "atol", "dt", "dt_out")
+_INT = ("method", "rtol", "atol", "atol_v", "dt", "dt_out")
 _ISO = ("Kv_kN_per_mm", "alpha", "L_mm", "l_hat")
 # physical parameters settable under [parameters], and where the others are set instead
 _ELSEWHERE = {"Kv": "[isolator] Kv_kN_per_mm", "alpha": "[isolator] alpha",
@@ -273,7 +274,8 @@ def apply_flags(s: Settings, args) -> Settings:
         s.track_class = s.seed = s.band_m = s.k = None
     if getattr(args, "method", None) is not None:
         s.integrator["method"] = method("--method", args.method)
-    for flag, key in (("rtol", "rtol"), ("atol", "atol"), ("dt", "dt"), ("dt_out", "dt_out")):
+    for flag, key in (("rtol", "rtol"), ("atol", "atol"), ("atol_v", "atol_v"), ("dt", "dt"),
+                      ("dt_out", "dt_out")):
         v = getattr(args, flag, None)
         if v is not None:
             s.integrator[key] = positive("--" + flag.replace("_", "-"), v,

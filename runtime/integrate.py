@@ -61,6 +61,7 @@ class Options:
     atol: float = 1e-7           # absolute tolerance: IDAS displacements in m (rail modes scaled
                                  # to m by c_r); CVODES every state as it is (m, rad, m kg^0.5)
     atol_v: float = 1e-6         # m/s, IDAS absolute tolerance on velocities (scaled like atol)
+    max_order: int | None = None  # IDAS BDF order limit; None: idas_max_order(model)
     dt_out: float = 5e-4         # s, output grid (2 kHz)
     chunk: float = 0.25          # s per integrator call (CVODES/IDAS restart at each)
     dt: float = 1e-4             # s, Zhai step (dt_out must be a multiple)
@@ -75,6 +76,8 @@ class Options:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} = {v!r}: must be a positive number")
+        if self.max_order is not None and self.max_order not in (1, 2, 3, 4, 5):
+            raise ValueError(f"max_order = {self.max_order!r}: must be 1 to 5 (BDF order)")
         if self.method == "zhai" and abs(self.dt_out / self.dt - round(self.dt_out / self.dt)) > 1e-9:
             raise ValueError(f"dt_out = {self.dt_out} s must be a multiple of dt = {self.dt} s")
         return self
@@ -154,13 +157,25 @@ def _sundials(model: Model, p: np.ndarray, opt: Options, n_out: int):
     oracle = model.idas_oracle()
     if oracle is not None:
         common.pop("abstol")
+        order = opt.max_order or idas_max_order(model)
         return ca.integrator("idas_chunk", "idas", oracle, 0.0, grid,
-                             {**IDAS_DEFAULTS, "abstolv": idas_abstol(model, p, opt), **common})
+                             {**IDAS_DEFAULTS, "abstolv": idas_abstol(model, p, opt),
+                              "max_order": order, **common})
     z = ca.MX.sym("z", model.n_z)
     ode, alg = model.fast("dae")(t_c + tau, x, z, P)
     dae = {"x": x, "z": z, "t": tau, "p": ca.vertcat(P, t_c), "ode": ode, "alg": alg}
     return ca.integrator("idas_chunk", "idas", dae, 0.0, grid,
                          {**IDAS_FALLBACK, **common})
+
+
+def idas_max_order(model: Model) -> int:
+    """5, or 2 when there are more rail modes than fasteners. The modes above the fastener
+    count alias at the fasteners and are hardly damped: their eigenvalues lie near the
+    imaginary axis, where BDF3–5 are unstable (they are not A-stable), and IDAS then cuts its
+    step to about 2e-5 s; BDF2 is A-stable and keeps steps near 1.5e-4 s (make bench)."""
+    lay = model.layout
+    n_fasteners = round(lay["rail_length"] / lay["fastener_spacing"])
+    return 2 if lay["n_rail_modes"] > n_fasteners else 5
 
 
 def idas_abstol(model: Model, p: np.ndarray, opt: Options) -> list[float]:
@@ -169,6 +184,32 @@ def idas_abstol(model: Model, p: np.ndarray, opt: Options) -> list[float]:
     mode's tolerance is atol metres of rail deflection (not atol m kg^0.5: 88× tighter)."""
     s = 1.0 / model.dof_scale(p)
     return np.concatenate([opt.atol * s, opt.atol_v * s, np.full(model.n_z, Z_ATOL)]).tolist()
+
+
+class _Buffered:
+    """An integrator called through zero-copy buffers: converting its output DM (n_x × n_out,
+    17.8 M numbers on the default run) to NumPy would take about 1.5 s."""
+
+    def __init__(self, F: ca.Function):
+        self.F = F
+        self.buf, self.trigger = F.buffer()
+        self.args = [np.zeros(F.nnz_in(i)) for i in range(F.n_in())]
+        self.res = [np.zeros(F.nnz_out(i)) for i in range(F.n_out())]
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, args: dict[str, np.ndarray]) -> tuple[np.ndarray, dict]:
+        """xf as (n_x, n_out) and the integrator statistics; raises RuntimeError on failure."""
+        names = self.F.name_in()
+        for a in self.args:
+            a[:] = 0.0
+        for k, v in args.items():
+            self.args[names.index(k)][:] = v
+        self.trigger()
+        xf = self.res[self.F.name_out().index("xf")]
+        return xf.reshape(self.F.size1_out("xf"), -1, order="F").copy(), self.buf.stats()
 
 
 def _add_stats(total: dict, s: dict) -> None:
@@ -252,14 +293,14 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
             else:
                 if n not in F_cache:
                     ts = time.perf_counter()
-                    F_cache[n] = _sundials(model, p, opt, n)
+                    F_cache[n] = _Buffered(_sundials(model, p, opt, n))
                     stats["setup_s"] = stats.get("setup_s", 0.0) + time.perf_counter() - ts
                 F = F_cache[n]
                 args = {"x0": x, "p": np.concatenate([p, [tc]])}
                 if opt.method == "idas":
                     args["z0"] = evaluate(np.array([tc]), x.reshape(-1, 1))["P_w"].ravel()
-                Xc = np.array(F(**args)["xf"])
-                _add_stats(stats, F.stats())
+                Xc, s_chunk = F(args)
+                _add_stats(stats, s_chunk)
                 x_new = Xc[:, -1].copy()
         except RuntimeError as exc:
             words = exc.flag if isinstance(exc, IntegrationError) else _flag_words(str(exc))

@@ -33,6 +33,8 @@ def _common(p) -> None:
                    help=f"integrator (default: {integrate.Options().method})")
     p.add_argument("--rtol", type=float, default=None, help="relative tolerance (CVODES/IDAS)")
     p.add_argument("--atol", type=float, default=None, help="absolute tolerance, m (CVODES/IDAS)")
+    p.add_argument("--atol-v", type=float, default=None, dest="atol_v",
+                   help=f"IDAS velocity tolerance, m/s (default {integrate.Options().atol_v:g})")
     p.add_argument("--dt", type=float, default=None, help="time step of Zhai's method, s")
     p.add_argument("--dt-out", type=float, default=None, dest="dt_out",
                    help=f"output step, s (<= {casefile.MAX_DT_OUT:g}: accelerations at >= 2 kHz)")

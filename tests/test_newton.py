@@ -99,3 +99,15 @@ def test_abstol_is_physical(setup):
     assert a[T] == pytest.approx(2e-7)
     assert a[m.n_dof + q.start] == pytest.approx(3e-6 / c_r)
     assert a.size == m.n_x + m.n_z
+
+
+def test_bdf_order_is_limited_when_modes_alias():
+    """BDF3–5 are not A-stable: above the fastener count (aliased, barely damped modes) IDAS
+    runs BDF2."""
+    class Lay:
+        def __init__(self, n):
+            self.layout = {"rail_length": 48.0, "fastener_spacing": 0.6, "n_rail_modes": n}
+    assert integrate.idas_max_order(Lay(80)) == 5
+    assert integrate.idas_max_order(Lay(81)) == 2
+    with pytest.raises(ValueError, match="max_order"):
+        integrate.Options(method="idas", max_order=6).check()
