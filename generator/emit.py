@@ -33,7 +33,8 @@ def build_model(spec_dict: dict) -> Artefact:
                    "isolators_per_slab": len(spec.slab.isolator_positions),
                    "isolator_positions": list(spec.slab.isolator_positions),
                    "slab_points": list(spec.output.slab_points),
-                   "wheel_offsets": spec.wheel_offsets(), "train_span": spec.train_span()},
+                   "wheel_offsets": spec.wheel_offsets(), "train_span": spec.train_span(),
+                   "idas_quasi_static_from": newton.quasi_static_from(graph)},
         "states": [{"name": n, "unit": u} for n, u in assemble.state_names(spec)],
         "algebraic": [{"name": f"p_{j}", "unit": "N"} for j in range(lay.n_wheels)],
         "parameters": [{"name": n, "size": s, "unit": u, "meaning": m}

@@ -13,8 +13,15 @@ K_f |A| / (cj^2 sqrt(m_q M_s)) ~ 3e-3 at h = 1e-4 s, so the modified Newton iter
 about as fast as with the exact J. Only the iteration matrix is approximate: the residual
 (and so the solution, to the tolerances) is exact; jtimes products stay exact too.
 
+Rail modes above the fastener count alias at the fasteners and are hardly damped; as
+second-order states their eigenvalues sit near the imaginary axis, where BDF3–5 are unstable
+(IDAS then cut its step to 2.5e-5 s at 860 modes). In the IDAS oracle they are first-order:
+inertia dropped, fastener damping kept (quasi_static_from, idas_functions).
+
 CasADi takes the Jacobian of an external function from the symbol jac_<name> in the same
 library, so the compiled library carries `dae_idas` and `jac_dae_idas` (generator/compile.py).
+The runtime loads it with enable_forward=False: otherwise CasADi takes only the pattern of
+jac_dae_idas and recomputes the values by forward colouring, which on this pattern is wrong.
 """
 from __future__ import annotations
 
@@ -32,32 +39,51 @@ def _bound(graph: ModelGraph, fn: ca.Function, args: list) -> list:
     return fn.call(args + consts, True, False)
 
 
+def quasi_static_from(graph: ModelGraph) -> int:
+    """Index of the first rail mode IDAS treats without inertia: the first above the fastener
+    count (N when there is none). Those modes alias at the fasteners (half-wavelength below the
+    fastener spacing; 1.46 kHz and up on the default track) and are hardly damped: as second-
+    order states their eigenvalues lie near the imaginary axis, where BDF3–5 are unstable."""
+    n_fasteners = graph.lay.S * graph.spec.slab.fasteners_per_slab
+    return min(graph.lay.N, n_fasteners)
+
+
 def idas_functions(graph: ModelGraph) -> dict[str, ca.Function]:
     """dae_idas(t, x, z, p_ext, u) -> (ode, alg, quad, zero) and its Jacobian jac_dae_idas.
 
     Time is relative to a chunk start t_c, which is the last entry of p_ext = [p; t_c]: one
-    integrator then serves every chunk of a run (runtime/integrate.py)."""
+    integrator then serves every chunk of a run (runtime/integrate.py).
+
+    Rail modes k >= kc = quasi_static_from(graph) are first-order: their inertia is dropped and
+    their fastener damping kept, so their velocities v_H are algebraic (0 = a_H) and their
+    displacements stay differential (q_H' = v_H). Layout: x = the model's states without v_H,
+    z = [v_H; contact forces] (the dense contact rows and columns last, so that the sparse LU's
+    natural order fills in little). With kc = N (the default track) this is the model's DAE."""
     g = graph
-    nd = g.lay.n_dof
-    cs, cn = list(g.consts.values()), list(g.consts)
-    ins = [g.t, g.x, g.z, g.p]
+    nd, N, nw = g.lay.n_dof, g.lay.N, g.lay.n_wheels
+    kc = quasi_static_from(g)
+    nH = N - kc
+    cs = list(g.consts.values())
     ode, alg = g.dae()
-    ode_approx = ca.vertcat(g.x[nd:], g.accelerations(g.z, coupled=False))
-    blocks = {"ode_x": ca.jacobian(ode_approx, g.x), "ode_z": ca.jacobian(ode, g.z),
-              "alg_x": ca.jacobian(alg, g.x), "alg_z": ca.jacobian(alg, g.z)}
-    f_exact = ca.Function("f", ins + cs, [ode, alg])
-    f_jac = ca.Function("fj", ins + cs, list(blocks.values()))
+    acc_approx = g.accelerations(g.z, coupled=False)
+    f_full = ca.Function("f", [g.t, g.x, g.z, g.p] + cs, [ode, alg, acc_approx])
 
     tau, u = ca.MX.sym("t"), ca.MX.sym("u", 0)
-    x, z = ca.MX.sym("x", g.x.numel()), ca.MX.sym("z", g.z.numel())
+    x, z = ca.MX.sym("x", g.x.numel() - nH), ca.MX.sym("z", nw + nH)
     p_ext = ca.MX.sym("p", g.p.numel() + 1)
-    args = [p_ext[-1] + tau, x, z, p_ext[:-1]]
-    o_ode, o_alg = _bound(g, f_exact, args)
+    x_full = ca.vertcat(x[:nd + kc], z[:nH], x[nd + kc:])
+    O, A, Acc = _bound(g, f_full, [p_ext[-1] + tau, x_full, z[nH:], p_ext[:-1]])
+    o_ode = ca.vertcat(O[:nd + kc], O[nd + N:])
+    o_alg = ca.vertcat(O[nd + kc:nd + N], A)
+    ode_approx = ca.vertcat(x_full[nd:], Acc[:kc], Acc[N:])
+    alg_approx = ca.vertcat(Acc[kc:N], A)
     empty = ca.MX(0, 1)
     dae = ca.Function("dae_idas", [tau, x, z, p_ext, u], [o_ode, o_alg, empty, empty],
                       list(DYN_IN), list(DYN_OUT))
 
-    J = dict(zip(blocks, _bound(g, f_jac, args)))
+    J = {"ode_x": ca.jacobian(ode_approx, x), "ode_z": ca.jacobian(ode_approx, z),
+         "alg_x": ca.jacobian(alg_approx, x),
+         "alg_z": ca.jacobian(alg_approx, z)}
     outs_in = [ca.MX.sym(f"out_{n}", dae.sparsity_out(i)) for i, n in enumerate(DYN_OUT)]
     sizes_in = {n: dae.numel_in(i) for i, n in enumerate(DYN_IN)}
     sizes_out = {n: dae.numel_out(i) for i, n in enumerate(DYN_OUT)}

@@ -123,9 +123,7 @@ def bench_modes(counts: list[int], duration: float) -> list[dict]:
         ref = _metrics(integrate.simulate(m, p, x0, 0.0, duration, ref_opt))
         for name, opt in (("zhai", integrate.Options(method="zhai", dt=dt, progress=False, chunk=duration)),
                           ("cvodes", integrate.Options(method="cvodes", progress=False, chunk=duration)),
-                          ("idas", integrate.Options(method="idas", progress=False, chunk=duration)),
-                          ("idas_bdf5", integrate.Options(method="idas", progress=False, chunk=duration,
-                                                          max_order=5))):
+                          ("idas", integrate.Options(method="idas", progress=False, chunk=duration))):
             wall, r = _run(m, p, x0, opt, duration, 1)
             setup = r.stats.get("setup_s", 0.0)
             row[name] = {"wall_per_simulated_s": None if wall is None else (wall - setup) / duration,
@@ -143,7 +141,7 @@ def bench_modes(counts: list[int], duration: float) -> list[dict]:
 
 
 BOUNDS = {"max_slab_rel": 0.01, "max_wheel_force_rel": 0.02, "VAL_max_dB": 0.5}
-IMPLICIT = ("cvodes", "idas", "idas_bdf5")     # idas: BDF order by idas_max_order; idas_bdf5: 5
+IMPLICIT = ("cvodes", "idas")
 
 
 def targets(report: dict) -> dict:
@@ -168,7 +166,7 @@ def targets(report: dict) -> dict:
         ws = {k: r[k]["wall_per_simulated_s"] for k in ("zhai", *IMPLICIT)}
         ok = {k: all((r[k]["accuracy_vs_reference"] or {}).get(b, np.inf) <= lim for b, lim in BOUNDS.items())
               for k in IMPLICIT}
-        fastest = min((k for k in ("cvodes", "idas") if ws[k] and ok[k]), key=lambda k: ws[k], default=None)
+        fastest = min((k for k in IMPLICIT if ws[k] and ok[k]), key=lambda k: ws[k], default=None)
         out["twice_the_rail_modes_implicit_faster"] = {
             "rail_modes": r["rail_modes"], "zhai_dt": r["zhai_dt"], "wall_per_simulated_s": ws,
             "within_accuracy_bounds": ok,

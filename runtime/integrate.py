@@ -61,7 +61,7 @@ class Options:
     atol: float = 1e-7           # absolute tolerance: IDAS displacements in m (rail modes scaled
                                  # to m by c_r); CVODES every state as it is (m, rad, m kg^0.5)
     atol_v: float = 1e-6         # m/s, IDAS absolute tolerance on velocities (scaled like atol)
-    max_order: int | None = None  # IDAS BDF order limit; None: idas_max_order(model)
+    max_order: int = 5           # IDAS BDF order limit
     dt_out: float = 5e-4         # s, output grid (2 kHz)
     chunk: float = 0.25          # s per integrator call (CVODES/IDAS restart at each)
     dt: float = 1e-4             # s, Zhai step (dt_out must be a multiple)
@@ -76,7 +76,7 @@ class Options:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} = {v!r}: must be a positive number")
-        if self.max_order is not None and self.max_order not in (1, 2, 3, 4, 5):
+        if self.max_order not in (1, 2, 3, 4, 5):
             raise ValueError(f"max_order = {self.max_order!r}: must be 1 to 5 (BDF order)")
         if self.method == "zhai" and abs(self.dt_out / self.dt - round(self.dt_out / self.dt)) > 1e-9:
             raise ValueError(f"dt_out = {self.dt_out} s must be a multiple of dt = {self.dt} s")
@@ -157,10 +157,9 @@ def _sundials(model: Model, p: np.ndarray, opt: Options, n_out: int):
     oracle = model.idas_oracle()
     if oracle is not None:
         common.pop("abstol")
-        order = opt.max_order or idas_max_order(model)
         return ca.integrator("idas_chunk", "idas", oracle, 0.0, grid,
                              {**IDAS_DEFAULTS, "abstolv": idas_abstol(model, p, opt),
-                              "max_order": order, **common})
+                              "max_order": opt.max_order, **common})
     z = ca.MX.sym("z", model.n_z)
     ode, alg = model.fast("dae")(t_c + tau, x, z, P)
     dae = {"x": x, "z": z, "t": tau, "p": ca.vertcat(P, t_c), "ode": ode, "alg": alg}
@@ -168,22 +167,37 @@ def _sundials(model: Model, p: np.ndarray, opt: Options, n_out: int):
                          {**IDAS_FALLBACK, **common})
 
 
-def idas_max_order(model: Model) -> int:
-    """5, or 2 when there are more rail modes than fasteners. The modes above the fastener
-    count alias at the fasteners and are hardly damped: their eigenvalues lie near the
-    imaginary axis, where BDF3–5 are unstable (they are not A-stable), and IDAS then cuts its
-    step to about 2e-5 s; BDF2 is A-stable and keeps steps near 1.5e-4 s (make bench)."""
-    lay = model.layout
-    n_fasteners = round(lay["rail_length"] / lay["fastener_spacing"])
-    return 2 if lay["n_rail_modes"] > n_fasteners else 5
-
-
 def idas_abstol(model: Model, p: np.ndarray, opt: Options) -> list[float]:
     """Per-component absolute tolerances in physical units: atol (m) on displacements, atol_v
     (m/s) on velocities, with the mass-normalised rail modes scaled by 1/c_r, so that a rail
-    mode's tolerance is atol metres of rail deflection (not atol m kg^0.5: 88× tighter)."""
+    mode's tolerance is atol metres of rail deflection (not atol m kg^0.5: 88× tighter).
+    In the oracle's layout (IdasLayout): first-order rail velocities sit in z, before the forces."""
     s = 1.0 / model.dof_scale(p)
-    return np.concatenate([opt.atol * s, opt.atol_v * s, np.full(model.n_z, Z_ATOL)]).tolist()
+    full = np.concatenate([opt.atol * s, opt.atol_v * s])
+    lay = IdasLayout(model)
+    xr, vH = lay.split(full)
+    return np.concatenate([xr, vH, np.full(model.n_z, Z_ATOL)]).tolist()
+
+
+class IdasLayout:
+    """The IDAS oracle's states: rail modes from index kc on are first-order (generator/newton.py),
+    so their velocities v_H move from x to z = [v_H; contact forces]."""
+
+    def __init__(self, model: Model):
+        nd, N = model.n_dof, model.layout["n_rail_modes"]
+        kc = model.layout.get("idas_quasi_static_from", N)
+        self.H = np.arange(nd + kc, nd + N)         # positions of v_H in the full state
+
+    def split(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Full states (n_x, ...) -> (oracle x, v_H)."""
+        return np.delete(X, self.H, axis=0), X[self.H]
+
+    def join(self, Xr: np.ndarray, vH: np.ndarray) -> np.ndarray:
+        """(oracle x, v_H) -> full states."""
+        if not self.H.size:
+            return Xr
+        h0 = self.H[0]                               # v_H is contiguous: rail modes kc..N-1
+        return np.concatenate([Xr[:h0], vH, Xr[h0:]], axis=0)
 
 
 class _Buffered:
@@ -200,16 +214,18 @@ class _Buffered:
         for i, r in enumerate(self.res):
             self.buf.set_res(i, memoryview(r))
 
-    def __call__(self, args: dict[str, np.ndarray]) -> tuple[np.ndarray, dict]:
-        """xf as (n_x, n_out) and the integrator statistics; raises RuntimeError on failure."""
+    def __call__(self, args: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, dict]:
+        """xf and zf as (n, n_out), and the statistics; raises RuntimeError on failure."""
         names = self.F.name_in()
         for a in self.args:
             a[:] = 0.0
         for k, v in args.items():
             self.args[names.index(k)][:] = v
         self.trigger()
-        xf = self.res[self.F.name_out().index("xf")]
-        return xf.reshape(self.F.size1_out("xf"), -1, order="F").copy(), self.buf.stats()
+        xf = self.res[self.F.name_out().index("xf")].reshape(self.F.size1_out("xf"), -1, order="F")
+        zf = self.res[self.F.name_out().index("zf")]
+        zf = zf.reshape(self.F.size1_out("zf"), -1, order="F") if zf.size else np.zeros((0, xf.shape[1]))
+        return xf.copy(), zf.copy(), self.buf.stats()
 
 
 def _add_stats(total: dict, s: dict) -> None:
@@ -299,7 +315,13 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                 args = {"x0": x, "p": np.concatenate([p, [tc]])}
                 if opt.method == "idas":
                     args["z0"] = evaluate(np.array([tc]), x.reshape(-1, 1))["P_w"].ravel()
-                Xc, s_chunk = F(args)
+                    if model.idas_oracle() is not None:
+                        lay = IdasLayout(model)
+                        args["x0"], vH = lay.split(x)
+                        args["z0"] = np.concatenate([vH, args["z0"]])
+                Xc, Zc, s_chunk = F(args)
+                if opt.method == "idas" and model.idas_oracle() is not None:
+                    Xc = lay.join(Xc, Zc[:Zc.shape[0] - model.n_z])
                 _add_stats(stats, s_chunk)
                 x_new = Xc[:, -1].copy()
         except RuntimeError as exc:

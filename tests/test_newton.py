@@ -101,13 +101,46 @@ def test_abstol_is_physical(setup):
     assert a.size == m.n_x + m.n_z
 
 
-def test_bdf_order_is_limited_when_modes_alias():
-    """BDF3–5 are not A-stable: above the fastener count (aliased, barely damped modes) IDAS
-    runs BDF2."""
-    class Lay:
-        def __init__(self, n):
-            self.layout = {"rail_length": 48.0, "fastener_spacing": 0.6, "n_rail_modes": n}
-    assert integrate.idas_max_order(Lay(80)) == 5
-    assert integrate.idas_max_order(Lay(81)) == 2
+def test_bdf_order_is_checked():
     with pytest.raises(ValueError, match="max_order"):
         integrate.Options(method="idas", max_order=6).check()
+
+
+@pytest.fixture(scope="module")
+def aliased_model():
+    """One car, 80 fasteners, 100 rail modes: modes 81–100 are first-order in the IDAS oracle."""
+    from fstdyn.runtime.model import Model
+    return Model.load(one_car_spec(n_modes=100))
+
+
+def test_first_order_modes_layout_and_residual(aliased_model):
+    m = aliased_model
+    assert m.layout["idas_quasi_static_from"] == 80
+    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=one_car_spec(n_modes=100)))[0]
+    rng = np.random.default_rng(5)
+    x = statics.solve(m, p).x + 1e-6 * rng.standard_normal(m.n_x)
+    z = 7e4 * (1 + 0.1 * rng.standard_normal(m.n_z))
+    lay = integrate.IdasLayout(m)
+    xr, vH = lay.split(x)
+    assert np.array_equal(lay.join(xr[:, None], vH[:, None])[:, 0], x)
+    o = m.idas_oracle()(TAU, xr, np.concatenate([vH, z]), np.concatenate([p, [T_C]]), [])
+    ode, alg = (np.array(a).ravel() for a in m.fast("dae")(T_C + TAU, x, z, p))
+    keep = np.delete(np.arange(m.n_x), lay.H)
+    assert np.allclose(np.array(o[0]).ravel(), ode[keep], rtol=1e-9, atol=1e-6)
+    # algebraic: the first-order modes' force balance (their acceleration), then the contact laws
+    assert np.allclose(np.array(o[1]).ravel(), np.concatenate([ode[lay.H], alg]), rtol=1e-9, atol=1e-6)
+
+
+def test_first_order_modes_agree_with_the_full_model(aliased_model):
+    """Dropping the inertia of modes above 1.5 kHz moves the reported metrics by less than the
+    agreement bounds (Zhai on the full model as the reference)."""
+    m = aliased_model
+    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=one_car_spec(n_modes=100)))[0]
+    x0 = statics.solve(m, p).x
+    runs = {k: integrate.simulate(m, p, x0, 0.0, 0.3, integrate.Options(method=k, progress=False))
+            for k in ("idas", "zhai")}
+    assert runs["idas"].failure is None
+    for name, rel in (("Z_s", 0.01), ("Z_r", 0.01), ("P_w", 0.02)):
+        a, b = (float(np.max(np.abs(r.outputs[name]))) for r in runs.values())
+        assert a == pytest.approx(b, rel=rel), name
+    assert runs["idas"].stats["nsteps"] < 0.3 / 5e-5          # long steps: the point of it
