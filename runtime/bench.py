@@ -180,7 +180,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=6.5, help="simulated seconds per run (the default run)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--modes", default="215,430,645,860")
-    ap.add_argument("--modes-duration", type=float, default=0.5)
+    ap.add_argument("--modes-duration", type=float, default=1.0,
+                    help="s per scan run: >= 1 s puts two FFT bins in the 10 Hz band")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     report = {"machine": {"python": platform.python_version(), "machine": platform.machine(),
