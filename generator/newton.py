@@ -9,9 +9,9 @@ In DAE form (contact forces p_w algebraic) and without the rail–slab fastener 
 sparse: diagonal for the rail (G0 = Phi^T Phi is diagonal), 5×5 blocks per slab, 10×10 per
 car, and 16 dense contact rows and columns. A sparse LU of it is cheap. The dropped coupling
 is weak at BDF step sizes: scaled by the Newton matrix's diagonal, the fastener block is
-K_f |A| / (cj^2 sqrt(m_q M_s)) ~ 3e-3 at h = 1e-4 s, so the modified Newton iteration converges
-about as fast as with the exact J. Only the iteration matrix is approximate: the residual
-(and so the solution, to the tolerances) is exact; jtimes products stay exact too.
+K_f |A| / (cj^2 sqrt(m_q M_s)) ~ 3e-3 at h = 1e-4 s, and the modified Newton iteration takes
+1.65 residuals per step on the default run (make bench). Only the iteration matrix is
+approximate: the residual, and so the solution to the tolerances, is exact.
 
 Rail modes above the fastener count alias at the fasteners and are hardly damped; as
 second-order states their eigenvalues sit near the imaginary axis, where BDF3–5 are unstable
@@ -42,7 +42,7 @@ def _bound(graph: ModelGraph, fn: ca.Function, args: list) -> list:
 def quasi_static_from(graph: ModelGraph) -> int:
     """Index of the first rail mode IDAS treats without inertia: the first above the fastener
     count (N when there is none). Those modes alias at the fasteners (half-wavelength below the
-    fastener spacing; 1.46 kHz and up on the default track) and are hardly damped: as second-
+    fastener spacing; 1.46 kHz and up with the default rail) and are hardly damped: as second-
     order states their eigenvalues lie near the imaginary axis, where BDF3–5 are unstable."""
     n_fasteners = graph.lay.S * graph.spec.slab.fasteners_per_slab
     return min(graph.lay.N, n_fasteners)
