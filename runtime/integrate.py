@@ -290,6 +290,8 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
     x, done = x0.copy(), 0
     F_cache: dict[int, ca.Function] = {}
     a_state = (None, None)
+    # the compiled IDAS oracle has its own state layout (first-order rail modes' velocities in z)
+    lay = IdasLayout(model) if opt.method == "idas" and model.idas_oracle() is not None else None
     while done < n_total:
         n = min(n_chunk, n_total - done)
         tc = t0 + done * opt.dt_out
@@ -315,12 +317,11 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                 args = {"x0": x, "p": np.concatenate([p, [tc]])}
                 if opt.method == "idas":
                     args["z0"] = evaluate(np.array([tc]), x.reshape(-1, 1))["P_w"].ravel()
-                    if model.idas_oracle() is not None:
-                        lay = IdasLayout(model)
-                        args["x0"], vH = lay.split(x)
-                        args["z0"] = np.concatenate([vH, args["z0"]])
+                if lay is not None:
+                    args["x0"], vH = lay.split(x)
+                    args["z0"] = np.concatenate([vH, args["z0"]])
                 Xc, Zc, s_chunk = F(args)
-                if opt.method == "idas" and model.idas_oracle() is not None:
+                if lay is not None:
                     Xc = lay.join(Xc, Zc[:Zc.shape[0] - model.n_z])
                 _add_stats(stats, s_chunk)
                 x_new = Xc[:, -1].copy()

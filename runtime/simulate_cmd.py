@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import case_report, casefile, integrate, simulation
+from . import case_report, casefile, simulation
 from .errors import InputError
 
 FIGURES = ("fig07_irregularity", "fig08_displacement", "fig09_wheel_rail",
@@ -29,26 +29,10 @@ DATA_FILES = ("summary.json", "timeseries.npz", "bands.csv", "summary.csv", "max
 def _common(p) -> None:
     p.add_argument("--out", default="results", metavar="DIR",
                    help="results folder (default: results); a case goes to DIR/<case>/")
-    p.add_argument("--method", default=None, metavar="|".join(integrate.METHODS),
-                   help=f"integrator (default: {integrate.Options().method})")
-    p.add_argument("--rtol", type=float, default=None, help="relative tolerance (CVODES/IDAS)")
-    p.add_argument("--atol", type=float, default=None, help="absolute tolerance, m (CVODES/IDAS)")
-    p.add_argument("--atol-v", type=float, default=None, dest="atol_v",
-                   help=f"IDAS velocity tolerance, m/s (default {integrate.Options().atol_v:g})")
-    p.add_argument("--dt", type=float, default=None, help="time step of Zhai's method, s")
-    p.add_argument("--dt-out", type=float, default=None, dest="dt_out",
-                   help=f"output step, s (<= {casefile.MAX_DT_OUT:g}: accelerations at >= 2 kHz)")
+    casefile.add_run_flags(p)
     p.add_argument("--seed", type=int, default=None, help="irregularity seed (integer >= 0)")
-    p.add_argument("--class", type=int, default=None, dest="track_class", metavar="1..6",
-                   help="FRA track class of the irregularity (default 5)")
     p.add_argument("--profile", default=None, metavar="CSV",
                    help="measured irregularity profile (x_m, eta_mm) instead of an FRA sample")
-    p.add_argument("--spec", default=None, metavar="SPEC.toml",
-                   help="model spec tables ([model.rail] n_modes, [model.slab] n_slabs, ...)")
-    p.add_argument("--duration", type=float, default=None, metavar="s",
-                   help="simulated time, s (default 6.5)")
-    p.add_argument("--speed", type=float, default=None, metavar="km/h",
-                   help="train speed, km/h (default 80)")
     p.add_argument("--no-plots", action="store_true", help="tables and data files only")
     p.add_argument("--force", action="store_true", help="simulate even if a saved result matches")
     p.add_argument("--quiet", action="store_true", help="no stage lines or progress bar")

@@ -24,24 +24,8 @@ import json
 import sys
 from pathlib import Path
 
-from . import casefile, integrate, metrics, plots_study, simulation, study
+from . import casefile, metrics, plots_study, simulation, study
 from .errors import InputError
-
-
-def _sim_options(p) -> None:
-    p.add_argument("--method", default=None, metavar="|".join(integrate.METHODS),
-                   help=f"integrator (default: {integrate.Options().method})")
-    p.add_argument("--rtol", type=float, default=None, help="relative tolerance (CVODES/IDAS)")
-    p.add_argument("--atol", type=float, default=None, help="absolute tolerance (CVODES/IDAS)")
-    p.add_argument("--dt", type=float, default=None, help="time step of Zhai's method, s")
-    p.add_argument("--dt-out", type=float, default=None, dest="dt_out", help="output step, s")
-    p.add_argument("--spec", default=None, metavar="SPEC.toml", help="model spec tables")
-    p.add_argument("--duration", type=float, default=None, metavar="s",
-                   help="simulated time, s (default 6.5)")
-    p.add_argument("--speed", type=float, default=None, metavar="km/h",
-                   help="train speed, km/h (default 80)")
-    p.add_argument("--class", type=int, default=None, dest="track_class", metavar="1..6",
-                   help="FRA track class of the irregularity (default 5)")
 
 
 def _study_options(p) -> None:
@@ -79,7 +63,7 @@ def register(sub) -> None:
                         "(default 0.5 dB)")
     e.add_argument("--precision-force", type=float, default=5.0, metavar="%",
                    dest="precision_force", help="the same for force changes (default 5 %%)")
-    _sim_options(e)
+    casefile.add_run_flags(e)
     _study_options(e)
     e.set_defaults(func=run_ensemble)
     s = sub.add_parser(
@@ -87,7 +71,7 @@ def register(sub) -> None:
         description="Simulate the points of a sweep file (grid or Latin hypercube), each "
                     "optionally an ensemble, into one table and a design map.")
     s.add_argument("sweep_file", metavar="SPEC.toml", help="the sweep file (see README)")
-    _sim_options(s)
+    casefile.add_run_flags(s)
     _study_options(s)
     s.set_defaults(func=run_sweep)
 
