@@ -2,7 +2,9 @@
 
 Writes a JSON report: wall time per simulated second (median of repeats), the ratios between
 integrators measured in the same run, integrator statistics, peak memory, accuracy against a
-tight reference, and wall time against the number of rail modes. Machines are shared and
+tight reference, the convergence of IDAS's Newton iteration against the age of its Newton
+matrix, the default run at twice the rail modes (Zhai against IDAS, the whole
+duration), and wall time against the number of rail modes. Machines are shared and
 noisy: compare the ratios, not the absolute seconds.
 """
 from __future__ import annotations
@@ -16,6 +18,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from fstdyn.generated.spec import ModelSpec
@@ -110,34 +113,84 @@ def bench_default(duration: float, repeats: int) -> dict:
     return out
 
 
+def _row(n: int, duration: float, ref_divisor: int, names: tuple[str, ...]) -> dict:
+    """Case 4 with n rail modes over `duration`: each integrator's wall time per simulated second
+    (construction excluded) and accuracy against Zhai at its stable step / ref_divisor."""
+    spec = replace(ModelSpec(), rail=replace(ModelSpec().rail, n_modes=n))
+    m, p, x0, _ = case_setup(spec)
+    dt = _stable_zhai_dt(m, p, x0, duration)
+    row = {"rail_modes": n, "half_wavelength_m": m.layout["rail_length"] / n, "zhai_dt": dt,
+           "duration_s": duration, "reference": {"method": "zhai", "dt": dt / ref_divisor}}
+    ref_opt = integrate.Options(method="zhai", dt=dt / ref_divisor, progress=False, chunk=duration)
+    ref = _metrics(integrate.simulate(m, p, x0, 0.0, duration, ref_opt))
+    for name in names:
+        opt = integrate.Options(method=name, progress=False, chunk=duration, **({"dt": dt} if name == "zhai" else {}))
+        wall, r = _run(m, p, x0, opt, duration, 1)
+        setup = r.stats.get("setup_s", 0.0)
+        row[name] = {"wall_per_simulated_s": None if wall is None else (wall - setup) / duration,
+                     "setup_s": setup, "stats": r.stats, "failure": r.failure,
+                     "accuracy_vs_reference": None if wall is None else _accuracy(_metrics(r), ref)}
+    zw = row["zhai"]["wall_per_simulated_s"]
+    for k in names[1:]:
+        w = row[k]["wall_per_simulated_s"]
+        row[f"ratio_explicit_over_{k}"] = zw / w if zw and w else None
+    print(f"  {n} modes, {duration} s: zhai dt {dt:.2e} s, " + ", ".join(
+        f"{k} {row[k]['wall_per_simulated_s'] and round(row[k]['wall_per_simulated_s'], 2)} s/s"
+        for k in names), flush=True)
+    return row
+
+
 def bench_modes(counts: list[int], duration: float) -> list[dict]:
-    """Wall time and accuracy against rail modes on a short window (integrator construction
-    excluded; the reference is Zhai at an eighth of the stable step)."""
+    """Wall time and accuracy against rail modes on a short window (the reference is Zhai at an
+    eighth of the stable step)."""
+    return [_row(n, duration, 8, ("zhai", *IMPLICIT)) for n in counts]
+
+
+def bench_twice_full(base_modes: int, duration: float) -> dict:
+    """The default run (case 4, whole duration) with twice the rail modes: Zhai at its stable
+    step against IDAS, each against Zhai at half that step. CVODES (19 s/s at 860 modes) is
+    left to the scan's 1 s window."""
+    return _row(2 * base_modes, duration, 2, ("zhai", "idas"))
+
+
+def newton_matrix_age(m: Model, p: np.ndarray, x0: np.ndarray, h: float, order: int = 4,
+                      ages_ms=(0.0, 1.0, 2.0, 5.0, 10.0)) -> dict:
+    """How fast IDAS's modified Newton iteration converges with a Newton matrix evaluated
+    `age` ms before the current step: the spectral radius of I - M(t - age)^-1 M(t), M = cj I - J
+    the compiled approximation at cj = (1 + 1/2 + ... + 1/order) / h, on states of an IDAS run
+    (0.5 ms apart, from t = 50 ms). The same radius with only the contact rows and columns taken
+    at t (the rest stale) shows where the change comes from: the wheels move along the rail modes."""
+    jac = m.idas_jacobian()
+    if jac is None:
+        return {"error": "no compiled IDAS oracle"}
+    dt_out, n = 5e-4, 100 + int(max(ages_ms) / 0.5) + 1
+    F = integrate._Buffered(integrate._sundials(m, p, integrate.Options(method="idas", progress=False), n))
+    lay = integrate.IdasLayout(m)
+    xr, vH = lay.split(x0)
+    z0 = integrate._Outputs(m, p)(np.array([0.0]), x0.reshape(-1, 1))["P_w"].ravel()
+    pe = np.concatenate([p, [0.0]])
+    X, Z, _ = F({"x0": xr, "z0": np.concatenate([vH, z0]), "p": pe})
+    cj = sum(1.0 / j for j in range(1, order + 1)) / h
+    nx, nz = X.shape[0], m.n_z
+
+    def newton_matrix(k):
+        out = dict(zip(jac.name_out(), jac((k + 1) * dt_out, X[:, k], Z[:, k], pe, np.zeros(0), 0, 0, 0, 0)))
+        ox, oz, ax, az = (np.array(ca.densify(out[b])) for b in ("jac_ode_x", "jac_ode_z", "jac_alg_x", "jac_alg_z"))
+        return np.block([[cj * np.eye(nx) - ox, -oz], [ax, az]])
+
+    def radius(Ma, Mt):
+        return float(np.max(np.abs(np.linalg.eigvals(np.eye(len(Mt)) - np.linalg.solve(Ma, Mt)))))
+
+    k0 = n - 1
+    M_now = newton_matrix(k0)
     rows = []
-    for n in counts:
-        spec = replace(ModelSpec(), rail=replace(ModelSpec().rail, n_modes=n))
-        m, p, x0, _ = case_setup(spec)
-        dt = _stable_zhai_dt(m, p, x0, duration)
-        row = {"rail_modes": n, "half_wavelength_m": m.layout["rail_length"] / n, "zhai_dt": dt}
-        ref_opt = integrate.Options(method="zhai", dt=dt / 8, progress=False, chunk=duration)
-        ref = _metrics(integrate.simulate(m, p, x0, 0.0, duration, ref_opt))
-        for name, opt in (("zhai", integrate.Options(method="zhai", dt=dt, progress=False, chunk=duration)),
-                          ("cvodes", integrate.Options(method="cvodes", progress=False, chunk=duration)),
-                          ("idas", integrate.Options(method="idas", progress=False, chunk=duration))):
-            wall, r = _run(m, p, x0, opt, duration, 1)
-            setup = r.stats.get("setup_s", 0.0)
-            row[name] = {"wall_per_simulated_s": None if wall is None else (wall - setup) / duration,
-                         "setup_s": setup, "stats": r.stats, "failure": r.failure,
-                         "accuracy_vs_reference": None if wall is None else _accuracy(_metrics(r), ref)}
-        zw = row["zhai"]["wall_per_simulated_s"]
-        for k in IMPLICIT:
-            w = row[k]["wall_per_simulated_s"]
-            row[f"ratio_explicit_over_{k}"] = zw / w if zw and w else None
-        rows.append(row)
-        print(f"  {n} modes: zhai dt {dt:.2e} s, " + ", ".join(
-            f"{k} {row[k]['wall_per_simulated_s'] and round(row[k]['wall_per_simulated_s'], 2)} s/s"
-            for k in ("zhai", *IMPLICIT)), flush=True)
-    return rows
+    for age in ages_ms:
+        M_old = newton_matrix(k0 - int(round(age / 0.5)))
+        mixed = M_old.copy()
+        mixed[-nz:, :], mixed[:, -nz:] = M_now[-nz:, :], M_now[:, -nz:]
+        rows.append({"age_ms": age, "radius": radius(M_old, M_now),
+                     "radius_contact_rows_and_columns_fresh": radius(mixed, M_now)})
+    return {"h_s": h, "order": order, "cj": cj, "t_s": (k0 + 1) * dt_out, "by_age": rows}
 
 
 BOUNDS = {"max_slab_rel": 0.01, "max_wheel_force_rel": 0.02, "VAL_max_dB": 0.5}
@@ -158,20 +211,26 @@ def targets(report: dict) -> dict:
     ratio = wall["zhai"] / wall[best] if best else None
     out["default_explicit_over_implicit"] = {"implicit": best, "ratio": ratio, "limit": 0.5,
                                              "met": bool(ratio and ratio >= 0.5)}
-    scan = report.get("rail_modes_scan", [])
     base = report["default_run_case4"]["model"]["rail_modes"]
-    twice = [r for r in scan if r["rail_modes"] == 2 * base]
+    twice = [r for r in report.get("rail_modes_scan", []) if r["rail_modes"] == 2 * base]
     if twice:
-        r = twice[0]
-        ws = {k: r[k]["wall_per_simulated_s"] for k in ("zhai", *IMPLICIT)}
-        ok = {k: all((r[k]["accuracy_vs_reference"] or {}).get(b, np.inf) <= lim for b, lim in BOUNDS.items())
-              for k in IMPLICIT}
-        fastest = min((k for k in IMPLICIT if ws[k] and ok[k]), key=lambda k: ws[k], default=None)
-        out["twice_the_rail_modes_implicit_faster"] = {
-            "rail_modes": r["rail_modes"], "zhai_dt": r["zhai_dt"], "wall_per_simulated_s": ws,
-            "within_accuracy_bounds": ok,
-            "implicit": fastest, "met": bool(fastest and ws["zhai"] and ws[fastest] < ws["zhai"])}
+        out["twice_the_rail_modes_implicit_faster_1s_window"] = _faster(twice[0])
+    if "twice_the_rail_modes_full_run" in report:
+        out["twice_the_rail_modes_implicit_faster"] = _faster(report["twice_the_rail_modes_full_run"])
     return out
+
+
+def _faster(r: dict) -> dict:
+    """Is an implicit integrator inside the bounds and faster than Zhai in this record?"""
+    names = [k for k in IMPLICIT if k in r]
+    ws = {k: r[k]["wall_per_simulated_s"] for k in ("zhai", *names)}
+    ok = {k: all((r[k]["accuracy_vs_reference"] or {}).get(b, np.inf) <= lim for b, lim in BOUNDS.items())
+          for k in names}
+    fastest = min((k for k in names if ws[k] and ok[k]), key=lambda k: ws[k], default=None)
+    return {"rail_modes": r["rail_modes"], "zhai_dt": r["zhai_dt"], "wall_per_simulated_s": ws,
+            "within_accuracy_bounds": ok, "implicit": fastest,
+            "explicit_over_implicit": ws["zhai"] / ws[fastest] if fastest and ws["zhai"] else None,
+            "met": bool(fastest and ws["zhai"] and ws[fastest] < ws["zhai"])}
 
 
 def main(argv=None) -> int:
@@ -179,7 +238,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/bench.json")
     ap.add_argument("--duration", type=float, default=6.5, help="simulated seconds per run (the default run)")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--modes", default="215,430,645,860")
+    ap.add_argument("--modes", default="215,430,645,860,1075")
     ap.add_argument("--modes-duration", type=float, default=1.0,
                     help="s per scan run: >= 1 s puts two FFT bins in the 10 Hz band")
     a = ap.parse_args(argv)
@@ -189,6 +248,12 @@ def main(argv=None) -> int:
               "default_run_case4": bench_default(a.duration, a.repeats)}
     print(json.dumps({k: v.get("wall_per_simulated_s") for k, v in
                       report["default_run_case4"]["integrators"].items()}), flush=True)
+    idas = report["default_run_case4"]["integrators"]["idas"]["stats"]
+    m, p, x0, _ = case_setup(ModelSpec())
+    report["newton_matrix_age"] = newton_matrix_age(m, p, x0, h=a.duration / idas["nsteps"])
+    print(json.dumps(report["newton_matrix_age"]["by_age"]), flush=True)
+    report["twice_the_rail_modes_full_run"] = bench_twice_full(
+        report["default_run_case4"]["model"]["rail_modes"], a.duration)
     report["rail_modes_scan"] = bench_modes([int(c) for c in a.modes.split(",")], a.modes_duration)
     report["targets"] = targets(report)
     print(json.dumps(report["targets"], indent=1), flush=True)

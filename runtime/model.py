@@ -95,6 +95,14 @@ class Model:
                                                  {"enable_forward": False, "max_num_dir": 4096})
         return self._fast["dae_idas"]
 
+    def idas_jacobian(self) -> ca.Function | None:
+        """The compiled Newton-matrix approximation jac_dae_idas of the IDAS oracle (its blocks
+        jac_ode_x, jac_ode_z, jac_alg_x, jac_alg_z); None without a compiled library."""
+        if self.idas_oracle() is None:
+            return None
+        rec = self.manifest["build"]
+        return ca.external("jac_dae_idas", str(self.artefact.path / rec["library"]))
+
     def dof_scale(self, p: np.ndarray) -> np.ndarray:
         """Metres per unit of each displacement coordinate: c_r = sqrt(2 / (m_r l_r)) for the
         mass-normalised rail modes (Eq. 12), 1 for slab and car coordinates (m or rad)."""

@@ -1,0 +1,44 @@
+"""The bench's target judgement (runtime/bench.py) on synthetic reports: an implicit run that is
+faster but outside the accuracy bounds does not count."""
+from fstdyn.runtime import bench
+
+
+def _acc(force=0.001, slab=0.001, val=0.1):
+    return {"max_wheel_force_rel": force, "max_slab_rel": slab, "VAL_max_dB": val}
+
+
+def _record(zhai, idas, idas_acc, cvodes=None):
+    r = {"rail_modes": 860, "zhai_dt": 5e-5,
+         "zhai": {"wall_per_simulated_s": zhai, "accuracy_vs_reference": _acc()},
+         "idas": {"wall_per_simulated_s": idas, "accuracy_vs_reference": idas_acc}}
+    if cvodes is not None:
+        r["cvodes"] = {"wall_per_simulated_s": cvodes, "accuracy_vs_reference": _acc()}
+    return r
+
+
+def test_faster_needs_speed_and_accuracy():
+    assert bench._faster(_record(2.5, 2.0, _acc()))["met"]
+    assert not bench._faster(_record(2.5, 2.6, _acc()))["met"]
+    slow_ok = bench._faster(_record(2.5, 2.0, _acc(val=0.6)))       # VAL outside 0.5 dB
+    assert not slow_ok["met"] and slow_ok["implicit"] is None
+    both = bench._faster(_record(2.5, 2.0, _acc(force=0.03), cvodes=2.4))
+    assert both["implicit"] == "cvodes" and both["met"]
+    assert abs(both["explicit_over_implicit"] - 2.5 / 2.4) < 1e-12
+
+
+def test_targets_judge_the_full_run_at_twice_the_modes():
+    ok = _acc(0.0001, 0.0001, 0.01)
+    report = {
+        "default_run_case4": {"model": {"rail_modes": 430}, "integrators": {
+            "zhai": {"wall_per_simulated_s": 0.8, "accuracy_vs_reference": ok},
+            "cvodes": {"wall_per_simulated_s": 2.4, "accuracy_vs_reference": ok},
+            "idas": {"wall_per_simulated_s": 1.5, "accuracy_vs_reference": ok}}},
+        "rail_modes_scan": [_record(2.6, 2.5, _acc())],
+        "twice_the_rail_modes_full_run": _record(2.4, 2.7, _acc()),
+    }
+    t = bench.targets(report)
+    assert t["explicit_at_1e-4_s_per_s"]["met"]
+    assert t["default_explicit_over_implicit"]["implicit"] == "idas"
+    assert t["default_explicit_over_implicit"]["met"]                # 0.8 / 1.5 >= 0.5
+    assert t["twice_the_rail_modes_implicit_faster_1s_window"]["met"]
+    assert not t["twice_the_rail_modes_implicit_faster"]["met"]      # the full run decides
