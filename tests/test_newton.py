@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fstdyn.generated.store import bind_constants
-from fstdyn.runtime import integrate, simulation, statics
+from fstdyn.runtime import bench, integrate, simulation, statics
 
 from conftest import one_car_spec
 
@@ -99,6 +99,18 @@ def test_abstol_is_physical(setup):
     assert a[T] == pytest.approx(2e-7)
     assert a[m.n_dof + q.start] == pytest.approx(3e-6 / c_r)
     assert a.size == m.n_x + m.n_z
+
+
+def test_newton_matrix_ages_only_through_the_moving_contact(setup):
+    """The Newton matrix of an earlier time slows the iteration more the older it is, and only
+    through the contact rows and columns: with those fresh, the old matrix is as good as new."""
+    m, p, *_ = setup
+    r = bench.newton_matrix_age(m, p, statics.solve(m, p).x, h=1.5e-4, ages_ms=(0.0, 2.0, 5.0))
+    radius = [a["radius"] for a in r["by_age"]]
+    fresh = [a["radius_contact_rows_and_columns_fresh"] for a in r["by_age"]]
+    assert radius[0] < 1e-10
+    assert 1e-3 < radius[1] < radius[2] < 0.9, radius
+    assert max(fresh) < 1e-3 * radius[2], fresh
 
 
 def test_bdf_order_is_checked():
