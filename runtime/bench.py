@@ -251,7 +251,7 @@ def main(argv=None) -> int:
     idas = report["default_run_case4"]["integrators"]["idas"]["stats"]
     m, p, x0, _ = case_setup(ModelSpec())
     report["newton_matrix_age"] = newton_matrix_age(m, p, x0, h=a.duration / idas["nsteps"])
-    print(json.dumps(report["newton_matrix_age"]["by_age"]), flush=True)
+    print(json.dumps(report["newton_matrix_age"].get("by_age", report["newton_matrix_age"])), flush=True)
     report["twice_the_rail_modes_full_run"] = bench_twice_full(
         report["default_run_case4"]["model"]["rail_modes"], a.duration)
     report["rail_modes_scan"] = bench_modes([int(c) for c in a.modes.split(",")], a.modes_duration)
