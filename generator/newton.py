@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import casadi as ca
 
+from fstdyn.generated.store import bind_constants
+
 from .assemble import ModelGraph
 
 DYN_IN = ("t", "x", "z", "p", "u")          # casadi.dyn_in()
@@ -34,9 +36,10 @@ DYN_OUT = ("ode", "alg", "quad", "zero")    # casadi.dyn_out()
 
 
 def _bound(graph: ModelGraph, fn: ca.Function, args: list) -> list:
-    """Call fn (inputs ..., constant matrices) inlined, with the constants as DM values."""
-    consts = [ca.DM(a) for a in graph.mats.constants().values()]
-    return fn.call(args + consts, True, False)
+    """Call fn (inputs ..., constant matrices) inlined, with the constants fixed on the patterns
+    fn was built on (as the compiled ode and dae): a dense DM would be embedded whole in the C
+    code and projected at every call (7 % of a residual, twice the library, at 860 modes)."""
+    return bind_constants(fn, graph.mats.constants(), plain=True).call(args, True, False)
 
 
 def quasi_static_from(graph: ModelGraph) -> int:
@@ -66,7 +69,8 @@ def idas_functions(graph: ModelGraph) -> dict[str, ca.Function]:
     cs = list(g.consts.values())
     ode, alg = g.dae()
     acc_approx = g.accelerations(g.z, coupled=False)
-    f_full = ca.Function("f", [g.t, g.x, g.z, g.p] + cs, [ode, alg, acc_approx])
+    f_full = ca.Function("f", [g.t, g.x, g.z, g.p] + cs, [ode, alg, acc_approx],
+                         ["t", "x", "z", "p", *g.consts], ["ode", "alg", "acc_approx"])
 
     tau, u = ca.MX.sym("t"), ca.MX.sym("u", 0)
     x, z = ca.MX.sym("x", g.x.numel() - nH), ca.MX.sym("z", nw + nH)
