@@ -38,7 +38,8 @@ DYN_OUT = ("ode", "alg", "quad", "zero")    # casadi.dyn_out()
 def _bound(graph: ModelGraph, fn: ca.Function, args: list) -> list:
     """Call fn (inputs ..., constant matrices) inlined, with the constants fixed on the patterns
     fn was built on (as the compiled ode and dae): a dense DM would be embedded whole in the C
-    code and projected at every call (7 % of a residual, twice the library, at 860 modes)."""
+    code and projected at every call (7 % of a residual; 11.6 MB of code instead of 5.0 MB for
+    the oracle and its Jacobian at 860 modes)."""
     return bind_constants(fn, graph.mats.constants(), plain=True).call(args, True, False)
 
 
