@@ -165,11 +165,9 @@ def newton_matrix_age(m: Model, p: np.ndarray, x0: np.ndarray, h: float, order: 
         return {"error": "no compiled IDAS oracle"}
     dt_out, n = 5e-4, 100 + int(max(ages_ms) / 0.5) + 1
     F = integrate._Buffered(integrate._sundials(m, p, integrate.Options(method="idas", progress=False), n))
-    lay = integrate.IdasLayout(m)
-    xr, vH = lay.split(x0)
-    z0 = integrate._Outputs(m, p)(np.array([0.0]), x0.reshape(-1, 1))["P_w"].ravel()
-    pe = np.concatenate([p, [0.0]])
-    X, Z, _ = F({"x0": xr, "z0": np.concatenate([vH, z0]), "p": pe})
+    args = integrate.IdasLayout(m).start(integrate._Outputs(m, p), x0, 0.0, p)
+    pe = args["p"]
+    X, Z, _ = F(args)
     cj = sum(1.0 / j for j in range(1, order + 1)) / h
     nx, nz = X.shape[0], m.n_z
 

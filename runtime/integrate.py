@@ -196,6 +196,13 @@ class IdasLayout:
         """Full states (n_x, ...) -> (oracle x, v_H)."""
         return np.delete(X, self.H, axis=0), X[self.H]
 
+    def start(self, evaluate: "_Outputs", x: np.ndarray, t: float, p: np.ndarray) -> dict:
+        """The integrator's arguments from full state x at time t: oracle x0, z0 = [v_H; wheel
+        forces of x], p_ext = [p; t]."""
+        xr, vH = self.split(x)
+        P_w = evaluate(np.array([t]), x.reshape(-1, 1))["P_w"].ravel()
+        return {"x0": xr, "z0": np.concatenate([vH, P_w]), "p": np.concatenate([p, [t]])}
+
     def join(self, Xr: np.ndarray, vH: np.ndarray) -> np.ndarray:
         """(oracle x, v_H) -> full states."""
         if not self.H.size:
@@ -318,12 +325,12 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                     F_cache[n] = _Buffered(_sundials(model, p, opt, n))
                     stats["setup_s"] = stats.get("setup_s", 0.0) + time.perf_counter() - ts
                 F = F_cache[n]
-                args = {"x0": x, "p": np.concatenate([p, [tc]])}
-                if opt.method == "idas":
-                    args["z0"] = evaluate(np.array([tc]), x.reshape(-1, 1))["P_w"].ravel()
                 if lay is not None:
-                    args["x0"], vH = lay.split(x)
-                    args["z0"] = np.concatenate([vH, args["z0"]])
+                    args = lay.start(evaluate, x, tc, p)
+                else:
+                    args = {"x0": x, "p": np.concatenate([p, [tc]])}
+                    if opt.method == "idas":
+                        args["z0"] = evaluate(np.array([tc]), x.reshape(-1, 1))["P_w"].ravel()
                 Xc, Zc, s_chunk = F(args)
                 if lay is not None:
                     Xc = lay.join(Xc, Zc[:Zc.shape[0] - model.n_z])

@@ -98,10 +98,8 @@ class Model:
     def idas_jacobian(self) -> ca.Function | None:
         """The compiled Newton-matrix approximation jac_dae_idas of the IDAS oracle (its blocks
         jac_ode_x, jac_ode_z, jac_alg_x, jac_alg_z); None without a compiled library."""
-        if self.idas_oracle() is None:
-            return None
-        rec = self.manifest["build"]
-        return ca.external("jac_dae_idas", str(self.artefact.path / rec["library"]))
+        oracle = self.idas_oracle()
+        return None if oracle is None else oracle.jacobian()
 
     def dof_scale(self, p: np.ndarray) -> np.ndarray:
         """Metres per unit of each displacement coordinate: c_r = sqrt(2 / (m_r l_r)) for the
