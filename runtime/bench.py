@@ -113,9 +113,11 @@ def bench_default(duration: float, repeats: int) -> dict:
     return out
 
 
-def _row(n: int, duration: float, ref_divisor: int, names: tuple[str, ...]) -> dict:
+def _row(n: int, duration: float, ref_divisor: int, names: tuple[str, ...], repeats: int = 1) -> dict:
     """Case 4 with n rail modes over `duration`: each integrator's wall time per simulated second
-    (construction excluded) and accuracy against Zhai at its stable step / ref_divisor."""
+    (construction excluded; median of `repeats`, the integrators taking turns, so that a slow
+    spell of the shared machine does not fall on one of them only) and accuracy against Zhai
+    at its stable step / ref_divisor."""
     spec = replace(ModelSpec(), rail=replace(ModelSpec().rail, n_modes=n))
     m, p, x0, _ = case_setup(spec)
     dt = _stable_zhai_dt(m, p, x0, duration)
@@ -123,13 +125,23 @@ def _row(n: int, duration: float, ref_divisor: int, names: tuple[str, ...]) -> d
            "duration_s": duration, "reference": {"method": "zhai", "dt": dt / ref_divisor}}
     ref_opt = integrate.Options(method="zhai", dt=dt / ref_divisor, progress=False, chunk=duration)
     ref = _metrics(integrate.simulate(m, p, x0, 0.0, duration, ref_opt))
+    opts = {k: integrate.Options(method=k, progress=False, chunk=duration, **({"dt": dt} if k == "zhai" else {}))
+            for k in names}
+    walls: dict[str, list[float]] = {k: [] for k in names}
+    last: dict[str, integrate.Result] = {}
+    for _ in range(repeats):
+        for name in names:
+            if name in last and last[name].failure:
+                continue
+            r = last[name] = integrate.simulate(m, p, x0, 0.0, duration, opts[name])
+            if r.failure is None:
+                walls[name].append((r.wall - r.stats.get("setup_s", 0.0)) / duration)
     for name in names:
-        opt = integrate.Options(method=name, progress=False, chunk=duration, **({"dt": dt} if name == "zhai" else {}))
-        wall, r = _run(m, p, x0, opt, duration, 1)
-        setup = r.stats.get("setup_s", 0.0)
-        row[name] = {"wall_per_simulated_s": None if wall is None else (wall - setup) / duration,
-                     "setup_s": setup, "stats": r.stats, "failure": r.failure,
-                     "accuracy_vs_reference": None if wall is None else _accuracy(_metrics(r), ref)}
+        r, ok = last[name], last[name].failure is None
+        row[name] = {"wall_per_simulated_s": statistics.median(walls[name]) if ok else None,
+                     "wall_per_simulated_s_repeats": walls[name],
+                     "setup_s": r.stats.get("setup_s", 0.0), "stats": r.stats, "failure": r.failure,
+                     "accuracy_vs_reference": _accuracy(_metrics(r), ref) if ok else None}
     zw = row["zhai"]["wall_per_simulated_s"]
     for k in names[1:]:
         w = row[k]["wall_per_simulated_s"]
@@ -146,11 +158,11 @@ def bench_modes(counts: list[int], duration: float) -> list[dict]:
     return [_row(n, duration, 8, ("zhai", *IMPLICIT)) for n in counts]
 
 
-def bench_twice_full(base_modes: int, duration: float) -> dict:
+def bench_twice_full(base_modes: int, duration: float, repeats: int = 3) -> dict:
     """The default run (case 4, whole duration) with twice the rail modes: Zhai at its stable
-    step against IDAS, each against Zhai at half that step. CVODES (19 s/s at 860 modes) is
-    left to the scan's 1 s window."""
-    return _row(2 * base_modes, duration, 2, ("zhai", "idas"))
+    step against IDAS, each against Zhai at half that step, medians of `repeats`. CVODES
+    (19 s/s at 860 modes) is left to the scan's 1 s window."""
+    return _row(2 * base_modes, duration, 2, ("zhai", "idas"), repeats)
 
 
 def newton_matrix_age(m: Model, p: np.ndarray, x0: np.ndarray, h: float, order: int = 4,
@@ -237,6 +249,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=6.5, help="simulated seconds per run (the default run)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--modes", default="215,430,645,860,1075")
+    ap.add_argument("--twice-repeats", type=int, default=3,
+                    help="repeats of the whole run at twice the rail modes (medians)")
     ap.add_argument("--modes-duration", type=float, default=1.0,
                     help="s per scan run: >= 1 s puts two FFT bins in the 10 Hz band")
     a = ap.parse_args(argv)
@@ -251,7 +265,7 @@ def main(argv=None) -> int:
     report["newton_matrix_age"] = newton_matrix_age(m, p, x0, h=a.duration / idas["nsteps"])
     print(json.dumps(report["newton_matrix_age"].get("by_age", report["newton_matrix_age"])), flush=True)
     report["twice_the_rail_modes_full_run"] = bench_twice_full(
-        report["default_run_case4"]["model"]["rail_modes"], a.duration)
+        report["default_run_case4"]["model"]["rail_modes"], a.duration, a.twice_repeats)
     report["rail_modes_scan"] = bench_modes([int(c) for c in a.modes.split(",")], a.modes_duration)
     report["targets"] = targets(report)
     print(json.dumps(report["targets"], indent=1), flush=True)
