@@ -25,10 +25,11 @@ CVODES_DEFAULTS = {"nonlinear_solver_iteration": "functional"}
 # IDAS: modified Newton with a direct sparse LU of the Newton-matrix approximation compiled with
 # the model (generator/newton.py); the contact forces are left out of the error test (they follow
 # from the states). Without a compiled library: Newton–GMRES with exact Jacobian–vector products.
-# IDAS refactorises only when cj moves by 25 % (every 10–16 ms here); meanwhile the wheels move
-# along the rail modes, so the matrix's contact rows and columns age, and the iteration's
-# contraction grows by about 0.024 per ms (make bench, "newton_matrix_age"): most steps take
-# two residuals, whichever the approximation (the exact matrix gave 1.92 per step at 860 modes).
+# IDAS refactorises only when cj leaves 0.6–1.67 times its last value or an iteration fails
+# (every 12–27 ms here); meanwhile the wheels move along the rail modes, so the matrix's contact
+# rows and columns age, and the iteration's contraction grows by about 0.024 per ms (make bench,
+# "newton_matrix_age"): most steps take two residuals, whichever the approximation (the exact
+# matrix gave 1.92 per step at 860 modes). Forcing earlier refactorisations: README, make bench.
 IDAS_DEFAULTS = {"newton_scheme": "direct", "linear_solver": "csparse", "suppress_algebraic": True,
                  "calc_ic": True}
 IDAS_FALLBACK = {"newton_scheme": "gmres", "use_preconditioner": False, "calc_ic": True}
