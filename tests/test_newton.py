@@ -135,6 +135,9 @@ def test_first_order_modes_layout_and_residual(aliased_model):
     lay = integrate.IdasLayout(m)
     xr, vH = lay.split(x)
     assert np.array_equal(lay.join(xr[:, None], vH[:, None])[:, 0], x)
+    full = np.zeros(m.n_x)
+    lay.fill(full, xr, vH)                     # the outputs' column-at-a-time join
+    assert np.array_equal(full, x)
     o = m.idas_oracle()(TAU, xr, np.concatenate([vH, z]), np.concatenate([p, [T_C]]), [])
     ode, alg = (np.array(a).ravel() for a in m.fast("dae")(T_C + TAU, x, z, p))
     keep = np.delete(np.arange(m.n_x), lay.H)
