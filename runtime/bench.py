@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import platform
 import resource
 import statistics
@@ -152,10 +153,18 @@ def _row(n: int, duration: float, ref_divisor: int, names: tuple[str, ...], repe
     return row
 
 
+def fresh(fn, *args):
+    """fn(*args) in a new Python process. A process that has already run other models keeps
+    their memory: in it, the 860-mode run measured IDAS 7 % slower than Zhai, against 6 %
+    faster in a new process (the two taking turns in both), so each timed section starts afresh."""
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(fn, args)
+
+
 def bench_modes(counts: list[int], duration: float) -> list[dict]:
     """Wall time and accuracy against rail modes on a short window (the reference is Zhai at an
-    eighth of the stable step)."""
-    return [_row(n, duration, 8, ("zhai", *IMPLICIT)) for n in counts]
+    eighth of the stable step), each count in a new process."""
+    return [fresh(_row, n, duration, 8, ("zhai", *IMPLICIT)) for n in counts]
 
 
 def bench_twice_full(base_modes: int, duration: float, repeats: int = 3) -> dict:
@@ -257,19 +266,20 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     report = {"machine": {"python": platform.python_version(), "machine": platform.machine(),
                           "cpu_count": __import__("os").cpu_count()},
-              "default_run_case4": bench_default(a.duration, a.repeats)}
+              "default_run_case4": fresh(bench_default, a.duration, a.repeats)}
     print(json.dumps({k: v.get("wall_per_simulated_s") for k, v in
                       report["default_run_case4"]["integrators"].items()}), flush=True)
     idas = report["default_run_case4"]["integrators"]["idas"]["stats"]
     m, p, x0, _ = case_setup(ModelSpec())
     report["newton_matrix_age"] = newton_matrix_age(m, p, x0, h=a.duration / idas["nsteps"])
     print(json.dumps(report["newton_matrix_age"].get("by_age", report["newton_matrix_age"])), flush=True)
-    report["twice_the_rail_modes_full_run"] = bench_twice_full(
+    report["twice_the_rail_modes_full_run"] = fresh(bench_twice_full,
         report["default_run_case4"]["model"]["rail_modes"], a.duration, a.twice_repeats)
     report["rail_modes_scan"] = bench_modes([int(c) for c in a.modes.split(",")], a.modes_duration)
     report["targets"] = targets(report)
     print(json.dumps(report["targets"], indent=1), flush=True)
-    report["peak_memory_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    report["peak_memory_MB"] = max(resource.getrusage(w).ru_maxrss for w in
+                                   (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
     report["bench_wall_s"] = time.perf_counter() - t0
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(metrics._jsonable(report), indent=2))
