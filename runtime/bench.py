@@ -240,16 +240,23 @@ def targets(report: dict) -> dict:
 
 
 def _faster(r: dict) -> dict:
-    """Is an implicit integrator inside the bounds and faster than Zhai in this record?"""
+    """Is an implicit integrator inside the bounds and faster than Zhai in this record? With
+    repeats, faster means every repeat of it beat every repeat of Zhai: medians 1 % apart on a
+    machine whose runs spread by 5–10 % decide nothing."""
     names = [k for k in IMPLICIT if k in r]
     ws = {k: r[k]["wall_per_simulated_s"] for k in ("zhai", *names)}
     ok = {k: all((r[k]["accuracy_vs_reference"] or {}).get(b, np.inf) <= lim for b, lim in BOUNDS.items())
           for k in names}
     fastest = min((k for k in names if ws[k] and ok[k]), key=lambda k: ws[k], default=None)
+    met = bool(fastest and ws["zhai"] and ws[fastest] < ws["zhai"])
+    reps = {k: r[k].get("wall_per_simulated_s_repeats") or [] for k in ("zhai", *names)}
+    if met and len(reps["zhai"]) > 1 and len(reps[fastest]) > 1:
+        met = max(reps[fastest]) < min(reps["zhai"])
     return {"rail_modes": r["rail_modes"], "zhai_dt": r["zhai_dt"], "wall_per_simulated_s": ws,
-            "within_accuracy_bounds": ok, "implicit": fastest,
+            "repeats": {k: v for k, v in reps.items() if v}, "within_accuracy_bounds": ok,
+            "implicit": fastest,
             "explicit_over_implicit": ws["zhai"] / ws[fastest] if fastest and ws["zhai"] else None,
-            "met": bool(fastest and ws["zhai"] and ws[fastest] < ws["zhai"])}
+            "met": met}
 
 
 def main(argv=None) -> int:

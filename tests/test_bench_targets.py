@@ -26,6 +26,18 @@ def test_faster_needs_speed_and_accuracy():
     assert abs(both["explicit_over_implicit"] - 2.5 / 2.4) < 1e-12
 
 
+def test_with_repeats_faster_means_every_repeat():
+    """Medians 1 % apart, repeats overlapping: not faster; every repeat faster: faster."""
+    r = _record(2.68, 2.67, _acc())
+    r["zhai"]["wall_per_simulated_s_repeats"] = [2.63, 2.79, 2.68]
+    r["idas"]["wall_per_simulated_s_repeats"] = [2.61, 2.71, 2.67]
+    v = bench._faster(r)
+    assert not v["met"] and v["implicit"] == "idas" and v["explicit_over_implicit"] > 1
+    r["idas"]["wall_per_simulated_s_repeats"] = [2.40, 2.50, 2.45]
+    r["idas"]["wall_per_simulated_s"] = 2.45
+    assert bench._faster(r)["met"]
+
+
 def test_targets_judge_the_full_run_at_twice_the_modes():
     ok = _acc(0.0001, 0.0001, 0.01)
     report = {
