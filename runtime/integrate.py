@@ -29,7 +29,8 @@ CVODES_DEFAULTS = {"nonlinear_solver_iteration": "functional"}
 # (every 12–27 ms here); meanwhile the wheels move along the rail modes, so the matrix's contact
 # rows and columns age, and the iteration's contraction grows by about 0.024 per ms (make bench,
 # "newton_matrix_age"): most steps take two residuals, whichever the approximation (the exact
-# matrix gave 1.92 per step at 860 modes). Forcing earlier refactorisations: README, make bench.
+# matrix gave 1.92 per step at 860 modes). Forcing earlier refactorisations was measured and not
+# kept (README, "Why most steps take two residuals").
 IDAS_DEFAULTS = {"newton_scheme": "direct", "linear_solver": "csparse", "suppress_algebraic": True,
                  "calc_ic": True}
 IDAS_FALLBACK = {"newton_scheme": "gmres", "use_preconditioner": False, "calc_ic": True}
@@ -198,12 +199,12 @@ class IdasLayout:
     def __init__(self, model: Model):
         nd, N = model.n_dof, model.layout["n_rail_modes"]
         kc = model.layout.get("idas_quasi_static_from", N)
-        self.H = np.arange(nd + kc, nd + N)         # positions of v_H in the full state
-        self.keep = np.delete(np.arange(model.n_x), self.H)
+        self.h0, self.h1 = nd + kc, nd + N          # v_H is contiguous: rail modes kc..N-1
+        self.H = np.arange(self.h0, self.h1)        # positions of v_H in the full state
 
     def split(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Full states (n_x, ...) -> (oracle x, v_H)."""
-        return np.delete(X, self.H, axis=0), X[self.H]
+        return np.concatenate([X[:self.h0], X[self.h1:]], axis=0), X[self.h0:self.h1]
 
     def start(self, evaluate: "_Outputs", x: np.ndarray, t: float, p: np.ndarray) -> dict:
         """The integrator's arguments from full state x at time t: oracle x0, z0 = [v_H; wheel
@@ -213,16 +214,14 @@ class IdasLayout:
         return {"x0": xr, "z0": np.concatenate([vH, P_w]), "p": np.concatenate([p, [t]])}
 
     def fill(self, x: np.ndarray, xr: np.ndarray, vH: np.ndarray) -> None:
-        """Write one full state x from the oracle's state xr and v_H, in place."""
-        x[self.keep] = xr
-        x[self.H] = vH
+        """Write one full state x from the oracle's state xr and v_H, in place (slices: this
+        runs once per output point)."""
+        h0, h1 = self.h0, self.h1
+        x[:h0], x[h0:h1], x[h1:] = xr[:h0], vH, xr[h0:]
 
     def join(self, Xr: np.ndarray, vH: np.ndarray) -> np.ndarray:
         """(oracle x, v_H) -> full states."""
-        if not self.H.size:
-            return Xr
-        h0 = self.H[0]                               # v_H is contiguous: rail modes kc..N-1
-        return np.concatenate([Xr[:h0], vH, Xr[h0:]], axis=0)
+        return np.concatenate([Xr[:self.h0], vH, Xr[self.h0:]], axis=0)
 
 
 class _Buffered:
