@@ -31,8 +31,13 @@ CVODES_DEFAULTS = {"nonlinear_solver_iteration": "functional"}
 # "newton_matrix_age"): most steps take two residuals, whichever the approximation (the exact
 # matrix gave 1.92 per step at 860 modes). Forcing earlier refactorisations was measured and not
 # kept (README, "Why most steps take two residuals").
+# No IDACalcIC: z0 (v_H and the contact forces of x0) is consistent by construction, and x0's
+# derivative only seeds the first predictor (the corrector does not use it). From mid-run
+# states of the 860-mode model the IC's Newton stopped with IDA_LINESEARCH_FAIL (the matrix
+# leaves out the fastener coupling); chunks restarted without it agree with one chunk to
+# within the tolerances (tests/test_integrators.py).
 IDAS_DEFAULTS = {"newton_scheme": "direct", "linear_solver": "csparse", "suppress_algebraic": True,
-                 "calc_ic": True}
+                 "calc_ic": False}
 IDAS_FALLBACK = {"newton_scheme": "gmres", "use_preconditioner": False, "calc_ic": True}
 Z_ATOL = 1.0                     # N, contact forces (outside the error test by default)
 

@@ -50,3 +50,20 @@ def test_the_run_is_not_trivial(runs):
     r = runs["cvodes"]
     assert np.ptp(r.outputs["P_w"]) > 1e3                        # the irregularity excites the wheels
     assert r.stats["nsteps"] > 100
+
+
+@pytest.mark.parametrize("method", ["idas", "cvodes"])
+def test_restarted_chunks_agree_with_one(runs, method):
+    """Each chunk restarts the integrator from the last state (IDAS without IDACalcIC: its z0
+    is built from the state): four chunks give the one-chunk run to within the tolerances."""
+    spec, run = reduced_run()
+    m = Model.load(spec)
+    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=spec, run=run))[0]
+    x0 = statics.solve(m, p).x
+    r = integrate.simulate(m, p, x0, 0.0, DURATION,
+                           integrate.Options(method=method, progress=False, chunk=DURATION / 4))
+    assert r.failure is None, r.failure
+    one = runs[method]
+    for name, rel in (("Z_r", 1e-3), ("Z_s", 1e-3), ("P_w", 2e-3)):
+        scale = _max(one, name)
+        assert np.max(np.abs(r.outputs[name] - one.outputs[name])) < rel * scale, name
