@@ -55,22 +55,25 @@ _KERNEL_RE = re.compile(
 
 
 def c_source(functions: dict[str, ca.Function], name: str,
-             plain: dict[str, ca.Function] | None = None) -> tuple[str, bool]:
+             plain: dict[str, ca.Function] | None = None,
+             with_sparsity: tuple[str, ...] = ()) -> tuple[str, bool]:
     """C code of the functions and their forward derivatives, plus `plain` functions without
-    derivatives (e.g. jac_dae_idas, which CasADi finds by name); (source, kernel replaced)."""
+    derivatives (e.g. jac_dae_idas, which CasADi finds by name), those named in `with_sparsity`
+    with their Jacobian sparsity; (source, kernel replaced)."""
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     for f in functions.values():
         cg.add(f, True)              # with its Jacobian sparsity: saves a dense colouring at start
         cg.add(f.forward(1))          # fwd1_<name>: exact Jacobian–vector products
-    for f in (plain or {}).values():
-        cg.add(f)
+    for n, f in (plain or {}).items():
+        cg.add(f, n in with_sparsity)
     src = cg.dump()
     new, n = _KERNEL_RE.subn(lambda _: _DENSE_KERNEL, src, count=1)
     return new, n == 1
 
 
 def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
-                    plain: dict[str, ca.Function] | None = None) -> dict:
+                    plain: dict[str, ca.Function] | None = None,
+                    with_sparsity: tuple[str, ...] = ()) -> dict:
     """Write <name>.c and compile <name>.so in `folder`; a record for the manifest.
 
     Never raises for a missing or failing compiler: the record says why, and the runtime then
@@ -82,7 +85,7 @@ def compile_library(functions: dict[str, ca.Function], folder: Path, name: str =
     if gcc is None:
         rec["error"] = "no C compiler (gcc/cc) on PATH"
         return rec
-    src, patched = c_source(functions, name, plain)
+    src, patched = c_source(functions, name, plain, with_sparsity)
     rec["dense_kernel"] = "fstdyn" if patched else "casadi"
     c_path, so_path = folder / f"{name}.c", folder / f"{name}.so"
     c_path.write_text(src)

@@ -5,6 +5,8 @@ minus precisely the rail–slab fastener coupling; IDAS must factorise that matr
 derives by colouring (which would be garbage on the reduced pattern)."""
 from __future__ import annotations
 
+import ctypes
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -79,6 +81,21 @@ def test_idas_factorises_the_compiled_jacobian(setup):
     d = _approx_blocks(oracle, p, x, z)
     for name in ("jac_ode_x", "jac_ode_z", "jac_alg_x", "jac_alg_z"):
         assert np.array_equal(np.array(ca.densify(r[name])), d[name]), name
+
+
+def test_idas_takes_its_functions_from_the_library(setup):
+    """daeF and jacF are the compiled ones (no MX wrappers): the same residual as the oracle,
+    and the library carries daeF's Jacobian sparsity."""
+    m, p, x, z, oracle = setup
+    F = ca.integrator("F", "idas", oracle, 0.0, [5e-4], integrate.IDAS_DEFAULTS)
+    pe = np.concatenate([p, [T_C]])
+    for name in ("daeF", "jacF"):
+        assert F.get_function(name).class_name() == "External", name
+    ode, alg = F.get_function("daeF")(TAU, x, z, pe, [])
+    o = oracle(TAU, x, z, pe, [])
+    assert np.array_equal(np.array(ode), np.array(o[0])) and np.array_equal(np.array(alg), np.array(o[1]))
+    lib = ctypes.CDLL(str(m.artefact.path / m.manifest["build"]["library"]))
+    assert hasattr(lib, "jac_daeF_sparsity_out")     # else CasADi probes it: 1 s at 860 modes
 
 
 def test_newton_matrix_is_sparse(setup):
