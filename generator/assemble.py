@@ -231,16 +231,19 @@ class ModelGraph:
         a = np.asarray(spec.wheel_offsets()) if lay.Nc else np.zeros(0)
         self.x_w = P["x_front0"] + ca.DM(a) + P["v"] * self.t
         self.x_load = P["x_load0"] + P["v"] * self.t
-        self.WT = self._wheel_sines(P["x_front0"] + P["v"] * self.t, a)  # sin(k pi x_w / l_r), N × n_w
+        self.x_ref = P["x_front0"] + P["v"] * self.t                   # first wheel (m)
+        kx = self.x_ref * ca.DM(mats.kpi)
+        self.sin_ref, self.cos_ref = ca.sin(kx), ca.cos(kx)             # N each
+        self.WT = self._wheel_sines(a)                                 # sin(k pi x_w / l_r), N × n_w
         self.W_load = ca.sin(ca.mtimes(self.x_load, ca.DM(mats.kpi).T))
 
-    def _wheel_sines(self, x_ref: ca.MX, offsets: np.ndarray) -> ca.MX:
+    def _wheel_sines(self, offsets: np.ndarray) -> ca.MX:
         """sin(k pi (x_ref + a_j) / l_r) as an N × n_w matrix, by the addition theorem: 2N sines
-        and cosines of the reference position instead of N n_w sines (the offsets are constant)."""
-        kpi = self.mats.kpi
-        ang = np.outer(kpi, offsets)
-        s = ca.repmat(ca.sin(x_ref * ca.DM(kpi)), 1, len(offsets))
-        c = ca.repmat(ca.cos(x_ref * ca.DM(kpi)), 1, len(offsets))
+        and cosines of the reference position (sin_ref, cos_ref) instead of N n_w sines (the
+        offsets are constant)."""
+        ang = np.outer(self.mats.kpi, offsets)
+        s = ca.repmat(self.sin_ref, 1, len(offsets))
+        c = ca.repmat(self.cos_ref, 1, len(offsets))
         return s * ca.DM(np.cos(ang)) + c * ca.DM(np.sin(ang))
 
     # --- element pieces ---------------------------------------------------------------

@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import time
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 
@@ -73,8 +74,11 @@ def c_source(functions: dict[str, ca.Function], name: str,
 
 def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
                     plain: dict[str, ca.Function] | None = None,
-                    with_sparsity: tuple[str, ...] = ()) -> dict:
+                    with_sparsity: tuple[str, ...] = (),
+                    patches: dict[str, Callable[[str], tuple[str, bool]]] | None = None) -> dict:
     """Write <name>.c and compile <name>.so in `folder`; a record for the manifest.
+    `patches`: name -> function of the C source returning (new source, applied); the record
+    lists the ones applied (generator/newton.py's cache of the wheel sines).
 
     Never raises for a missing or failing compiler: the record says why, and the runtime then
     uses the interpreted functions.
@@ -87,6 +91,11 @@ def compile_library(functions: dict[str, ca.Function], folder: Path, name: str =
         return rec
     src, patched = c_source(functions, name, plain, with_sparsity)
     rec["dense_kernel"] = "fstdyn" if patched else "casadi"
+    rec["patches"] = []
+    for pname, patch in (patches or {}).items():
+        src, applied = patch(src)
+        if applied:
+            rec["patches"].append(pname)
     c_path, so_path = folder / f"{name}.c", folder / f"{name}.so"
     c_path.write_text(src)
     t0 = time.perf_counter()

@@ -58,7 +58,8 @@ def build_model(spec_dict: dict) -> Artefact:
         and the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py)."""
         fast = {n: bind_constants(functions[n], constants, plain=True) for n in ("ode", "dae", "outputs")}
         return compile_library(fast, folder, plain=newton.idas_functions(graph),
-                               with_sparsity=newton.WITH_SPARSITY)
+                               with_sparsity=newton.WITH_SPARSITY,
+                               patches={"wheel_sincos_cache": newton.cache_sincos})
 
     return Artefact(functions=functions, manifest=manifest, arrays=constants,
                     texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)

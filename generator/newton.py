@@ -25,6 +25,8 @@ jac_dae_idas and recomputes the values by forward colouring, which on this patte
 """
 from __future__ import annotations
 
+import re
+
 import casadi as ca
 
 from fstdyn.generated.store import bind_constants
@@ -34,6 +36,7 @@ from .assemble import ModelGraph
 DYN_IN = ("t", "x", "z", "p", "u")          # casadi.dyn_in()
 DYN_OUT = ("ode", "alg", "quad", "zero")    # casadi.dyn_out()
 WITH_SPARSITY = ("daeF",)                   # compiled with their Jacobian sparsity
+WHEEL_SINCOS = "wheel_sincos"
 
 
 def _bound(graph: ModelGraph, fn: ca.Function, args: list) -> list:
@@ -51,6 +54,16 @@ def quasi_static_from(graph: ModelGraph) -> int:
     order states their eigenvalues lie near the imaginary axis, where BDF3–5 are unstable."""
     n_fasteners = graph.lay.S * graph.spec.slab.fasteners_per_slab
     return min(graph.lay.N, n_fasteners)
+
+
+def wheel_sincos(graph: ModelGraph) -> ca.Function:
+    """[sin(k pi x_ref / l_r); cos(k pi x_ref / l_r)], k = 1..N, of the first wheel's position
+    x_ref (m): the 2N libm calls are 10 % of IDAS's time at 860 modes. They depend on time only,
+    and IDAS evaluates the residual (and the Newton matrix) about twice per step at the same
+    time, so the compiled library caches the last value (SINCOS_CACHE_C)."""
+    xr = ca.MX.sym("x_ref")
+    kx = xr * ca.DM(graph.mats.kpi)
+    return ca.Function(WHEEL_SINCOS, [xr], [ca.vertcat(ca.sin(kx), ca.cos(kx))], ["x_ref"], ["sc"])
 
 
 def idas_functions(graph: ModelGraph) -> dict[str, ca.Function]:
@@ -71,14 +84,21 @@ def idas_functions(graph: ModelGraph) -> dict[str, ca.Function]:
     cs = list(g.consts.values())
     ode, alg = g.dae()
     acc_approx = g.accelerations(g.z, coupled=False)
-    f_full = ca.Function("f", [g.t, g.x, g.z, g.p] + cs, [ode, alg, acc_approx],
-                         ["t", "x", "z", "p", *g.consts], ["ode", "alg", "acc_approx"])
+    # the wheels' sines and cosines as an input, computed by the cached WHEEL_SINCOS
+    sc = ca.MX.sym("sc", 2 * N)
+    ode, alg, acc_approx = ca.graph_substitute([ode, alg, acc_approx], [g.sin_ref, g.cos_ref],
+                                               [sc[:N], sc[N:]])
+    f_full = ca.Function("f", [g.t, g.x, g.z, g.p, sc] + cs, [ode, alg, acc_approx],
+                         ["t", "x", "z", "p", "sc", *g.consts], ["ode", "alg", "acc_approx"])
+    x_ref = ca.Function("x_ref", [g.t, g.p], [g.x_ref])
 
     tau, u = ca.MX.sym("t"), ca.MX.sym("u", 0)
     x, z = ca.MX.sym("x", g.x.numel() - nH), ca.MX.sym("z", nw + nH)
     p_ext = ca.MX.sym("p", g.p.numel() + 1)
     x_full = ca.vertcat(x[:nd + kc], z[:nH], x[nd + kc:])
-    O, A, Acc = _bound(g, f_full, [p_ext[-1] + tau, x_full, z[nH:], p_ext[:-1]])
+    t_abs, p = p_ext[-1] + tau, p_ext[:-1]
+    sincos = wheel_sincos(g)(x_ref.call([t_abs, p], True, False)[0])   # a call, not inlined
+    O, A, Acc = _bound(g, f_full, [t_abs, x_full, z[nH:], p, sincos])
     o_ode = ca.vertcat(O[:nd + kc], O[nd + N:])
     o_alg = ca.vertcat(O[nd + kc:nd + N], A)
     ode_approx = ca.vertcat(x_full[nd:], Acc[:kc], Acc[N:])
@@ -117,3 +137,41 @@ def _integrator_functions(args: list, ode: ca.MX, alg: ca.MX,
     return {"daeF": ca.Function("daeF", args, [ode, alg], list(DYN_IN), ["ode", "alg"]),
             "jacF": ca.Function("jacF", args, [J[b] for b in blocks], list(DYN_IN),
                                 [f"jac_{b}" for b in blocks])}
+
+
+# The cache around the generated wheel_sincos (a static function called by dae_idas, daeF and
+# jacF): the last x_ref and its 2N values. A hit needs x_ref equal to the last one, so it returns
+# what the computation would (up to the sign of a zero); one cache per process (CasADi calls the
+# integrator's functions from one thread).
+SINCOS_CACHE_C = """
+static casadi_real fstdyn_sc_x, fstdyn_sc_v[{n}];
+static int fstdyn_sc_ok = 0;
+static int {f}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {{
+  /* fstdyn: reuse the last sines and cosines when x_ref is the same (IDAS's Newton iterations) */
+  casadi_real x = arg[0] ? arg[0][0] : 0;
+  casadi_int i;
+  if (!(fstdyn_sc_ok && x == fstdyn_sc_x)) {{
+    const casadi_real* a[1] = {{&x}};
+    casadi_real* r[1] = {{fstdyn_sc_v}};
+    fstdyn_sc_ok = 0;
+    if ({f}_uncached(a, r, iw, w, mem)) return 1;
+    fstdyn_sc_x = x;
+    fstdyn_sc_ok = 1;
+  }}
+  if (res[0]) for (i = 0; i < {n}; ++i) res[0][i] = fstdyn_sc_v[i];
+  return 0;
+}}
+"""
+
+
+def cache_sincos(src: str) -> tuple[str, bool]:
+    """Patch the C source: rename the generated wheel_sincos body to <f>_uncached and put the
+    cache (SINCOS_CACHE_C) under its name; (source, applied)."""
+    head = re.search(r"/\* " + WHEEL_SINCOS + r":\(x_ref\)->\(sc\[(\d+)\]\) \*/\n"
+                     r"static int (casadi_f\d+)\(", src)
+    if head is None:
+        return src, False
+    n, f = head.group(1), head.group(2)
+    end = src.index("\n}\n", head.end()) + 3
+    body = src[head.start():end].replace(f"static int {f}(", f"static int {f}_uncached(", 1)
+    return src[:head.start()] + body + SINCOS_CACHE_C.format(n=n, f=f) + src[end:], True

@@ -54,6 +54,17 @@ def test_oracle_residual_is_the_model(setup):
     assert np.allclose(np.array(o[1]), np.array(alg), rtol=1e-10, atol=1e-6)
 
 
+def test_cached_wheel_sines_follow_time(setup):
+    """The library caches the wheels' sines per position (generator/newton.py, cache_sincos):
+    residuals at alternating times, and at a repeated time, are each the model's."""
+    m, p, x, z, oracle = setup
+    assert "wheel_sincos_cache" in m.manifest["build"]["patches"]
+    pe = np.concatenate([p, [T_C]])
+    for tau in (TAU, 2 * TAU, TAU, TAU, 0.0):
+        ode, _ = m.fast("dae")(T_C + tau, x, z, p)
+        assert np.allclose(np.array(oracle(tau, x, z, pe, [])[0]), np.array(ode), rtol=1e-10, atol=1e-9)
+
+
 def test_newton_jacobian_is_exact_but_for_the_fastener_coupling(setup):
     m, p, x, z, oracle = setup
     Jo, Ja = _exact_jacobian(m, p, x, z)
