@@ -22,6 +22,8 @@ CasADi takes the Jacobian of an external function from the symbol jac_<name> in 
 library, so the compiled library carries `dae_idas` and `jac_dae_idas` (generator/compile.py).
 The runtime loads it with enable_forward=False: otherwise CasADi takes only the pattern of
 jac_dae_idas and recomputes the values by forward colouring, which on this pattern is wrong.
+The library also carries the two functions IDAS itself calls, daeF and jacF, which CasADi then
+takes as they are (_integrator_functions), and a cache of the wheels' sines (cache_sincos).
 """
 from __future__ import annotations
 
