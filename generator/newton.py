@@ -123,21 +123,23 @@ def idas_functions(graph: ModelGraph) -> dict[str, ca.Function]:
             names.append(f"jac_{key}")
     jac = ca.Function("jac_dae_idas", [tau, x, z, p_ext, u] + outs_in, res,
                       list(DYN_IN) + [f"out_{n}" for n in DYN_OUT], names)
-    return {"dae_idas": dae, "jac_dae_idas": jac,
-            **_integrator_functions([tau, x, z, p_ext, u], o_ode, o_alg, J)}
+    return {"dae_idas": dae, "jac_dae_idas": jac, **_integrator_functions(dae, jac)}
 
 
-def _integrator_functions(args: list, ode: ca.MX, alg: ca.MX,
-                          J: dict[str, ca.MX]) -> dict[str, ca.Function]:
+def _integrator_functions(dae: ca.Function, jac: ca.Function) -> dict[str, ca.Function]:
     """daeF and jacF, the two functions CasADi's IDAS builds from its oracle, with the names
     and signatures it asks for: it then takes them from the oracle's library (External::factory)
     instead of wrapping the oracle in MX graphs. Its own jacF evaluated the residual, then
     jac_dae_idas, then one group of operations per colour: 1.9 ms per Newton-matrix setup at
-    860 modes, against 0.63 ms for this one. daeF carries its Jacobian sparsity in the library
+    860 modes, against 0.63 ms for this one. Both call dae_idas and jac_dae_idas (calls, so the
+    C code holds each body once). daeF carries its Jacobian sparsity in the library
     (WITH_SPARSITY): without it CasADi probes it, 1 s per integrator at 860 modes."""
+    args = [ca.MX.sym(n, dae.sparsity_in(i)) for i, n in enumerate(DYN_IN)]
+    outs = [ca.MX(dae.sparsity_out(i)) for i in range(dae.n_out())]      # unused by jac
+    J = dict(zip(jac.name_out(), jac(*args, *outs)))
     blocks = ("ode_x", "alg_x", "ode_z", "alg_z")              # the order CasADi asks for
-    return {"daeF": ca.Function("daeF", args, [ode, alg], list(DYN_IN), ["ode", "alg"]),
-            "jacF": ca.Function("jacF", args, [J[b] for b in blocks], list(DYN_IN),
+    return {"daeF": ca.Function("daeF", args, dae(*args)[:2], list(DYN_IN), ["ode", "alg"]),
+            "jacF": ca.Function("jacF", args, [J[f"jac_{b}"] for b in blocks], list(DYN_IN),
                                 [f"jac_{b}" for b in blocks])}
 
 
