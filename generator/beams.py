@@ -173,12 +173,12 @@ def slab_shape_exprs(n_bending: int, digits: int = 30) -> list[sp.Expr]:
 
     beta_n L_s and C_n enter as SymPy Floats with guard digits: cosh - C sinh loses about
     beta_n L_s / ln 10 digits to cancellation, so the shapes are good to `digits` digits
-    when evaluated at the working precision _guarded_digits(n_bending, digits).
+    when evaluated at the working precision guarded_digits(n_bending, digits).
     """
     s = sym
     shapes = [sp.Integer(1), sp.sqrt(3) * (1 - 2 * s.xi / s.L_s)]
     X = slab_bending_expr()
-    prec = _guarded_digits(n_bending, digits)
+    prec = guarded_digits(n_bending, digits)
     for z in free_free_roots_mp(n_bending, prec):
         with mp.workdps(prec + 10):
             C = (mp.cosh(z) - mp.cos(z)) / (mp.sinh(z) - mp.sin(z))
@@ -186,7 +186,7 @@ def slab_shape_exprs(n_bending: int, digits: int = 30) -> list[sp.Expr]:
     return shapes
 
 
-def _guarded_digits(n_bending: int, digits: int) -> int:
+def guarded_digits(n_bending: int, digits: int) -> int:
     """digits plus what cosh(z) - C sinh(z) cancels at the highest root, z ~ (n + 1/2) pi."""
     return digits + int(np.ceil((n_bending + 0.5) * np.pi / np.log(10.0))) + 5
 
@@ -245,7 +245,7 @@ def slab_modal_integrals(n_bending: int, digits: int = 30, L_s=1, n_sub: int = 4
     f0 = [sp.lambdify(s.xi, e, "mpmath") for e in exprs]
     f2 = [sp.lambdify(s.xi, sp.diff(e, s.xi, 2), "mpmath") for e in exprs]
     n = len(exprs)
-    with mp.workdps(_guarded_digits(n_bending, digits)):
+    with mp.workdps(guarded_digits(n_bending, digits)):
         t, w = mp.gauss_quadrature(n_nodes, "legendre")
         h = mp.mpf(L_s) / n_sub
         nodes = [h * (p + (ti + 1) / 2) for p in range(n_sub) for ti in t]

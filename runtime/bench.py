@@ -23,9 +23,10 @@ import casadi as ca
 import numpy as np
 
 from fstdyn.generated.spec import ModelSpec
-
-from . import integrate, metrics, simulation, statics
-from .model import Model
+from fstdyn.runtime.case import config as case_config
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.core import integrate, metrics, statics
+from fstdyn.runtime.core.model import Model
 
 
 def _metrics(r: integrate.Result) -> dict:
@@ -76,8 +77,8 @@ def _stable_zhai_dt(m, p, x0, duration, dt0=1e-4):
 
 def case_setup(spec: ModelSpec, case: str = "case4"):
     m = Model.load(spec)
-    cfg = simulation.CaseConfig(case=case, spec=spec)
-    p = simulation.parameters(m, cfg)[0]
+    cfg = case_config.CaseConfig(case=case, spec=spec)
+    p = case_run.parameters(m, cfg)[0]
     t0 = time.perf_counter()
     x0 = statics.solve(m, p).x
     return m, p, x0, time.perf_counter() - t0
@@ -185,8 +186,8 @@ def newton_matrix_age(m: Model, p: np.ndarray, x0: np.ndarray, h: float, order: 
     if jac is None:
         return {"error": "no compiled IDAS oracle"}
     dt_out, n = 5e-4, 100 + int(max(ages_ms) / 0.5) + 1
-    F = integrate._Buffered(integrate._sundials(m, p, integrate.Options(method="idas", progress=False), n))
-    args = integrate.IdasLayout(m).start(integrate._Outputs(m, p), x0, 0.0, p)
+    F = integrate.Buffered(integrate.sundials_integrator(m, p, integrate.Options(method="idas", progress=False), n))
+    args = integrate.IdasLayout(m).start(integrate.Outputs(m, p), x0, 0.0, p)
     pe = args["p"]
     X, Z, _ = F(args)
     cj = sum(1.0 / j for j in range(1, order + 1)) / h
@@ -233,13 +234,13 @@ def targets(report: dict) -> dict:
     base = report["default_run_case4"]["model"]["rail_modes"]
     twice = [r for r in report.get("rail_modes_scan", []) if r["rail_modes"] == 2 * base]
     if twice:
-        out["twice_the_rail_modes_implicit_faster_1s_window"] = _faster(twice[0])
+        out["twice_the_rail_modes_implicit_faster_1s_window"] = faster(twice[0])
     if "twice_the_rail_modes_full_run" in report:
-        out["twice_the_rail_modes_implicit_faster"] = _faster(report["twice_the_rail_modes_full_run"])
+        out["twice_the_rail_modes_implicit_faster"] = faster(report["twice_the_rail_modes_full_run"])
     return out
 
 
-def _faster(r: dict) -> dict:
+def faster(r: dict) -> dict:
     """Is an implicit integrator inside the bounds and faster than Zhai in this record? With
     repeats, faster means every repeat of it beat every repeat of Zhai: medians 1 % apart on a
     machine whose runs spread by 5–10 % decide nothing."""
@@ -289,7 +290,7 @@ def main(argv=None) -> int:
                                    (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
     report["bench_wall_s"] = time.perf_counter() - t0
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(metrics._jsonable(report), indent=2))
+    Path(a.out).write_text(json.dumps(metrics.jsonable(report), indent=2))
     print(f"bench report: {a.out}")
     return 0
 

@@ -14,15 +14,14 @@ import importlib
 import sys
 
 from fstdyn.generated.spec import SpecError
-
-from .errors import EXIT_INPUT, FstdynError
+from fstdyn.runtime.errors import EXIT_INPUT, FstdynError
 
 SUBCOMMANDS = (
-    "fstdyn.runtime.qzs_report",     # fstdyn qzs
-    "fstdyn.runtime.generate_cmd",   # fstdyn generate
-    "fstdyn.runtime.simulate_cmd",   # fstdyn simulate, fstdyn compare
-    "fstdyn.runtime.study_cmd",      # fstdyn ensemble, fstdyn sweep
-    "fstdyn.runtime.optimize_cmd",   # fstdyn optimize
+    "fstdyn.runtime.commands.qzs",        # fstdyn qzs
+    "fstdyn.runtime.commands.generate",   # fstdyn generate
+    "fstdyn.runtime.commands.simulate",   # fstdyn simulate, fstdyn compare
+    "fstdyn.runtime.commands.study",      # fstdyn ensemble, fstdyn sweep
+    "fstdyn.runtime.commands.optimize",   # fstdyn optimize
 )
 
 

@@ -34,7 +34,7 @@ def load_spec(n_modes: int, n_slabs: int = 5, n_bending: int = 3) -> ModelSpec:
 
 @pytest.fixture(scope="session")
 def one_car_model():
-    from fstdyn.runtime.model import Model
+    from fstdyn.runtime.core.model import Model
     return Model.load(one_car_spec())
 
 

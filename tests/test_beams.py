@@ -148,7 +148,7 @@ def test_slab_shapes_vs_mpmath(L):
     xi = np.concatenate([np.linspace(0.0, L, 41), L * np.array([1e-3, 0.5 - 1e-9, 1 - 1e-3])])
     X = beams.slab_shapes(n_b, L, xi)
     assert X.shape == (len(xi), 2 + n_b)
-    with mp.workdps(beams._guarded_digits(n_b, 30)):
+    with mp.workdps(beams.guarded_digits(n_b, 30)):
         for n, e in enumerate(beams.slab_shape_exprs(n_b)):
             f = sp.lambdify(beams.sym.xi, e.subs(beams.sym.L_s, sp.nsimplify(L)), "mpmath")
             ref = np.array([float(f(mp.mpf(q))) for q in xi])

@@ -17,11 +17,11 @@ def _record(zhai, idas, idas_acc, cvodes=None):
 
 
 def test_faster_needs_speed_and_accuracy():
-    assert bench._faster(_record(2.5, 2.0, _acc()))["met"]
-    assert not bench._faster(_record(2.5, 2.6, _acc()))["met"]
-    slow_ok = bench._faster(_record(2.5, 2.0, _acc(val=0.6)))       # VAL outside 0.5 dB
+    assert bench.faster(_record(2.5, 2.0, _acc()))["met"]
+    assert not bench.faster(_record(2.5, 2.6, _acc()))["met"]
+    slow_ok = bench.faster(_record(2.5, 2.0, _acc(val=0.6)))       # VAL outside 0.5 dB
     assert not slow_ok["met"] and slow_ok["implicit"] is None
-    both = bench._faster(_record(2.5, 2.0, _acc(force=0.03), cvodes=2.4))
+    both = bench.faster(_record(2.5, 2.0, _acc(force=0.03), cvodes=2.4))
     assert both["implicit"] == "cvodes" and both["met"]
     assert abs(both["explicit_over_implicit"] - 2.5 / 2.4) < 1e-12
 
@@ -31,11 +31,11 @@ def test_with_repeats_faster_means_every_repeat():
     r = _record(2.68, 2.67, _acc())
     r["zhai"]["wall_per_simulated_s_repeats"] = [2.63, 2.79, 2.68]
     r["idas"]["wall_per_simulated_s_repeats"] = [2.61, 2.71, 2.67]
-    v = bench._faster(r)
+    v = bench.faster(r)
     assert not v["met"] and v["implicit"] == "idas" and v["explicit_over_implicit"] > 1
     r["idas"]["wall_per_simulated_s_repeats"] = [2.40, 2.50, 2.45]
     r["idas"]["wall_per_simulated_s"] = 2.45
-    assert bench._faster(r)["met"]
+    assert bench.faster(r)["met"]
 
 
 def test_targets_judge_the_full_run_at_twice_the_modes():

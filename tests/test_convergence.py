@@ -6,18 +6,19 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from fstdyn.runtime import integrate, metrics, simulation, statics
-from fstdyn.runtime.model import Model
-
 from conftest import reduced_run
+
+from fstdyn.runtime.case import config as case_config
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.core import integrate, metrics, statics
+from fstdyn.runtime.core.model import Model
 
 DURATION = 0.4
 
 
 def _metrics(spec, run, opt):
     m = Model.load(spec)
-    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=spec, run=run))[0]
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=spec, run=run))[0]
     r = integrate.simulate(m, p, statics.solve(m, p).x, 0.0, DURATION, opt)
     assert r.failure is None
     fs = 1.0 / (r.t[1] - r.t[0])

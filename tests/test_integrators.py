@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from fstdyn.runtime import integrate, metrics, simulation, statics
-from fstdyn.runtime.model import Model
-
 from conftest import reduced_run
+
+from fstdyn.runtime.case import config as case_config
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.core import integrate, metrics, statics
+from fstdyn.runtime.core.model import Model
 
 DURATION = 0.4      # s: the car crosses two slabs
 
@@ -16,8 +17,8 @@ DURATION = 0.4      # s: the car crosses two slabs
 def runs():
     spec, run = reduced_run()
     m = Model.load(spec)
-    cfg = simulation.CaseConfig(case="case4", spec=spec, run=run)
-    p = simulation.parameters(m, cfg)[0]
+    cfg = case_config.CaseConfig(case="case4", spec=spec, run=run)
+    p = case_run.parameters(m, cfg)[0]
     x0 = statics.solve(m, p).x
     out = {}
     for method in integrate.METHODS:
@@ -58,7 +59,7 @@ def test_restarted_chunks_agree_with_one(runs, method):
     is built from the state): four chunks give the one-chunk run to within the tolerances."""
     spec, run = reduced_run()
     m = Model.load(spec)
-    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=spec, run=run))[0]
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=spec, run=run))[0]
     x0 = statics.solve(m, p).x
     r = integrate.simulate(m, p, x0, 0.0, DURATION,
                            integrate.Options(method=method, progress=False, chunk=DURATION / 4))

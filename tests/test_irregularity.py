@@ -7,7 +7,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fstdyn.runtime import irregularity as ir
+from fstdyn.runtime.core import irregularity as ir
+from fstdyn.runtime.report import figures
 
 BAND = (0.1, 30.0)
 W_LO, W_HI = 2 * math.pi / 30.0, 2 * math.pi / 0.1
@@ -280,6 +281,6 @@ def test_bspline_fit_partial_coverage_and_coarse_samples():
 
 def test_plot_profile_writes_png_and_pdf(tmp_path):
     x = np.linspace(0.0, 100.0, 2001)
-    paths = ir.plot_profile(x, ir.sample(x), tmp_path / "fig7.class5", title="test")
+    paths = figures.plot_profile(x, ir.sample(x), tmp_path / "fig7.class5", title="test")
     assert [p.name for p in paths] == ["fig7.class5.png", "fig7.class5.pdf"]
     assert all(p.stat().st_size > 1000 for p in paths)

@@ -15,10 +15,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fstdyn.runtime import metrics as M
-from fstdyn.runtime import plots_response as PR
+from fstdyn.runtime.core import metrics as M
+from fstdyn.runtime.report import figures as PR
 
-RUNTIME = Path(M.__file__).resolve().parent
+RUNTIME = Path(M.__file__).resolve().parent.parent
 
 
 def bin_centred(f: float, n: int = 16384, fs_approx: float = 1024.0):
@@ -337,7 +337,7 @@ def test_safety_checks():
 
 
 def test_runtime_metrics_do_not_import_sympy_or_the_generator():
-    for name in ("metrics.py", "plots_response.py"):
+    for name in ("core/metrics.py", "report/figures.py"):
         tree = ast.parse((RUNTIME / name).read_text())
         mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         mods |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}

@@ -3,12 +3,10 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-import pytest
-
-from fstdyn.runtime import statics
-from fstdyn.runtime.model import Model
-
 from conftest import load_spec
+
+from fstdyn.runtime.core import statics
+from fstdyn.runtime.core.model import Model
 
 
 def fryba_midspan(P, v, EI, mu, l, t, n_terms=400):

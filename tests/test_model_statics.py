@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from fstdyn.runtime import statics
-from fstdyn.runtime.model import Model, default_values
-
 from conftest import load_spec
+
+from fstdyn.runtime.core import statics
+from fstdyn.runtime.core.model import Model, default_values
 
 
 def _beam_element(EI: float, h: float) -> np.ndarray:

@@ -10,11 +10,13 @@ import ctypes
 import casadi as ca
 import numpy as np
 import pytest
+from conftest import one_car_spec
 
 from fstdyn.generated.store import bind_constants
-from fstdyn.runtime import bench, integrate, simulation, statics
-
-from conftest import one_car_spec
+from fstdyn.runtime import bench
+from fstdyn.runtime.case import config as case_config
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.core import integrate, statics
 
 T_C, TAU = 0.3, 0.0125        # chunk start and time inside the chunk (s)
 
@@ -22,11 +24,11 @@ T_C, TAU = 0.3, 0.0125        # chunk start and time inside the chunk (s)
 @pytest.fixture(scope="module")
 def setup(one_car_model):
     m = one_car_model
-    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=one_car_spec()))[0]
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=one_car_spec()))[0]
     x = statics.solve(m, p).x
     rng = np.random.default_rng(3)
     x = x + 1e-5 * rng.standard_normal(x.size) * np.abs(x).max()
-    z = integrate._Outputs(m, p)(np.array([T_C + TAU]), x.reshape(-1, 1))["P_w"].ravel()
+    z = integrate.Outputs(m, p)(np.array([T_C + TAU]), x.reshape(-1, 1))["P_w"].ravel()
     z = z * (1 + 0.05 * rng.standard_normal(z.size))      # not consistent: alg != 0
     oracle = m.idas_oracle()
     assert oracle is not None, "the artefact has no compiled IDAS oracle"
@@ -149,14 +151,14 @@ def test_bdf_order_is_checked():
 @pytest.fixture(scope="module")
 def aliased_model():
     """One car, 80 fasteners, 100 rail modes: modes 81–100 are first-order in the IDAS oracle."""
-    from fstdyn.runtime.model import Model
+    from fstdyn.runtime.core.model import Model
     return Model.load(one_car_spec(n_modes=100))
 
 
 def test_first_order_modes_layout_and_residual(aliased_model):
     m = aliased_model
     assert m.layout["idas_quasi_static_from"] == 80
-    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=one_car_spec(n_modes=100)))[0]
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=one_car_spec(n_modes=100)))[0]
     rng = np.random.default_rng(5)
     x = statics.solve(m, p).x + 1e-6 * rng.standard_normal(m.n_x)
     z = 7e4 * (1 + 0.1 * rng.standard_normal(m.n_z))
@@ -178,7 +180,7 @@ def test_first_order_modes_agree_with_the_full_model(aliased_model):
     """Dropping the inertia of modes above 1.5 kHz moves the reported metrics by less than the
     agreement bounds (Zhai on the full model as the reference)."""
     m = aliased_model
-    p = simulation.parameters(m, simulation.CaseConfig(case="case4", spec=one_car_spec(n_modes=100)))[0]
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=one_car_spec(n_modes=100)))[0]
     x0 = statics.solve(m, p).x
     runs = {k: integrate.simulate(m, p, x0, 0.0, 0.3, integrate.Options(method=k, progress=False))
             for k in ("idas", "zhai")}

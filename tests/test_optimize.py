@@ -10,8 +10,14 @@ import numpy as np
 import pytest
 
 from fstdyn.generated.spec import ModelSpec, RailSpec, RunSpec, SlabSpec, TrainSpec
-from fstdyn.runtime import cli, optimize
-from fstdyn.runtime.groups import KN_PER_MM, MM
+from fstdyn.runtime import cli
+from fstdyn.runtime.core import isolator as core_isolator
+from fstdyn.runtime.core.groups import KN_PER_MM, MM
+from fstdyn.runtime.optimize import design as optimize_design
+from fstdyn.runtime.optimize import dynamic as optimize_dynamic
+from fstdyn.runtime.optimize import files as optimize_files
+from fstdyn.runtime.optimize import load as optimize_load
+from fstdyn.runtime.optimize import static as optimize_static
 
 LIMIT = 3.0 * MM
 
@@ -29,24 +35,24 @@ def _cache(tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------------------ the law
 def test_closed_form_law_matches_the_generated_functions():
-    Fg, Kg, _ = optimize.isolator_functions()
+    Fg, Kg, _ = core_isolator.isolator_functions()
     xs = np.linspace(-5e-3, 5e-3, 101)
     for case in ("case3", "case4", "case5", "T1-4"):
-        v = optimize.group_values(case)
+        v = optimize_design.group_values(case)
         F = np.array(Fg(xs[None, :], *v.values())).ravel()
         K = np.array(Kg(xs[None, :], *v.values())).ravel()
-        assert np.allclose(optimize.np_force(xs, **v), F, rtol=1e-12, atol=1e-9)
-        assert np.allclose(optimize.np_stiffness(xs, **v), K, rtol=1e-12, atol=1e-6)
+        assert np.allclose(core_isolator.np_force(xs, **v), F, rtol=1e-12, atol=1e-9)
+        assert np.allclose(core_isolator.np_stiffness(xs, **v), K, rtol=1e-12, atol=1e-6)
 
 
 # ------------------------------------------------------------------------------ static NLP
 def test_linear_spring_optimum_is_the_closed_form():
     """alpha = 0: K = Kv everywhere, F(limit) = Kv limit >= F_req gives Kv* = F_req / limit."""
-    d = optimize.Design(free={"Kv": (5 * KN_PER_MM, 30 * KN_PER_MM)},
+    d = optimize_design.Design(free={"Kv": (5 * KN_PER_MM, 30 * KN_PER_MM)},
                         fixed={"alpha": 0.0, "L": 10 * MM, "l_hat": 0.6},
                         start={"Kv": 20 * KN_PER_MM})
     for F_req in (20e3, 28e3, 45e3):
-        res = optimize.solve_static(optimize.StaticProblem(design=d, F_op=15e3, F_req=F_req,
+        res = optimize_static.solve_static(optimize_static.StaticProblem(design=d, F_op=15e3, F_req=F_req,
                                                            compare=()))
         assert res.ipopt["success"]
         assert res.optimum.values["Kv"] == pytest.approx(F_req / LIMIT, rel=1e-8)
@@ -59,7 +65,7 @@ def test_load_beyond_the_bearing_capacity_makes_the_linear_spring_optimal():
     """With F_op >= F_req the operating point lies at or beyond the limit. K is even and
     non-decreasing in |x| for alpha >= 0, so K(x_op) >= K(limit) >= F(limit)/limit >= F_req/limit,
     with equality only for alpha = 0: the optimum is the steel spring Kv = F_req / limit."""
-    res = optimize.solve_static(optimize.StaticProblem(F_op=39.66e3))
+    res = optimize_static.solve_static(optimize_static.StaticProblem(F_op=39.66e3))
     o = res.optimum
     assert res.success
     assert o.values["alpha"] == pytest.approx(0.0, abs=1e-7)
@@ -69,14 +75,14 @@ def test_load_beyond_the_bearing_capacity_makes_the_linear_spring_optimal():
 
 def test_optimum_is_reevaluated_and_not_worse_than_feasible_table4_cases():
     # F_req = 27 kN: Table 4 cases 4 (27.3 kN at 3 mm) and 5 (27.6 kN) become feasible
-    res = optimize.solve_static(optimize.StaticProblem(F_op=20e3, F_req=27e3))
+    res = optimize_static.solve_static(optimize_static.StaticProblem(F_op=20e3, F_req=27e3))
     o = res.optimum
     assert res.success and o.feasible and o.in_design_space
     # independent re-evaluation on the dense grid, with margins
     assert o.F_limit >= 27e3 * (1 - 1e-7)
     assert o.K_min_dense >= 1.0 * KN_PER_MM * (1 - 1e-7)
     assert o.values["L"] <= 10 * MM * (1 + 1e-9) or o.values["alpha"] == 0
-    assert float(optimize.np_force(o.x_op, **o.values)) == pytest.approx(20e3, rel=1e-9)
+    assert float(core_isolator.np_force(o.x_op, **o.values)) == pytest.approx(20e3, rel=1e-9)
     assert o.generated_vs_closed_form < 1e-10
     feasible = {e.name for e in res.comparison if e.feasible}
     assert feasible == {"case1", "case4", "case5"}
@@ -85,7 +91,7 @@ def test_optimum_is_reevaluated_and_not_worse_than_feasible_table4_cases():
 
 
 def test_at_28_kN_no_qzs_case_of_table4_is_feasible():
-    res = optimize.solve_static(optimize.StaticProblem(F_op=20e3))
+    res = optimize_static.solve_static(optimize_static.StaticProblem(F_op=20e3))
     by = {e.name: e for e in res.comparison}
     for c in ("case3", "case4", "case5"):
         assert not by[c].feasible
@@ -98,7 +104,7 @@ def test_at_28_kN_no_qzs_case_of_table4_is_feasible():
 def test_light_operating_load_favours_a_qzs_design():
     """Far below the bearing capacity (F_op = 10 kN) the QZS law beats any steel spring meeting
     F(limit) >= F_req (whose least K is F_req / limit)."""
-    res = optimize.solve_static(optimize.StaticProblem(F_op=10e3))
+    res = optimize_static.solve_static(optimize_static.StaticProblem(F_op=10e3))
     o = res.optimum
     assert res.success and o.feasible
     assert o.values["alpha"] > 0.5
@@ -109,10 +115,10 @@ def test_light_operating_load_favours_a_qzs_design():
 def test_snap_through_guard_and_installation_limit():
     # a design space that contains bistable designs (l_hat small, alpha large): the K >= K_min
     # constraint keeps the optimum out of them; L is capped by L_max
-    d = optimize.Design(free={"alpha": (0.0, 3.0), "l_hat": (0.2, 0.9), "L": (5 * MM, 20 * MM)},
+    d = optimize_design.Design(free={"alpha": (0.0, 3.0), "l_hat": (0.2, 0.9), "L": (5 * MM, 20 * MM)},
                         fixed={"Kv": 20 * KN_PER_MM}, start={"alpha": 2.5, "l_hat": 0.25,
                                                              "L": 15 * MM})
-    res = optimize.solve_static(optimize.StaticProblem(design=d, F_op=10e3, F_req=25e3,
+    res = optimize_static.solve_static(optimize_static.StaticProblem(design=d, F_op=10e3, F_req=25e3,
                                                        K_min=2 * KN_PER_MM, L_max=8 * MM,
                                                        compare=()))
     o = res.optimum
@@ -122,27 +128,27 @@ def test_snap_through_guard_and_installation_limit():
 
 
 def test_design_load_from_the_coupled_static_solve():
-    rec = optimize.design_load("case4", tiny_spec())
+    rec = optimize_load.design_load("case4", tiny_spec())
     assert rec["F_op_N"] > 10e3 and not rec["cached"]
-    again = optimize.design_load("case4", tiny_spec())
+    again = optimize_load.design_load("case4", tiny_spec())
     assert again["cached"] and again["F_op_N"] == rec["F_op_N"]
-    v = optimize.group_values("case4")
-    assert float(optimize.np_force(rec["x_op_m"], **v)) == pytest.approx(rec["F_op_N"])
+    v = optimize_design.group_values("case4")
+    assert float(core_isolator.np_force(rec["x_op_m"], **v)) == pytest.approx(rec["F_op_N"])
 
 
 # ------------------------------------------------------------------------------ dynamic NLP
 @pytest.fixture(scope="module")
 def tiny_evaluator():
-    d = optimize.default_design("case4", free=("Kv", "alpha", "l_hat"))
-    prob = optimize.DynamicProblem(design=d, spec=tiny_spec(), run=RunSpec(duration=0.3, margin=3.0),
+    d = optimize_design.default_design("case4", free=("Kv", "alpha", "l_hat"))
+    prob = optimize_dynamic.DynamicProblem(design=d, spec=tiny_spec(), run=RunSpec(duration=0.3, margin=3.0),
                                    window=(0.0, 0.3), bands=(10.0, 12.5), rtol=1e-10, atol=1e-13)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return optimize.DynamicEvaluator(prob)
+        return optimize_dynamic.DynamicEvaluator(prob)
 
 
 def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evaluator):
-    chk = optimize.sensitivity_check(tiny_evaluator, h=1e-4)
+    chk = optimize_dynamic.sensitivity_check(tiny_evaluator, h=1e-4)
     assert chk["max_relative_error"] < 1e-4, chk["relative_error"]
     A = np.array(chk["sensitivity"])
     assert np.all(np.abs(A).max(axis=1) > 0)          # every function depends on the design
@@ -150,12 +156,12 @@ def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evalu
 
 def test_smoothed_values_bound_the_true_ones(tiny_evaluator):
     ev = tiny_evaluator
-    w = ev.prob.design.scaled(optimize.group_values("case4"))
+    w = ev.prob.design.scaled(optimize_design.group_values("case4"))
     e = ev.evaluate(w, keep_outputs=True)
     assert np.all(e.g >= e.true_max)
     assert np.all((e.g - e.true_max) / e.true_max < 0.01)     # rho = 1000: within 1 %
     # the in-graph DFT band energy is metrics.band_rms on the same samples
-    from fstdyn.runtime import metrics
+    from fstdyn.runtime.core import metrics
     a = e.outputs["A_s"][ev.point]
     b = metrics.third_octave_bands(10.0, 12.5)
     rms = metrics.band_rms(a, 1.0 / ev.prob.dt_out, b)
@@ -165,7 +171,7 @@ def test_smoothed_values_bound_the_true_ones(tiny_evaluator):
 # ------------------------------------------------------------------------------ command
 @pytest.fixture
 def fstdyn():
-    assert "fstdyn.runtime.optimize_cmd" in cli.SUBCOMMANDS
+    assert "fstdyn.runtime.commands.optimize" in cli.SUBCOMMANDS
     return cli.main
 
 
@@ -202,10 +208,9 @@ def test_optimize_command_bad_input(fstdyn, tmp_path, capsys, text, word):
 
 def test_shipped_example_specs_parse():
     from importlib import resources
-    from fstdyn.runtime import optimize_cmd
     data = resources.files("fstdyn.runtime").joinpath("data")
     names = sorted(p.name for p in data.iterdir() if p.name.startswith("optimize_"))
     assert names
     for n in names:
-        kind, name, prob, _ = optimize_cmd.load(str(data / n))
+        kind, name, prob, _ = optimize_files.load(str(data / n))
         assert kind in ("static", "dynamic") and prob.design.names

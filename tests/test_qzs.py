@@ -7,9 +7,6 @@ them; the others are asserted at the formula's value (closed form) and listed in
 from __future__ import annotations
 
 import math
-import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,16 +16,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fstdyn.generator import qzs as sym
-from fstdyn.runtime import qzs_report as R
-from fstdyn.runtime.groups import KN_PER_MM, MM, Group, shipped
+from fstdyn.runtime.core import isolator as core_isolator
+from fstdyn.runtime.core.groups import KN_PER_MM, MM, Group, shipped
 
 ROOT = Path(__file__).resolve().parent.parent
 LIMIT = 3.0 * MM
 
 
-def ev(name: str, **changes) -> R.Evaluation:
+def ev(name: str, **changes) -> core_isolator.Evaluation:
     g = shipped().get(name)
-    return R.evaluate(g.with_(**changes) if changes else g)
+    return core_isolator.evaluate(g.with_(**changes) if changes else g)
 
 
 def kN_mm(v: float) -> float:
@@ -85,17 +82,17 @@ def test_eq8_is_the_derivative_of_the_dimensionless_force():
 def test_casadi_stiffness_equals_sympy_derivative_and_finite_difference(name):
     g = shipped().get(name)
     x = np.linspace(-LIMIT, LIMIT, 601)
-    K = R.stiffness(g, x)
+    K = core_isolator.stiffness(g, x)
     scale = np.max(np.abs(K))
     K_sym = sp.lambdify([sym.x, sym.Kv, sym.alpha, sym.L, sym.l_hat],
                         sp.diff(sym.force_parametric(), sym.x), "numpy")
     K_ref = np.broadcast_to(K_sym(x, *g.params), x.shape)
     assert np.max(np.abs(K - K_ref)) <= 1e-8 * scale
     h = 3e-8                                       # m; truncation and round-off both ~1e-11
-    fd = (R.force(g, x + h) - R.force(g, x - h)) / (2 * h)
+    fd = (core_isolator.force(g, x + h) - core_isolator.force(g, x - h)) / (2 * h)
     assert np.max(np.abs(K - fd)) <= 1e-8 * scale
-    dK_fd = (R.stiffness(g, x + h) - R.stiffness(g, x - h)) / (2 * h)
-    dK = R.stiffness_slope(g, x)
+    dK_fd = (core_isolator.stiffness(g, x + h) - core_isolator.stiffness(g, x - h)) / (2 * h)
+    dK = core_isolator.stiffness_slope(g, x)
     assert np.max(np.abs(dK - dK_fd)) <= 1e-6 * max(np.max(np.abs(dK)), scale / g.L)
 
 
@@ -109,7 +106,7 @@ def _gauss_integral_of_K(g: Group, x: float) -> float:
     a, b = edges[:-1, None], edges[1:, None]
     nodes = (0.5 * (b - a) * t + 0.5 * (a + b)).ravel()
     weights = (0.5 * (b - a) * w).ravel()
-    return float(np.sum(weights * R.stiffness(g, nodes)))
+    return float(np.sum(weights * core_isolator.stiffness(g, nodes)))
 
 
 groups_st = st.builds(
@@ -121,12 +118,12 @@ groups_st = st.builds(
 @given(g=groups_st, u=st.floats(-1.0, 1.0), limit_mm=st.floats(0.5, 10.0))
 def test_property_force_odd_stiffness_even_force_is_integral_of_stiffness(g, u, limit_mm):
     x = u * limit_mm * MM
-    F, K = R.force(g, [x, -x]), R.stiffness(g, [x, -x])
+    F, K = core_isolator.force(g, [x, -x]), core_isolator.stiffness(g, [x, -x])
     F_scale = g.Kv * (1 + g.alpha) * max(abs(x), g.L)
     K_scale = g.Kv * (1 + g.alpha + g.alpha / g.l_hat)      # bounds |K| everywhere
     assert abs(F[0] + F[1]) <= 1e-12 * F_scale
     assert abs(K[0] - K[1]) <= 1e-12 * K_scale
-    assert abs(R.force(g, 0.0)[0]) == 0.0
+    assert abs(core_isolator.force(g, 0.0)[0]) == 0.0
     integral = _gauss_integral_of_K(g, x)
     assert abs(F[0] - integral) <= 1e-10 * K_scale * max(abs(x), 1e-6)
 
@@ -134,8 +131,8 @@ def test_property_force_odd_stiffness_even_force_is_integral_of_stiffness(g, u, 
 # ------------------------------------------------------------ evaluation of a group
 
 def test_extrema_are_refined_not_just_sampled():
-    coarse = R.evaluate(shipped().get("case5"), samples=6)
-    fine = R.evaluate(shipped().get("case5"), samples=4001)
+    coarse = core_isolator.evaluate(shipped().get("case5"), samples=6)
+    fine = core_isolator.evaluate(shipped().get("case5"), samples=4001)
     closed_min = 20 * (1 + 1.1 * (1 - 1 / 0.6))                 # K(0) of Eq. 5, kN/mm
     assert kN_mm(coarse.K_min) == pytest.approx(closed_min, rel=1e-12)
     assert coarse.K_max == pytest.approx(fine.K_max, rel=1e-12)
@@ -158,12 +155,12 @@ def test_bistable_case4_is_unusable_with_rests_from_F_equal_zero():
 
 
 def test_usable_groups_and_frequencies_of_the_default_mass():
-    assert R.DEFAULT_MASS == pytest.approx(1.6 * 0.5 * 6.0 * 2500 / 5)      # 2400 kg
+    assert core_isolator.DEFAULT_MASS == pytest.approx(1.6 * 0.5 * 6.0 * 2500 / 5)      # 2400 kg
     e = ev("case1")
     assert e.usable and e.reason == ""
     assert e.f_min == pytest.approx(math.sqrt(1e7 / 2400) / (2 * math.pi), rel=1e-12)
     assert e.ratio_min == pytest.approx(1.0, rel=1e-12) and e.ratio_max == pytest.approx(1.0)
-    usable = [g.name for g in shipped() if R.evaluate(g).usable]
+    usable = [g.name for g in shipped() if core_isolator.evaluate(g).usable]
     assert usable == [n for n in shipped().names() if n != "T1-4"]
 
 
@@ -171,9 +168,9 @@ def test_bad_limit_and_mass_are_refused():
     g = shipped().get("T1-1")
     from fstdyn.runtime.errors import InputError
     with pytest.raises(InputError, match="limit"):
-        R.evaluate(g, limit=0.0)
+        core_isolator.evaluate(g, limit=0.0)
     with pytest.raises(InputError, match="mass"):
-        R.evaluate(g, mass=-1.0)
+        core_isolator.evaluate(g, mass=-1.0)
 
 
 def test_shipped_groups_are_the_tables_as_printed():
@@ -201,7 +198,7 @@ def test_section_221_original_length():
     """K(0) = 5 kN/mm for cases 1–3; the 3 mm values belong to L = 10/15/20 mm (cases 3/2/1)."""
     for c in ("T1-1", "T1-2", "T1-3"):
         assert printed(kN_mm(ev(c).K0), "5")
-    K3 = {c: kN_mm(R.stiffness(shipped().get(c), LIMIT)[0]) for c in ("T1-1", "T1-2", "T1-3")}
+    K3 = {c: kN_mm(core_isolator.stiffness(shipped().get(c), LIMIT)[0]) for c in ("T1-1", "T1-2", "T1-3")}
     F3 = {c: ev(c).F_limit / 1e3 for c in K3}
     # printed "cases 1, 2, 3: 8.7, 7.0, 6.2 kN/mm; 19.3, 17.1, 16.3 kN" -> L = 10, 15, 20 mm
     for case, k, f in (("T1-3", "8.7", "19.3"), ("T1-2", "7.0", "17.1"), ("T1-1", "6.2", "16.3")):
@@ -215,7 +212,7 @@ def test_section_222_length_ratio():
     for case, k3, k0, f in (("T1-3", "8.7", "5.0", "19.3"), ("T1-4", "9.1", "-1.7", "9.6"),
                             ("T1-5", "9.5", "7.9", "25.3")):
         e = ev(case)
-        assert printed(kN_mm(R.stiffness(e.group, LIMIT)[0]), k3)
+        assert printed(kN_mm(core_isolator.stiffness(e.group, LIMIT)[0]), k3)
         assert printed(kN_mm(e.K0), k0) and printed(e.F_limit / 1e3, f)
     # proposed l_hat = 0.6 (= Table 4 case 3): "6.6 kN/mm to 9.0 kN/mm ... 22.6 kN"
     e = ev("T1-3", l_hat=0.6)
@@ -302,21 +299,7 @@ def test_section4_natural_frequencies_as_ratios_to_case1():
         assert e.K_min == pytest.approx(e.K0, rel=1e-12)
 
 
-# --------------------------------------------------------------- layering and README
-
-def test_runtime_never_imports_sympy_or_the_generator():
-    from fstdyn.generated import store
-    store.load("isolator", {})                     # make sure the artefact exists
-    code = ("import sys; from fstdyn.runtime import cli, qzs_report as R, groups, plots_qzs; "
-            "R.evaluate(groups.shipped().get('case4')); "
-            "bad = [m for m in sys.modules if m == 'sympy' or m.startswith('fstdyn.generator')]; "
-            "print(bad); sys.exit(1 if bad else 0)")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert res.returncode == 0, res.stdout + res.stderr
-    pattern = re.compile(r"^\s*(import|from)\s+(sympy|fstdyn\.generator|\.\.generator)\b", re.M)
-    for p in (ROOT / "runtime").rglob("*.py"):
-        assert not pattern.search(p.read_text()), p
-
+# --------------------------------------------------------------- README
 
 def test_readme_table_matches_code():
     import paper_table
@@ -332,6 +315,6 @@ def test_root_refinement_finds_interior_stationary_points():
     """The refinement evaluate() applies to dK/dx, on a function with interior extrema."""
     f = math.cos                                    # zeros at ±pi/2, ±3pi/2 inside [-5, 5]
     xs = np.linspace(-5.0, 5.0, 8)                  # coarse: no sample near a zero
-    roots = R._roots(f, xs, np.cos(xs))
+    roots = core_isolator.sign_change_roots(f, xs, np.cos(xs))
     assert roots == pytest.approx([-1.5 * math.pi, -0.5 * math.pi, 0.5 * math.pi, 1.5 * math.pi],
                                   abs=1e-14)

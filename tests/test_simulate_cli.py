@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fstdyn.runtime import casefile, simulation
+from fstdyn.runtime.case import config as case_config
+from fstdyn.runtime.case import files as case_files
+from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.cli import main
 
 SPEC = "[model.rail]\nn_modes = 130\n[model.slab]\nn_slabs = 13\n[model.train]\nn_cars = 1\n"
@@ -55,7 +57,7 @@ def test_simulate_writes_results(simulated):
     folder, out = simulated
     s = json.loads((folder / "summary.json").read_text())
     assert s["complete"] and s["case"] == "case1" and s["integrator"]["method"] == "zhai"
-    for key, unit in simulation.UNITS.items():
+    for key, unit in case_config.UNITS.items():
         assert key in s and s["units"][key] == unit
     assert s["static_wheel_load_kN"] == pytest.approx(78.38, abs=0.01)
     assert 1.0 < s["max_rail_mid_mm"] <= s["max_rail_slab_mm"] < 10.0
@@ -179,15 +181,15 @@ def test_case_file(tmp_path):
                  'l_hat = 0.6\n[run]\nspeed_kmh = 72\n[irregularity]\nprofile = "p.csv"\n'
                  '[integrator]\nmethod = "zhai"\n[parameters]\nCv = 3000.0\nwheel_radius = 0.43\n'
                  + "[model.train]\nn_cars = 1\n")
-    s = casefile.resolve(str(f))
-    cfg, _ = casefile.to_config(s, progress=False)
+    s = case_files.resolve(str(f))
+    cfg, _ = case_files.to_config(s, progress=False)
     assert cfg.case == "soft_one" and cfg.isolator == pytest.approx(
         {"Kv": 12e6, "alpha": 0.7, "L": 0.01, "l_hat": 0.6})
     assert cfg.run.speed == pytest.approx(20.0) and cfg.integrator.method == "zhai"
     assert cfg.profile_csv == str(tmp_path / "p.csv") and cfg.spec.train.n_cars == 1
     assert cfg.overrides == {"Cv": 3000.0, "wheel_radius": 0.43}
-    assert simulation.parameter_values(cfg)["contact"] != simulation.parameter_values(
-        simulation.CaseConfig())["contact"]
+    assert case_run.parameter_values(cfg)["contact"] != case_run.parameter_values(
+        case_config.CaseConfig())["contact"]
 
 
 def _bad_files(d: Path) -> dict[str, Path]:

@@ -5,8 +5,7 @@ from dataclasses import replace
 
 import pytest
 
-from fstdyn.generated.spec import (ModelSpec, RunSpec, SpecError, from_dict, validate,
-                                   validate_run)
+from fstdyn.generated.spec import ModelSpec, RunSpec, SpecError, from_dict, validate, validate_run
 
 
 def test_default_spec_is_the_default_run():

@@ -7,8 +7,8 @@ from dataclasses import replace
 import pytest
 
 from fstdyn.generated import store
-from fstdyn.generator import emit
 from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
+from fstdyn.generator import emit
 
 SMALL = ModelSpec(rail=RailSpec(n_modes=12), slab=SlabSpec(n_slabs=3, n_bending=1),
                   train=TrainSpec(n_cars=0, n_moving_loads=1))

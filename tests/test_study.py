@@ -1,4 +1,4 @@
-"""Studies (fstdyn.runtime.study, `fstdyn ensemble`, `fstdyn sweep`) on the reduced model
+"""Studies (fstdyn.runtime.study.*, `fstdyn ensemble`, `fstdyn sweep`) on the reduced model
 (1 car, 13 slabs, 130 rail modes, 1.75 s: the least run covering the analysis window is
 1.71 s) with Zhai's method: statistics, reproducibility, resume after an interrupt, failed
 runs, LocalCluster against serial, sweeps, and the t quantiles and Latin hypercube."""
@@ -14,10 +14,16 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from fstdyn.runtime import cli, integrate, simulation, study
-
 from conftest import reduced_run
+
+from fstdyn.runtime import cli
+from fstdyn.runtime.case import config as case_config
+from fstdyn.runtime.core import integrate
+from fstdyn.runtime.study import ensemble as study_ensemble
+from fstdyn.runtime.study import execution as study_execution
+from fstdyn.runtime.study import stats as study_stats
+from fstdyn.runtime.study import sweep as study_sweep
+from fstdyn.runtime.study import tasks as study_tasks
 
 SPEC = "[model.rail]\nn_modes = 130\n[model.slab]\nn_slabs = 13\n[model.train]\nn_cars = 1\n"
 SEEDS = [11, 12]
@@ -40,13 +46,13 @@ def work(tmp_path_factory):
     d = tmp_path_factory.mktemp("study")
     (d / "reduced.toml").write_text(SPEC)
     spec, _ = reduced_run()
-    study.prepare_models([spec], log=None)          # generate once, in the client
+    study_tasks.prepare_models([spec], log=None)          # generate once, in the client
     return d
 
 
 def base_cfg(case="case1", seed=1):
     spec, run = reduced_run()
-    return simulation.CaseConfig(case=case, spec=spec, run=run, seed=seed,
+    return case_config.CaseConfig(case=case, spec=spec, run=run, seed=seed,
                                  integrator=integrate.Options(method="zhai", progress=False))
 
 
@@ -58,40 +64,40 @@ def read_rows(path):
 # ------------------------------------------------------------------------------ statistics
 def test_t_quantile_known_values():
     for df, t in ((1, 12.706), (2, 4.303), (5, 2.571), (10, 2.228), (30, 2.042)):
-        assert study.t_quantile(0.975, df) == pytest.approx(t, abs=5e-4)
-    assert study.t_quantile(0.975, 1) == pytest.approx(math.tan(0.475 * math.pi), rel=1e-12)
-    assert study.t_quantile(0.975, 2) == pytest.approx(0.95 / math.sqrt(2 * 0.975 * 0.025),
+        assert study_stats.t_quantile(0.975, df) == pytest.approx(t, abs=5e-4)
+    assert study_stats.t_quantile(0.975, 1) == pytest.approx(math.tan(0.475 * math.pi), rel=1e-12)
+    assert study_stats.t_quantile(0.975, 2) == pytest.approx(0.95 / math.sqrt(2 * 0.975 * 0.025),
                                                        rel=1e-12)
-    assert study.t_quantile(0.95, 4) == pytest.approx(2.132, abs=5e-4)
-    assert study.t_quantile(0.975, 120) == pytest.approx(1.980, abs=5e-4)
-    assert study.t_quantile(0.975, 1000) == pytest.approx(1.962, abs=5e-4)   # Cornish-Fisher
-    assert study.t_quantile(0.975, 10 ** 7) == pytest.approx(1.959964, abs=1e-6)
-    assert study.t_quantile(0.025, 5) == pytest.approx(-study.t_quantile(0.975, 5))
+    assert study_stats.t_quantile(0.95, 4) == pytest.approx(2.132, abs=5e-4)
+    assert study_stats.t_quantile(0.975, 120) == pytest.approx(1.980, abs=5e-4)
+    assert study_stats.t_quantile(0.975, 1000) == pytest.approx(1.962, abs=5e-4)   # Cornish-Fisher
+    assert study_stats.t_quantile(0.975, 10 ** 7) == pytest.approx(1.959964, abs=1e-6)
+    assert study_stats.t_quantile(0.025, 5) == pytest.approx(-study_stats.t_quantile(0.975, 5))
     for df in (1, 2, 3, 7, 30, 299):
-        assert study.t_cdf(study.t_quantile(0.9, df), df) == pytest.approx(0.9, abs=1e-12)
+        assert study_stats.t_cdf(study_stats.t_quantile(0.9, df), df) == pytest.approx(0.9, abs=1e-12)
 
 
 def test_describe_and_seeds_needed():
-    d = study.describe([1.0, 2.0, 3.0, 4.0, float("nan")])
+    d = study_stats.describe([1.0, 2.0, 3.0, 4.0, float("nan")])
     assert d["n"] == 4 and d["mean"] == 2.5
     assert d["std"] == pytest.approx(math.sqrt(5 / 3))
     assert d["half_width"] == pytest.approx(3.182446 * math.sqrt(5 / 3) / 2, rel=1e-6)
-    assert math.isnan(study.describe([1.0])["half_width"])
+    assert math.isnan(study_stats.describe([1.0])["half_width"])
     s, h = 2.0, 0.5
-    n = study.seeds_needed(s, h)
-    assert study.t_quantile(0.975, n - 1) * s / math.sqrt(n) <= h
-    assert study.t_quantile(0.975, n - 2) * s / math.sqrt(n - 1) > h
+    n = study_stats.seeds_needed(s, h)
+    assert study_stats.t_quantile(0.975, n - 1) * s / math.sqrt(n) <= h
+    assert study_stats.t_quantile(0.975, n - 2) * s / math.sqrt(n - 1) > h
     assert n > (1.96 * s / h) ** 2 and n == 64
 
 
 def test_latin_hypercube_one_point_per_stratum():
     n, d = 12, 4
-    u = study.latin_hypercube(n, d, seed=5)
+    u = study_stats.latin_hypercube(n, d, seed=5)
     assert u.shape == (n, d) and np.all((u >= 0) & (u < 1))
     for j in range(d):
         assert sorted(np.floor(u[:, j] * n).astype(int)) == list(range(n))
-    assert np.array_equal(u, study.latin_hypercube(n, d, seed=5))
-    assert not np.array_equal(u, study.latin_hypercube(n, d, seed=6))
+    assert np.array_equal(u, study_stats.latin_hypercube(n, d, seed=5))
+    assert not np.array_equal(u, study_stats.latin_hypercube(n, d, seed=6))
 
 
 # ------------------------------------------------------------------------------ ensembles
@@ -163,9 +169,9 @@ def test_local_cluster_gives_the_serial_table(work, ensemble, monkeypatch):
 
 
 def test_interrupted_study_resumes_without_redoing_runs(work, monkeypatch):
-    tasks = study.ensemble_tasks({"case1": base_cfg()}, [21, 22, 23, 24])
+    tasks = study_ensemble.ensemble_tasks({"case1": base_cfg()}, [21, 22, 23, 24])
     calls = []
-    real = study.execute
+    real = study_tasks.execute
 
     def interrupt_after_two(cfg):
         if len(calls) == 2:
@@ -173,35 +179,35 @@ def test_interrupted_study_resumes_without_redoing_runs(work, monkeypatch):
         calls.append(cfg.seed)
         return real(cfg)
 
-    monkeypatch.setattr(study, "execute", interrupt_after_two)
+    monkeypatch.setattr(study_execution, "execute", interrupt_after_two)
     folder = work / "resume"
-    out = study.run_study(tasks, folder, study.SerialBackend(), log=None)
+    out = study_execution.run_study(tasks, folder, study_execution.SerialBackend(), log=None)
     assert out.interrupted and out.executed == 2 and len(out.records) == 2
     files = sorted((folder / "runs").iterdir())
     assert len(files) == 2 and not any(f.name.startswith(".") for f in files)
     stamp = {f.name: f.read_bytes() for f in files}
 
     calls.clear()
-    monkeypatch.setattr(study, "execute", lambda cfg: (calls.append(cfg.seed), real(cfg))[1])
-    out = study.run_study(tasks, folder, study.SerialBackend(), max_runs=1, log=None)
+    monkeypatch.setattr(study_execution, "execute", lambda cfg: (calls.append(cfg.seed), real(cfg))[1])
+    out = study_execution.run_study(tasks, folder, study_execution.SerialBackend(), max_runs=1, log=None)
     assert calls == [23] and out.reused == 2 and out.remaining == 1
-    out = study.run_study(tasks, folder, study.SerialBackend(), log=None)
+    out = study_execution.run_study(tasks, folder, study_execution.SerialBackend(), log=None)
     assert calls == [23, 24] and out.reused == 3 and out.remaining == 0
     assert len(out.records) == 4 and not out.failed
     for name, data in stamp.items():                # finished runs were not written again
         assert (folder / "runs" / name).read_bytes() == data
-    out = study.run_study(tasks, folder, study.SerialBackend(), log=None)
+    out = study_execution.run_study(tasks, folder, study_execution.SerialBackend(), log=None)
     assert out.executed == 0 and calls == [23, 24]
 
 
 def test_failed_run_is_recorded_and_the_study_goes_on(work, monkeypatch):
     # T1-4 (l_hat = 0.3) is bistable: no usable static equilibrium (RunError in the task)
     cfgs = {"case1": base_cfg("case1"), "T1-4": base_cfg("T1-4")}
-    tasks = study.ensemble_tasks(cfgs, [31, 32])
-    tasks.insert(1, study.RunTask(replace(base_cfg("case4", 31),
+    tasks = study_ensemble.ensemble_tasks(cfgs, [31, 32])
+    tasks.insert(1, study_tasks.RunTask(replace(base_cfg("case4", 31),
                                           overrides={"E_r": float("nan")})))   # injected failure
     folder = work / "failing"
-    out = study.run_study(tasks, folder, study.SerialBackend(), log=None)
+    out = study_execution.run_study(tasks, folder, study_execution.SerialBackend(), log=None)
     assert out.executed == 5 and out.failed == 3
     recs = [out.records[t.key] for t in tasks]
     assert [r["status"] for r in recs] == ["ok", "failed", "ok", "failed", "failed"]
@@ -210,15 +216,15 @@ def test_failed_run_is_recorded_and_the_study_goes_on(work, monkeypatch):
     assert "non-finite" in recs[1]["error"]
     on_disk = json.loads((folder / "runs" / tasks[3].filename).read_text())
     assert on_disk["status"] == "failed" and on_disk["traceback"] == recs[3]["traceback"]
-    res = study.ensemble_result(cfgs, "case1", [31, 32], out.records)
+    res = study_ensemble.ensemble_result(cfgs, "case1", [31, 32], out.records)
     assert res.failed == 2 and res.stats["T1-4"]["VAL_peak_dB"]["n"] == 0
     assert res.stats["case1"]["VAL_peak_dB"]["n"] == 2
     # failed runs are kept on a restart (deterministic), simulated again on request
     calls = []
-    real = study.execute
-    monkeypatch.setattr(study, "execute", lambda cfg: (calls.append(cfg.case), real(cfg))[1])
-    assert study.run_study(tasks, folder, study.SerialBackend(), log=None).executed == 0
-    study.run_study(tasks, folder, study.SerialBackend(), retry_failed=True, log=None)
+    real = study_tasks.execute
+    monkeypatch.setattr(study_execution, "execute", lambda cfg: (calls.append(cfg.case), real(cfg))[1])
+    assert study_execution.run_study(tasks, folder, study_execution.SerialBackend(), log=None).executed == 0
+    study_execution.run_study(tasks, folder, study_execution.SerialBackend(), retry_failed=True, log=None)
     assert sorted(calls) == ["T1-4", "T1-4", "case4"]
 
 
@@ -263,15 +269,15 @@ def test_sweep_lhs_points(work):
         'base = "case4"\nseeds = 2\n[design]\nmethod = "lhs"\nsamples = 6\nseed = 4\n'
         '[parameters]\nKv_kN_per_mm = [8.0, 16.0]\nalpha = [0.0, 1.0]\nclass = [4, 5, 6]\n'
         'speed_kmh = {values = [60.0, 100.0]}\n[run]\nduration_s = 1.75\n' + SPEC)
-    sw = study.read_sweep(work / "lhs.toml")
+    sw = study_sweep.read_sweep(work / "lhs.toml")
     assert len(sw.points) == 6
     kv = np.array([p["Kv_kN_per_mm"] for p in sw.points])
     assert sorted(np.floor((kv - 8.0) / 8.0 * 6).astype(int)) == list(range(6))
     assert {p["class"] for p in sw.points} <= {4, 5, 6}
     assert {p["speed_kmh"] for p in sw.points} <= {60.0, 100.0}
-    pts, bases = study.sweep_tasks(sw)
+    pts, bases = study_sweep.sweep_tasks(sw)
     assert len(pts) == 12 and not bases
-    c = study.point_config(sw, 0, 7)
+    c = study_sweep.point_config(sw, 0, 7)
     assert c.seed == 7 and c.track_class == sw.points[0]["class"]
     # the same travel distance at another speed
     assert c.run.duration * c.run.speed == pytest.approx(sw.base.run.duration * sw.base.run.speed)

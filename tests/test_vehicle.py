@@ -7,7 +7,8 @@ per-rail (half car) values; equations M q'' + C q' + K q = f_g - B p.
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sympy.physics.mechanics import LagrangesMethod, Point, ReferenceFrame
 
 from fstdyn.generator import vehicle as veh
@@ -158,8 +159,8 @@ def test_matrix_form_matches_zhai_published_equations():
     # Zhai & Sun (1994) vertical car equations, typed out (front bogie at +l_c)
     t = CAR.t
     Zc, bc, Zt1, bt1, Zt2, bt2, Zw1, Zw2, Zw3, Zw4 = CAR.q
-    d = lambda f: f.diff(t)                                  # noqa: E731
-    dd = lambda f: f.diff(t, 2)                              # noqa: E731
+    d = lambda f: f.diff(t)
+    dd = lambda f: f.diff(t, 2)
     s = CAR.params
     Mc, Jc, Mt, Jt, Mw = s["M_c"], s["J_c"], s["M_t"], s["J_t"], s["M_w"]
     Kp, Cp, Ks, Cs, lc, lt, g = (s[k] for k in ("K_pz", "C_pz", "K_sz", "C_sz", "l_c", "l_t", "g"))

@@ -1,0 +1,338 @@
+"""Case definitions for `fstdyn simulate` / `fstdyn compare`: shipped names and TOML case files.
+
+A CASE is a shipped isolator group (Table 4: case1..case5, or any name or alias of
+runtime/data/groups.toml) or a TOML case file. Every table of a case file is optional except
+[isolator]; units are in the key names and converted to SI here, once:
+
+    name = "my-design"          # optional: results folder name (default: the file's stem)
+
+    [isolator]                  # required: the QZS law's parameters (alpha = 0: steel spring)
+    Kv_kN_per_mm = 15.0         # > 0
+    alpha = 0.8                 # >= 0
+    L_mm = 10.0                 # > 0   (may be left out when alpha = 0)
+    l_hat = 0.6                 # 0 < l_hat < 1 (may be left out when alpha = 0)
+
+    [model.rail]                # model spec tables, as in `fstdyn generate SPEC.toml`
+    n_modes = 130               # ([model.slab], [model.train], [model.output], ...)
+
+    [run]
+    speed_kmh = 80.0            # > 0
+    duration_s = 6.5            # > 0
+
+    [irregularity]              # FRA class sample ...
+    class = 5                   # 1..6
+    seed = 1981                 # integer >= 0
+    band_m = [0.1, 30.0]        # shortest, longest wavelength
+    k = 0.25                    # PSD factor
+    # profile = "measured.csv"  # ... or a measured profile (relative to this file)
+
+    [integrator]
+    method = "zhai"             # cvodes | idas | zhai
+    rtol = 1e-4
+    atol = 1e-9
+    atol_v = 1e-6               # m/s, IDAS velocity tolerance
+    dt = 1e-4                   # s, Zhai step
+    dt_out = 5e-4               # s, output step (<= 5e-4: >= 2 kHz)
+
+    [parameters]                # SI overrides of runtime/data/track.toml, by name
+    Cv = 2400.0
+    zeta_s = 0.02
+
+Command-line flags override the file; `--spec` tables override the file's [model].
+"""
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from fstdyn.generated import spec as model_spec
+from fstdyn.runtime.case.config import CaseConfig
+from fstdyn.runtime.core import groups, integrate, irregularity
+from fstdyn.runtime.core.model import default_values
+from fstdyn.runtime.errors import FileInputError, InputError
+
+#: Finest output step: accelerations are stored at >= 2 kHz (DESIGN.md).
+MAX_DT_OUT = 5e-4
+
+_TOP = ("name", "isolator", "model", "run", "irregularity", "integrator", "parameters")
+RUN_KEYS = ("speed_kmh", "duration_s")
+_IRR = ("class", "seed", "band_m", "k", "profile")
+INTEGRATOR_KEYS = ("method", "rtol", "atol", "atol_v", "dt", "dt_out")
+_ISO = ("Kv_kN_per_mm", "alpha", "L_mm", "l_hat")
+# physical parameters settable under [parameters], and where the others are set instead
+_ELSEWHERE = {"Kv": "[isolator] Kv_kN_per_mm", "alpha": "[isolator] alpha",
+              "L": "[isolator] L_mm", "l_hat": "[isolator] l_hat", "v": "[run] speed_kmh",
+              "contact": "[parameters] wheel_radius"}
+
+
+def parameter_names() -> list[str]:
+    names = [k for k in default_values() if k not in _ELSEWHERE]
+    return sorted(names + ["wheel_radius"])
+
+
+@dataclass
+class Settings:
+    """A case's settings in user units, before defaults: None means not set."""
+    name: str
+    source: str = ""
+    group: str | None = None                # shipped group name
+    isolator: dict | None = None            # SI {Kv, alpha, L, l_hat}
+    model: dict = field(default_factory=dict)
+    speed_kmh: float | None = None
+    duration_s: float | None = None
+    track_class: int | None = None
+    seed: int | None = None
+    band_m: tuple | None = None
+    k: float | None = None
+    profile: str | None = None
+    integrator: dict = field(default_factory=dict)
+    parameters: dict = field(default_factory=dict)
+    origin: str = ""                        # for messages
+
+
+# ------------------------------------------------------------------------------ checks
+def positive(name: str, value, where: str | None = None, unit: str = "") -> float:
+    u = f" {unit}" if unit else ""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(name, value, f"a number > 0{u}", where)
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(name, v, f"{name} > 0{u} (finite)", where)
+    return v
+
+
+def track_class(name: str, value, where: str | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value not in irregularity.A_V_CM2:
+        raise InputError(name, value, "one of the FRA track classes 1, 2, 3, 4, 5, 6", where)
+    return int(value)
+
+
+def seed(name: str, value, where: str | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise InputError(name, value, "an integer >= 0", where)
+    return int(value)
+
+
+def band(name: str, value, where: str | None = None) -> tuple[float, float]:
+    """A wavelength band [shortest, longest] in m, 0 < shortest < longest."""
+    b = list(value) if isinstance(value, (list, tuple)) else value
+    ok = (isinstance(b, list) and len(b) == 2
+          and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in b)
+          and all(math.isfinite(x) for x in b) and 0 < b[0] < b[1])
+    if not ok:
+        raise InputError(name, value, "[shortest, longest] wavelength in m, "
+                         "0 < shortest < longest", where)
+    return (float(b[0]), float(b[1]))
+
+
+def method(name: str, value, where: str | None = None) -> str:
+    if value not in integrate.METHODS:
+        raise InputError(name, value, f"one of {', '.join(integrate.METHODS)}", where)
+    return value
+
+
+def toml_table(d, key: str, allowed, where: str) -> dict:
+    """Table `key` of a parsed TOML dict (empty if absent); wrong type or unknown keys → InputError."""
+    t = d.get(key, {})
+    if not isinstance(t, dict):
+        raise InputError(f"[{key}]", t, "a table", where)
+    for k in t:
+        if k not in allowed:
+            raise InputError(f"[{key}] key", k, f"one of {', '.join(allowed)}", where)
+    return t
+
+
+def safe_name(name: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9._+-]+", "_", name).strip("._")
+    return s or "case"
+
+
+# ------------------------------------------------------------------------------ reading
+read_toml = groups.read_toml
+
+
+def read_named(path, top_keys) -> tuple[dict, str, str]:
+    """A user TOML file whose top-level keys must be among `top_keys`: (dict, where, name),
+    name from its `name` key or the file's stem."""
+    p = Path(path)
+    d = read_toml(p)
+    where = f"file {str(p)!r}"
+    for k in d:
+        if k not in top_keys:
+            raise InputError("top-level key", k, f"one of {', '.join(top_keys)}", where)
+    name = d.get("name", p.stem)
+    if not isinstance(name, str) or not name.strip():
+        raise InputError("name", name, "a non-empty string", where)
+    return d, where, name
+
+
+def from_file(path) -> Settings:
+    """The settings of a TOML case file (validated, user units; isolator in SI)."""
+    p = Path(path)
+    d, where, name = read_named(p, _TOP)
+    iso = toml_table(d, "isolator", _ISO, where)
+    if "isolator" not in d:
+        raise InputError("[isolator]", groups.MISSING, "a table with Kv_kN_per_mm, alpha "
+                         "(and L_mm, l_hat when alpha > 0)", where)
+    g = groups.make_group(name, iso.get("Kv_kN_per_mm"), iso.get("alpha"), iso.get("L_mm"),
+                          iso.get("l_hat"), where=f"[isolator] in {where}")
+    s = Settings(name=safe_name(name), source=f"case file {p}",
+                 isolator={"Kv": g.Kv, "alpha": g.alpha, "L": g.L, "l_hat": g.l_hat},
+                 origin=where)
+    model = d.get("model", {})
+    if not isinstance(model, dict):
+        raise InputError("[model]", model, "a table of model spec tables ([model.rail], ...)", where)
+    s.model = model
+    run = toml_table(d, "run", RUN_KEYS, where)
+    if "speed_kmh" in run:
+        s.speed_kmh = positive("[run] speed_kmh", run["speed_kmh"], where, "km/h")
+    if "duration_s" in run:
+        s.duration_s = positive("[run] duration_s", run["duration_s"], where, "s")
+    irr = toml_table(d, "irregularity", _IRR, where)
+    if "class" in irr:
+        s.track_class = track_class("[irregularity] class", irr["class"], where)
+    if "seed" in irr:
+        s.seed = seed("[irregularity] seed", irr["seed"], where)
+    if "band_m" in irr:
+        s.band_m = band("[irregularity] band_m", irr["band_m"], where)
+    if "k" in irr:
+        s.k = positive("[irregularity] k", irr["k"], where)
+    if "profile" in irr:
+        if not isinstance(irr["profile"], str):
+            raise InputError("[irregularity] profile", irr["profile"], "a CSV file path", where)
+        if any(k in irr for k in ("class", "seed", "band_m", "k")):
+            raise InputError("[irregularity] profile", irr["profile"], "either a measured "
+                             "profile or class/seed/band_m/k, not both", where)
+        prof = Path(irr["profile"])
+        s.profile = str(prof if prof.is_absolute() else p.parent / prof)
+    integ = toml_table(d, "integrator", INTEGRATOR_KEYS, where)
+    for k, v in integ.items():
+        s.integrator[k] = method(f"[integrator] {k}", v, where) if k == "method" else \
+            positive(f"[integrator] {k}", v, where, "s" if k.startswith("dt") else "")
+    params = toml_table(d, "parameters", tuple(parameter_names()) + tuple(_ELSEWHERE), where)
+    for k, v in params.items():
+        if k in _ELSEWHERE:
+            raise InputError("[parameters] key", k, f"set it as {_ELSEWHERE[k]}", where)
+        s.parameters[k] = parameter_value(k, v, where)
+    return s
+
+
+def parameter_value(name: str, value, where: str) -> float:
+    """A physical parameter in SI: finite; >= 0 for dampings and damping ratios, else > 0."""
+    label = f"[parameters] {name}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(label, value, "a finite number (SI units)", where)
+    v = float(value)
+    if name.startswith(("C_", "Cv", "zeta")):
+        if v < 0:
+            raise InputError(label, v, f"{name} >= 0 (SI units)", where)
+    elif v <= 0:
+        raise InputError(label, v, f"{name} > 0 (SI units)", where)
+    return v
+
+
+def from_name(name: str) -> Settings:
+    """The settings of a shipped group (InputError naming the known ones if unknown)."""
+    g = groups.shipped().get(name)
+    return Settings(name=g.name, source=g.source, group=g.name, origin=f"shipped group {g.name!r}")
+
+
+def resolve(case: str) -> Settings:
+    """A CASE argument: a TOML case file (an existing file or a name ending in .toml), else a
+    shipped group name or alias."""
+    p = Path(case)
+    if case.lower().endswith(".toml") or p.is_file():
+        if not p.is_file():
+            raise FileInputError(p, "no such case file")
+        return from_file(p)
+    try:
+        return from_name(case)
+    except InputError:
+        known = ", ".join(f"case{i}" for i in range(1, 6))
+        raise InputError("CASE", case, f"a Table 4 case ({known}), another shipped group name "
+                         f"or alias (T1-1 ... T1-10, T4-1 ... T4-5), or a TOML case file") from None
+
+
+
+
+
+def apply_flags(s: Settings, args) -> Settings:
+    """Command-line flags on top of the file's settings (validated)."""
+    s = replace(s, model=dict(s.model), integrator=dict(s.integrator),
+                parameters=dict(s.parameters))
+    if getattr(args, "speed", None) is not None:
+        s.speed_kmh = positive("--speed", args.speed, unit="km/h")
+    if getattr(args, "duration", None) is not None:
+        s.duration_s = positive("--duration", args.duration, unit="s")
+    cls, sd, prof = getattr(args, "track_class", None), getattr(args, "seed", None), \
+        getattr(args, "profile", None)
+    if prof is not None and (cls is not None or sd is not None):
+        raise InputError("--profile", prof, "either --profile or --class/--seed, not both")
+    if cls is not None:
+        s.track_class, s.profile = track_class("--class", cls), None
+    if sd is not None:
+        s.seed, s.profile = seed("--seed", sd), None
+    if prof is not None:
+        s.profile = prof
+        s.track_class = s.seed = s.band_m = s.k = None
+    if getattr(args, "method", None) is not None:
+        s.integrator["method"] = method("--method", args.method)
+    for flag, key in (("rtol", "rtol"), ("atol", "atol"), ("atol_v", "atol_v"), ("dt", "dt"),
+                      ("dt_out", "dt_out")):
+        v = getattr(args, flag, None)
+        if v is not None:
+            s.integrator[key] = positive("--" + flag.replace("_", "-"), v,
+                                         unit="s" if key.startswith("dt") else "")
+    spec_file = getattr(args, "spec", None)
+    if spec_file is not None:
+        d = read_toml(spec_file)
+        s.model = merge_tables(s.model, d.get("model", d))
+    return s
+
+
+def merge_tables(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = merge_tables(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def build_spec(model: dict) -> tuple[model_spec.ModelSpec, list[str]]:
+    """A validated ModelSpec from [model] tables, and its notes (weak-spec warnings)."""
+    spec = model_spec.from_dict(model)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model_spec.check(spec)
+    return spec, [str(w.message) for w in caught]
+
+
+def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]]:
+    """The CaseConfig of validated settings (defaults filled in) and notes to show the user."""
+    spec, notes = build_spec(s.model)
+    run = model_spec.RunSpec()
+    if s.speed_kmh is not None:
+        run = replace(run, speed=s.speed_kmh / 3.6)
+    if s.duration_s is not None:
+        run = replace(run, duration=s.duration_s)
+    base = integrate.Options()
+    opt = replace(base, **s.integrator, progress=progress)
+    if opt.dt_out > MAX_DT_OUT * (1 + 1e-9):
+        raise InputError("dt_out", opt.dt_out, f"0 < dt_out <= {MAX_DT_OUT:g} s (accelerations "
+                         "are stored at >= 2 kHz for the 1/3-octave bands up to 200 Hz)")
+    try:
+        opt.check()
+    except ValueError as exc:
+        raise InputError("integrator", opt.method, str(exc)) from None
+    if s.profile is not None:
+        irregularity.load_csv(s.profile)          # a bad profile fails here, before any work
+    cfg = CaseConfig(case=s.name, isolator=s.isolator, overrides=dict(s.parameters), spec=spec,
+                     run=run, integrator=opt, source=s.source,
+                     track_class=s.track_class if s.track_class is not None else 5,
+                     seed=s.seed if s.seed is not None else irregularity.DEFAULT_SEED,
+                     band=s.band_m if s.band_m is not None else irregularity.DEFAULT_BAND,
+                     psd_k=s.k if s.k is not None else irregularity.DEFAULT_K,
+                     profile_csv=s.profile)
+    return cfg, notes

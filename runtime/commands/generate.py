@@ -1,0 +1,66 @@
+"""`fstdyn generate [SPEC.toml]`: write (or find) the generated model of a spec."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fstdyn.generated import spec as model_spec
+from fstdyn.generated import store
+from fstdyn.runtime.errors import FileInputError
+
+
+def load_spec(path: str | None) -> model_spec.ModelSpec:
+    """The model spec of a TOML file ([model] table or top level), or the default run's."""
+    if path is None:
+        return model_spec.check(model_spec.ModelSpec())
+    if not Path(path).is_file():
+        raise FileInputError(f"{path}: no such spec file")
+    return model_spec.check(model_spec.load_toml(path))
+
+
+def _size(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.iterdir())
+
+
+def register(sub) -> None:
+    p = sub.add_parser("generate", help="generate the CasADi model of a model spec",
+                       description="Generate (or find) the model artefact of SPEC.toml "
+                                   "(default: the default run's spec) and describe it.")
+    p.add_argument("spec", nargs="?", help="model spec TOML file ([model] table); default: the default run")
+    p.add_argument("--bench", action="store_true", help="also time one ODE and one Jacobian evaluation")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    spec = load_spec(args.spec)
+    path = store.artefact_path("model", spec.structural())
+    existed = path.exists()
+    t0 = time.perf_counter()
+    art = store.load("model", spec.structural())
+    dt = time.perf_counter() - t0
+    m, lay = art.manifest, art.manifest["layout"]
+    print(f"model artefact: {art.path}  ({'found' if existed else 'generated'} in {dt:.1f} s)")
+    print(f"  generation time    {m['generation_seconds']:.1f} s")
+    print(f"  size on disk       {_size(art.path) / 1e6:.1f} MB")
+    print(f"  states             {lay['n_states']} ({lay['n_rail_modes']} rail modes, "
+          f"{lay['n_slabs']} slabs × {lay['modes_per_slab']} modes, {lay['n_cars']} cars × 10 DOF) "
+          f"+ {lay['n_algebraic']} algebraic (contact forces)")
+    print(f"  parameters         {sum(b['size'] for b in m['parameters'])}")
+    nnz = m["jacobian_nnz"]
+    print(f"  Jacobian nnz       ode {nnz['ode_jac']}, dae {nnz['dae_jac_ode']} + {nnz['dae_jac_alg']}")
+    if args.bench:
+        from fstdyn.runtime.core.model import Model
+        model = Model(art)
+        p = model.parameters(x_front0=model.layout["rail_length"] / 2 + model.layout["train_span"] / 2)
+        x = np.full(model.n_x, 1e-5)
+        for name in ("ode", "ode_jac"):
+            f = model[name]
+            f(0.0, x, p)
+            n = 50 if name == "ode" else 5
+            t0 = time.perf_counter()
+            for _ in range(n):
+                f(0.0, x, p)
+            print(f"  one {name:8s} call {(time.perf_counter() - t0) / n * 1e3:8.3f} ms")
+    return 0

@@ -1,0 +1,371 @@
+"""Time integration of a generated model: CVODES (ODE), IDAS (DAE) and Zhai's explicit method.
+
+All three run the same generated functions. The run is split into chunks: each chunk is one
+integrator call over a relative time grid (the chunk's start time is an extra parameter), so
+the states stay in memory only for a chunk, progress is reported, and a failure keeps what the
+earlier chunks computed.
+"""
+from __future__ import annotations
+
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from fstdyn.runtime.core.model import Model
+
+METHODS = ("cvodes", "idas", "zhai")
+
+# CVODES: BDF with functional iteration needs no Jacobian; its steps (about 7e-5 s on the
+# default model) are limited by accuracy and, at more rail modes, by the iteration's convergence.
+CVODES_DEFAULTS = {"nonlinear_solver_iteration": "functional"}
+# IDAS: modified Newton with a direct sparse LU of the Newton-matrix approximation compiled with
+# the model (generator/newton.py); the contact forces are left out of the error test (they follow
+# from the states). Without a compiled library: Newton–GMRES with exact Jacobian–vector products.
+# IDAS refactorises only when cj leaves 0.6–1.67 times its last value or an iteration fails
+# (every 12–27 ms here); meanwhile the wheels move along the rail modes, so the matrix's contact
+# rows and columns age, and the iteration's contraction grows by about 0.024 per ms (make bench,
+# "newton_matrix_age"): most steps take two residuals, whichever the approximation (the exact
+# matrix gave 1.92 per step at 860 modes). Forcing earlier refactorisations was measured and not
+# kept (README, "Why most steps take two residuals").
+# No IDACalcIC: z0 (v_H and the contact forces of x0) is consistent by construction, and x0's
+# derivative only seeds the first predictor (the corrector does not use it). From mid-run
+# states of the 860-mode model the IC's Newton stopped with IDA_LINESEARCH_FAIL (the matrix
+# leaves out the fastener coupling); chunks restarted without it agree with one chunk to
+# within the tolerances (tests/test_integrators.py).
+IDAS_DEFAULTS = {"newton_scheme": "direct", "linear_solver": "csparse", "suppress_algebraic": True,
+                 "calc_ic": False}
+IDAS_FALLBACK = {"newton_scheme": "gmres", "use_preconditioner": False, "calc_ic": True}
+Z_ATOL = 1.0                     # N, contact forces (outside the error test by default)
+
+# SUNDIALS return flags, in words (cvode.h / ida.h).
+_FLAGS = {
+    "TOO_MUCH_WORK": "too many internal steps before the next output time (raise max_num_steps)",
+    "TOO_MUCH_ACC": "the requested accuracy cannot be met (loosen tolerances)",
+    "ERR_FAILURE": "repeated error-test failures (solution not smooth, or tolerances too tight)",
+    "CONV_FAILURE": "repeated Newton convergence failures (inconsistent state or bad Jacobian)",
+    "LSETUP_FAIL": "the linear solver's setup (factorisation) failed",
+    "LSOLVE_FAIL": "the linear solve failed",
+    "RHSFUNC_FAIL": "the right-hand side failed (NaN or inf in the model)",
+    "RES_FAIL": "the residual failed (NaN or inf in the model)",
+    "REP_RES_ERR": "repeated recoverable residual errors",
+    "FIRST_RHSFUNC_ERR": "the right-hand side failed at the first call",
+}
+
+
+class IntegrationError(RuntimeError):
+    """An integration failed: carries the failure time, the last good state and the flag."""
+
+    def __init__(self, message: str, t: float, x: np.ndarray, flag: str):
+        super().__init__(message)
+        self.t, self.x, self.flag = t, x, flag
+
+
+@dataclass
+class Options:
+    """Integration settings. Tolerances apply to CVODES/IDAS; dt to Zhai's method."""
+    method: str = "cvodes"
+    rtol: float = 1e-4
+    atol: float = 1e-7           # absolute tolerance: IDAS displacements in m (rail modes scaled
+                                 # to m by c_r); CVODES every state as it is (m, rad, m kg^0.5)
+    atol_v: float = 1e-6         # m/s, IDAS absolute tolerance on velocities (scaled like atol)
+    max_order: int = 5           # IDAS BDF order limit
+    dt_out: float = 5e-4         # s, output grid (2 kHz)
+    chunk: float = 0.25          # s per integrator call (CVODES/IDAS restart at each)
+    dt: float = 1e-4             # s, Zhai step (dt_out must be a multiple)
+    max_num_steps: int = 100000
+    progress: bool = True
+    solver_options: dict = field(default_factory=dict)   # passed on to CasADi's integrator
+
+    def check(self) -> "Options":
+        if self.method not in METHODS:
+            raise ValueError(f"method = {self.method!r}: must be one of {', '.join(METHODS)}")
+        for name in ("rtol", "atol", "atol_v", "dt_out", "chunk", "dt"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} = {v!r}: must be a positive number")
+        if self.max_order not in (1, 2, 3, 4, 5):
+            raise ValueError(f"max_order = {self.max_order!r}: must be 1 to 5 (BDF order)")
+        if self.method == "zhai" and abs(self.dt_out / self.dt - round(self.dt_out / self.dt)) > 1e-9:
+            raise ValueError(f"dt_out = {self.dt_out} s must be a multiple of dt = {self.dt} s")
+        return self
+
+
+@dataclass
+class Result:
+    """Outputs on the uniform grid t, integrator statistics, and the final state."""
+    t: np.ndarray
+    outputs: dict[str, np.ndarray]          # name -> (len(t), size)
+    x_end: np.ndarray
+    stats: dict = field(default_factory=dict)
+    wall: float = 0.0
+    failure: str | None = None
+
+
+def _progress(done: float, total: float, t0: float, enabled: bool) -> None:
+    if not enabled:
+        return
+    frac = min(done / total, 1.0)
+    el = time.perf_counter() - t0
+    eta = el / frac * (1 - frac) if frac > 0 else float("nan")
+    bar = "#" * int(30 * frac)
+    sys.stderr.write(f"\r  [{bar:<30s}] {100 * frac:5.1f} %  t = {done:6.3f} s  "
+                     f"elapsed {el:6.1f} s  left {eta:6.1f} s")
+    if frac >= 1.0:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def _flag_words(msg: str) -> str:
+    for key, words in _FLAGS.items():
+        if key in msg:
+            return f"{key}: {words}"
+    m = re.search(r"(CV|IDA)_[A-Z_]+", msg)
+    return m.group(0) if m else msg.strip().splitlines()[-1][:200]
+
+
+class Outputs:
+    """The (compiled) outputs function called through a zero-copy buffer, one state at a time
+    (CasADi's map copies the parameter vector for every column: ~10× slower here)."""
+
+    def __init__(self, model: Model, p: np.ndarray):
+        self.f = model.fast("outputs")
+        self.buf, self.trigger = self.f.buffer()
+        self.t, self.x, self.p = np.zeros(1), np.zeros(model.n_x), np.array(p, float)
+        self.names = self.f.name_out()
+        self.res = [np.zeros(self.f.nnz_out(i)) for i in range(self.f.n_out())]
+        for i, a in enumerate((self.t, self.x, self.p)):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, t: np.ndarray, X: np.ndarray, lay: "IdasLayout | None" = None,
+                 vH: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Outputs at times t of the states X (n_x, len(t)); or, with `lay`, of the IDAS
+        oracle's states X and first-order velocities vH, joined one column at a time (joining
+        whole chunks first copies n_x × n_out numbers: 6 % of IDAS's time at 860 modes)."""
+        out = [np.empty((len(t), r.size)) for r in self.res]
+        for k in range(len(t)):
+            self.t[0] = t[k]
+            if lay is None:
+                self.x[:] = X[:, k]
+            else:
+                lay.fill(self.x, X[:, k], vH[:, k])
+            self.trigger()
+            for o, r in zip(out, self.res):
+                o[k] = r
+        return dict(zip(self.names, out))
+
+
+def sundials_integrator(model: Model, p: np.ndarray, opt: Options, n_out: int):
+    """One integrator over a chunk's relative grid; its parameters are (p, chunk start)."""
+    tau = ca.MX.sym("tau")
+    t_c = ca.MX.sym("t_chunk")
+    x = ca.MX.sym("x", model.n_x)
+    P = ca.MX.sym("p", model.n_p)
+    grid = np.arange(1, n_out + 1) * opt.dt_out
+    common = {"reltol": opt.rtol, "abstol": opt.atol, "max_num_steps": opt.max_num_steps,
+              **opt.solver_options}
+    if opt.method == "cvodes":
+        dae = {"x": x, "t": tau, "p": ca.vertcat(P, t_c), "ode": model.fast("ode")(t_c + tau, x, P)}
+        return ca.integrator("cvodes_chunk", "cvodes", dae, 0.0, grid, {**CVODES_DEFAULTS, **common})
+    oracle = model.idas_oracle()
+    if oracle is not None:
+        common.pop("abstol")
+        return ca.integrator("idas_chunk", "idas", oracle, 0.0, grid,
+                             {**IDAS_DEFAULTS, "abstolv": idas_abstol(model, p, opt),
+                              "max_order": opt.max_order, **common})
+    z = ca.MX.sym("z", model.n_z)
+    ode, alg = model.fast("dae")(t_c + tau, x, z, P)
+    dae = {"x": x, "z": z, "t": tau, "p": ca.vertcat(P, t_c), "ode": ode, "alg": alg}
+    return ca.integrator("idas_chunk", "idas", dae, 0.0, grid,
+                         {**IDAS_FALLBACK, **common})
+
+
+def idas_abstol(model: Model, p: np.ndarray, opt: Options) -> list[float]:
+    """Per-component absolute tolerances in physical units: atol (m) on displacements, atol_v
+    (m/s) on velocities, with the mass-normalised rail modes scaled by 1/c_r, so that a rail
+    mode's tolerance is atol metres of rail deflection (not atol m kg^0.5: 88× tighter).
+    In the oracle's layout (IdasLayout): first-order rail velocities sit in z, before the forces."""
+    s = 1.0 / model.dof_scale(p)
+    full = np.concatenate([opt.atol * s, opt.atol_v * s])
+    lay = IdasLayout(model)
+    xr, vH = lay.split(full)
+    return np.concatenate([xr, vH, np.full(model.n_z, Z_ATOL)]).tolist()
+
+
+class IdasLayout:
+    """The IDAS oracle's states: rail modes from index kc on are first-order (generator/newton.py),
+    so their velocities v_H move from x to z = [v_H; contact forces]."""
+
+    def __init__(self, model: Model):
+        nd, N = model.n_dof, model.layout["n_rail_modes"]
+        kc = model.layout.get("idas_quasi_static_from", N)
+        self.h0, self.h1 = nd + kc, nd + N          # v_H is contiguous: rail modes kc..N-1
+        self.H = np.arange(self.h0, self.h1)        # positions of v_H in the full state
+
+    def split(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Full states (n_x, ...) -> (oracle x, v_H)."""
+        return np.concatenate([X[:self.h0], X[self.h1:]], axis=0), X[self.h0:self.h1]
+
+    def start(self, evaluate: "Outputs", x: np.ndarray, t: float, p: np.ndarray) -> dict:
+        """The integrator's arguments from full state x at time t: oracle x0, z0 = [v_H; wheel
+        forces of x], p_ext = [p; t]."""
+        xr, vH = self.split(x)
+        P_w = evaluate(np.array([t]), x.reshape(-1, 1))["P_w"].ravel()
+        return {"x0": xr, "z0": np.concatenate([vH, P_w]), "p": np.concatenate([p, [t]])}
+
+    def fill(self, x: np.ndarray, xr: np.ndarray, vH: np.ndarray) -> None:
+        """Write one full state x from the oracle's state xr and v_H, in place (slices: this
+        runs once per output point)."""
+        h0, h1 = self.h0, self.h1
+        x[:h0], x[h0:h1], x[h1:] = xr[:h0], vH, xr[h0:]
+
+    def join(self, Xr: np.ndarray, vH: np.ndarray) -> np.ndarray:
+        """(oracle x, v_H) -> full states."""
+        return np.concatenate([Xr[:self.h0], vH, Xr[self.h0:]], axis=0)
+
+
+class Buffered:
+    """An integrator called through zero-copy buffers: converting its output DM (n_x × n_out,
+    17.8 M numbers on the default run) to NumPy would take about 1.5 s."""
+
+    def __init__(self, F: ca.Function):
+        self.F = F
+        self.buf, self.trigger = F.buffer()
+        self.args = [np.zeros(F.nnz_in(i)) for i in range(F.n_in())]
+        self.res = [np.zeros(F.nnz_out(i)) for i in range(F.n_out())]
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self.buf.set_res(i, memoryview(r))
+
+    def __call__(self, args: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, dict]:
+        """xf and zf as (n, n_out), and the statistics; raises RuntimeError on failure. xf and zf
+        are views of the output buffers, valid until the next call (copying them costs 3 % of
+        IDAS's time at 860 modes)."""
+        names = self.F.name_in()
+        for a in self.args:
+            a[:] = 0.0
+        for k, v in args.items():
+            self.args[names.index(k)][:] = v
+        self.trigger()
+        xf = self.res[self.F.name_out().index("xf")].reshape(self.F.size1_out("xf"), -1, order="F")
+        zf = self.res[self.F.name_out().index("zf")]
+        zf = zf.reshape(self.F.size1_out("zf"), -1, order="F") if zf.size else np.zeros((0, xf.shape[1]))
+        return xf, zf, self.buf.stats()
+
+
+def _add_stats(total: dict, s: dict) -> None:
+    for k, v in s.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            total[k] = total.get(k, 0) + v
+
+
+def _zhai_chunk(acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float, every: int,
+                first: bool):
+    """Zhai's explicit two-step method (psi = phi = 1/2; the first step is Euler-like)."""
+    nd = len(x) // 2
+    X, V = x[:nd].copy(), x[nd:].copy()
+    out = []
+    a = acc(t0, X, V) if a_prev is None else a_prev
+    a_old = a
+    for k in range(n_steps):
+        psi = phi = 0.0 if (first and k == 0) else 0.5
+        X = X + V * dt + (0.5 + psi) * a * dt * dt - psi * a_old * dt * dt
+        V = V + (1 + phi) * a * dt - phi * a_old * dt
+        a_old, a = a, acc(t0 + (k + 1) * dt, X, V)
+        if (k + 1) % every == 0:
+            out.append(np.concatenate([X, V]))
+    return np.concatenate([X, V]), a, a_old, np.array(out).T
+
+
+def _zhai_acc(model: Model, p: np.ndarray):
+    """Accelerations from the generated ODE with p fixed, called through a zero-copy buffer."""
+    nd = model.n_dof
+    t = ca.MX.sym("t")
+    x = ca.MX.sym("x", model.n_x)
+    f = ca.Function("acc", [t, x], [model.fast("ode")(t, x, ca.DM(p))[nd:]])
+    buf, trigger = f.buffer()
+    tin = np.zeros(1)
+    xin = np.zeros(model.n_x)
+    aout = np.zeros(nd)
+    buf.set_arg(0, memoryview(tin))
+    buf.set_arg(1, memoryview(xin))
+    buf.set_res(0, memoryview(aout))
+
+    def acc(t_: float, X: np.ndarray, V: np.ndarray) -> np.ndarray:
+        tin[0] = t_
+        xin[:nd], xin[nd:] = X, V
+        trigger()
+        return aout.copy()
+    acc.keep = (f, buf)            # keep the function and buffer alive
+    return acc
+
+
+def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: float,
+             opt: Options | None = None) -> Result:
+    """Integrate from state x0 at t0 over `duration` seconds; outputs every dt_out."""
+    opt = (opt or Options()).check()
+    n_total = int(round(duration / opt.dt_out))
+    n_chunk = max(1, int(round(opt.chunk / opt.dt_out)))
+    T = [np.array([t0])]
+    evaluate = Outputs(model, p)
+    outs = [evaluate(np.array([t0]), x0.reshape(-1, 1))]
+    stats: dict = {}
+    wall0 = time.perf_counter()
+    failure = None
+    x, done = x0.copy(), 0
+    F_cache: dict[int, ca.Function] = {}
+    a_state = (None, None)
+    # the compiled IDAS oracle has its own state layout (first-order rail modes' velocities in z)
+    lay = IdasLayout(model) if opt.method == "idas" and model.idas_oracle() is not None else None
+    while done < n_total:
+        n = min(n_chunk, n_total - done)
+        tc = t0 + done * opt.dt_out
+        vH = None
+        try:
+            if opt.method == "zhai":
+                if "acc" not in F_cache:
+                    F_cache["acc"] = _zhai_acc(model, p)
+                every = int(round(opt.dt_out / opt.dt))
+                x_new, a, a_old, Xc = _zhai_chunk(F_cache["acc"], x, a_state[0], tc, n * every,
+                                                   opt.dt, every, first=(done == 0))
+                if not np.all(np.isfinite(x_new)):
+                    raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt",
+                                           tc, x, "DIVERGED")
+                a_state = (a, a_old)
+                stats["nsteps"] = stats.get("nsteps", 0) + n * every      # SUNDIALS' names:
+                stats["nfevals"] = stats.get("nfevals", 0) + n * every    # one RHS per step
+            else:
+                if n not in F_cache:
+                    ts = time.perf_counter()
+                    F_cache[n] = Buffered(sundials_integrator(model, p, opt, n))
+                    stats["setup_s"] = stats.get("setup_s", 0.0) + time.perf_counter() - ts
+                F = F_cache[n]
+                if lay is not None:
+                    args = lay.start(evaluate, x, tc, p)
+                else:
+                    args = {"x0": x, "p": np.concatenate([p, [tc]])}
+                    if opt.method == "idas":
+                        args["z0"] = evaluate(np.array([tc]), x.reshape(-1, 1))["P_w"].ravel()
+                Xc, Zc, s_chunk = F(args)
+                vH = Zc[:Zc.shape[0] - model.n_z] if lay is not None else None
+                _add_stats(stats, s_chunk)
+                x_new = Xc[:, -1].copy() if lay is None else lay.join(Xc[:, -1:], vH[:, -1:]).ravel()
+        except RuntimeError as exc:
+            words = exc.flag if isinstance(exc, IntegrationError) else _flag_words(str(exc))
+            failure = (f"{opt.method} failed in the chunk starting at t = {tc:.4f} s: {words}; "
+                       f"results up to t = {tc:.4f} s are kept")
+            break
+        tg = tc + np.arange(1, n + 1) * opt.dt_out
+        T.append(tg)
+        outs.append(evaluate(tg, Xc, lay, vH))
+        x, done = x_new, done + n
+        _progress(done * opt.dt_out, n_total * opt.dt_out, wall0, opt.progress)
+    outputs = {k: np.vstack([o[k] for o in outs]) for k in outs[0]}
+    return Result(t=np.concatenate(T), outputs=outputs, x_end=x, stats=stats,
+                  wall=time.perf_counter() - wall0, failure=failure)

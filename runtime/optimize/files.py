@@ -1,0 +1,326 @@
+"""`fstdyn optimize SPEC.toml`: isolator / track design optimisation with Ipopt (issue 5).
+
+The spec is a TOML file; units are in the key names and converted to SI here, once. Every
+table is optional; unknown keys are errors (one line, exit status 2).
+
+    kind = "static"              # "static" (isolator law only) or "dynamic" (coupled simulation)
+    name = "my-design"           # results folder name (default: the file's stem)
+    base = "case4"               # values of the variables not listed in [design] (shipped group)
+
+    [design]                     # each of Kv_kN_per_mm, alpha, L_mm, l_hat is one of
+    Kv_kN_per_mm = [5.0, 30.0]   #   [min, max]             free, starting from base's value
+    alpha = { min = 0.0, max = 2.0, start = 0.8 }   # free with a start
+    L_mm = 10.0                  #   a number               fixed
+    l_hat = "free"               #   "free"                 free within the default bounds
+    # Without [design]: static frees all four, dynamic Kv, alpha and l_hat (L at base's value);
+    # with it, variables it does not list are fixed at base's values.
+
+    [operating_point]            # static only
+    F_op_kN = "model"            # "model": the largest static isolator force under the train
+                                 #   (coupled model static solve, smooth rail), or a number
+    case = "case4"               # the isolators of that static solve
+    [operating_point.model.rail] # its model spec (default: the full default model)
+
+    [constraints]                # static
+    F_req_kN = 28.0              # bearing capacity F(limit) >= F_req
+    limit_mm = 3.0
+    K_min_kN_per_mm = 1.0        # K(x) >= K_min over [-limit, limit] (grid, checked densely)
+    L_max_mm = 10.0              # installation limit
+    grid = 61
+    nse_compressed = false       # also L sqrt(1 - l_hat^2) >= limit
+    op_within_limit = false      # also x_op <= limit
+    #                            # dynamic
+    # slab_mm = 3.0, rail_mm = 4.0, wheel_load_reduction = 0.65, ks_rho = 1000.0,
+    # K_min_kN_per_mm = 1.0, guard_limit_mm = 3.0, guard_grid = 31
+
+    [compare]
+    cases = ["case1", "case2", "case3", "case4", "case5"]   # static: evaluated under the same
+                                 # constraints; dynamic: the full-model check's cases
+
+    [solver]
+    max_iter = 200
+    tol = 1e-10                  # Ipopt tol (dynamic default 1e-5)
+    acceptable_tol = 1e-3        # dynamic
+    multistart = true            # static: restart from each feasible compared case
+    [solver.ipopt]               # any other Ipopt option, passed on
+
+    # dynamic only
+    [model.rail] / [model.slab] / [model.train] / [model.output]   # the reduced model's spec
+    [run]         speed_kmh = 80.0, duration_s = 2.52, margin_m = 4.0
+    [window]      start_s = 0.0, end_s = 2.52  # default: the standard analysis window
+    [irregularity] class = 5, seed = 1981, band_m = [0.1, 30.0], k = 0.25
+    [objective]   quantity = "slab_acceleration" (or "support_force"),
+                  bands_hz = [8.0, 10.0, 12.5], point = 6 (index into slab_points; default mid)
+    [integrator]  rtol = 1e-6, atol = 1e-9, dt_out = 5e-4
+    [parameters]  SI overrides of runtime/data/track.toml (e.g. Cv = 2400.0)
+    [check]       full_model = true (re-simulate the optimum and [compare] cases with the full
+                  default model), method = "cvodes"
+
+Results in DIR/<name>/: result.json, report.txt and figures (PNG and PDF).
+Exit status: 0 solved and feasible; 1 Ipopt failed or the optimum violates a constraint when
+re-evaluated; 2 bad input.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+from fstdyn.generated import spec as model_spec
+from fstdyn.runtime.case import files as case_files
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.case.files import toml_table
+from fstdyn.runtime.core import groups, metrics
+from fstdyn.runtime.core.groups import KN_PER_MM, MM
+from fstdyn.runtime.errors import FileInputError, InputError
+from fstdyn.runtime.optimize import design as optimize_design
+from fstdyn.runtime.optimize import dynamic as optimize_dynamic
+from fstdyn.runtime.optimize import static as optimize_static
+
+_TOP_COMMON = ("kind", "name", "base", "design", "constraints", "compare", "solver")
+_TOP = {"static": _TOP_COMMON + ("operating_point",),
+        "dynamic": _TOP_COMMON + ("model", "run", "window", "irregularity", "objective",
+                                  "integrator", "parameters", "check")}
+_CONSTRAINTS = {
+    "static": {"F_req_kN": 1e3, "limit_mm": MM, "K_min_kN_per_mm": KN_PER_MM, "L_max_mm": MM,
+               "grid": None, "nse_compressed": bool, "op_within_limit": bool},
+    "dynamic": {"slab_mm": MM, "rail_mm": MM, "wheel_load_reduction": 1.0, "ks_rho": 1.0,
+                "K_min_kN_per_mm": KN_PER_MM, "guard_limit_mm": MM, "guard_grid": None},
+}
+_FIELD = {"F_req_kN": "F_req", "limit_mm": "limit", "K_min_kN_per_mm": "K_min",
+          "L_max_mm": "L_max", "grid": "grid", "nse_compressed": "nse_compressed",
+          "op_within_limit": "op_within_limit", "slab_mm": "slab_limit",
+          "rail_mm": "rail_limit", "wheel_load_reduction": "wlr_limit", "ks_rho": "ks_rho",
+          "guard_limit_mm": "guard_limit", "guard_grid": "guard_grid"}
+_SOLVER = {"static": ("max_iter", "tol", "multistart", "ipopt"),
+           "dynamic": ("max_iter", "tol", "acceptable_tol", "ipopt")}
+_BY_USER = {u: n for n, (u, _, _) in optimize_design.USER.items()}
+
+
+# ------------------------------------------------------------------------------ parsing
+def _num(label: str, v, where: str, positive: bool = True) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise InputError(label, v, "a finite number", where)
+    if positive and v <= 0:
+        raise InputError(label, v, "> 0", where)
+    return float(v)
+
+
+def _int(label: str, v, where: str, least: int = 1) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < least:
+        raise InputError(label, v, f"an integer >= {least}", where)
+    return int(v)
+
+
+def _bool(label: str, v, where: str) -> bool:
+    if not isinstance(v, bool):
+        raise InputError(label, v, "true or false", where)
+    return v
+
+
+def parse_design(d: dict, kind: str, base: str, where: str) -> optimize_design.Design:
+    """The [design] table: free variables with bounds (and start), fixed values (SI)."""
+    bvals = optimize_design.group_values(base)
+    if "design" not in d:
+        free = optimize_design.VARIABLES if kind == "static" else ("Kv", "alpha", "l_hat")
+        return optimize_design.default_design(base, free)
+    t = toml_table(d, "design", tuple(_BY_USER), where)
+    free, fixed, start = {}, {}, {}
+    for u, n in _BY_USER.items():
+        f, unit = optimize_design.USER[n][1], optimize_design.USER[n][2]
+        label = f"[design] {u}"
+        if u not in t:
+            fixed[n] = bvals[n]
+            continue
+        v = t[u]
+        if v == "free":
+            lo, hi = optimize_design.DEFAULT_BOUNDS[n]
+            free[n] = (lo, hi)
+            start[n] = min(max(bvals[n], lo), hi)
+        elif isinstance(v, list):
+            if len(v) != 2:
+                raise InputError(label, v, f"[min, max] in {unit}", where)
+            lo, hi = (_num(label, x, where, positive=False) * f for x in v)
+            free[n] = (lo, hi)
+            start[n] = min(max(bvals[n], lo), hi)
+        elif isinstance(v, dict):
+            for k in v:
+                if k not in ("min", "max", "start"):
+                    raise InputError(f"{label} key", k, "min, max, start", where)
+            if "min" not in v or "max" not in v:
+                raise InputError(label, v, "a table with min and max (and optionally start)",
+                                 where)
+            lo, hi = (_num(label, v[k], where, positive=False) * f for k in ("min", "max"))
+            free[n] = (lo, hi)
+            s = v.get("start")
+            start[n] = (_num(f"{label} start", s, where, positive=False) * f if s is not None
+                        else min(max(bvals[n], lo), hi))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            fixed[n] = _num(label, v, where, positive=False) * f
+        else:
+            raise InputError(label, v, f"a number (fixed), [min, max], {{min, max, start}} or "
+                             f"\"free\" ({unit})", where)
+    if not free:
+        raise InputError("[design]", "no free variable", "at least one variable with bounds",
+                         where)
+    return optimize_design.Design(free=free, fixed=fixed, start=start)
+
+
+def _constraints(d: dict, kind: str, where: str) -> dict:
+    t = toml_table(d, "constraints", tuple(_CONSTRAINTS[kind]), where)
+    out = {}
+    for k, v in t.items():
+        conv = _CONSTRAINTS[kind][k]
+        label = f"[constraints] {k}"
+        if conv is bool:
+            out[_FIELD[k]] = _bool(label, v, where)
+        elif conv is None:
+            out[_FIELD[k]] = _int(label, v, where, 3)
+        else:
+            out[_FIELD[k]] = _num(label, v, where) * conv
+    return out
+
+
+def _solver(d: dict, kind: str, where: str) -> dict:
+    t = toml_table(d, "solver", _SOLVER[kind], where)
+    out = {}
+    if "max_iter" in t:
+        out["max_iter"] = _int("[solver] max_iter", t["max_iter"], where, 1)
+    for k in ("tol", "acceptable_tol"):
+        if k in t:
+            out[k] = _num(f"[solver] {k}", t[k], where)
+    if "multistart" in t:
+        out["multistart"] = _bool("[solver] multistart", t["multistart"], where)
+    if "ipopt" in t:
+        if not isinstance(t["ipopt"], dict):
+            raise InputError("[solver.ipopt]", t["ipopt"], "a table of Ipopt options", where)
+        out["ipopt_options"] = dict(t["ipopt"])
+    return out
+
+
+def _cases(d: dict, where: str, default) -> tuple:
+    t = toml_table(d, "compare", ("cases",), where)
+    cases = t.get("cases", list(default))
+    if not isinstance(cases, list) or not all(isinstance(c, str) for c in cases):
+        raise InputError("[compare] cases", cases, "a list of shipped group names", where)
+    out = []
+    for c in cases:
+        out.append(groups.shipped().get(c).name)           # InputError for unknown names
+    return tuple(out)
+
+
+def load(path) -> tuple[str, str, object, dict]:
+    """(kind, name, problem, extras) of an optimisation spec file (validated, SI)."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileInputError(p, "no such optimisation spec")
+    d = groups.read_toml(p)
+    where = f"file {str(p)!r}"
+    kind = d.get("kind", "static")
+    if kind not in _TOP:
+        raise InputError("kind", kind, "\"static\" or \"dynamic\"", where)
+    for k in d:
+        if k not in _TOP[kind]:
+            raise InputError("top-level key", k, f"one of {', '.join(_TOP[kind])} "
+                             f"(kind = {kind!r})", where)
+    name = d.get("name", p.stem)
+    if not isinstance(name, str) or not name.strip():
+        raise InputError("name", name, "a non-empty string", where)
+    base = d.get("base", "case4")
+    if not isinstance(base, str):
+        raise InputError("base", base, "a shipped group name", where)
+    base = groups.shipped().get(base).name
+    design = parse_design(d, kind, base, where)
+    cons = _constraints(d, kind, where)
+    sol = _solver(d, kind, where)
+    extras: dict = {"spec_file": str(p)}
+    if kind == "static":
+        op = toml_table(d, "operating_point", ("F_op_kN", "case", "model"), where)
+        kw: dict = {"design": design, **cons, **{k: v for k, v in sol.items()
+                                                  if k != "ipopt_options"}}
+        F = op.get("F_op_kN", "model")
+        if F != "model":
+            kw["F_op"] = _num("[operating_point] F_op_kN", F, where) * 1e3
+        if "case" in op:
+            kw["F_op_case"] = groups.shipped().get(op["case"]).name
+        if "model" in op:
+            kw["F_op_spec"], notes = case_files.build_spec(op["model"])
+            extras["notes"] = notes
+        kw["compare"] = _cases(d, where, optimize_static.StaticProblem().compare)
+        prob = optimize_static.StaticProblem(**kw)
+        prob.check()
+        return kind, case_files.safe_name(name), prob, extras
+    # dynamic
+    model = d.get("model", {})
+    if not isinstance(model, dict):
+        raise InputError("[model]", model, "a table of model spec tables", where)
+    spec, notes = case_files.build_spec(model)
+    extras["notes"] = notes
+    run_t = toml_table(d, "run", ("speed_kmh", "duration_s", "margin_m"), where)
+    run = model_spec.RunSpec()
+    if "speed_kmh" in run_t:
+        run = replace(run, speed=_num("[run] speed_kmh", run_t["speed_kmh"], where) / 3.6)
+    if "duration_s" in run_t:
+        run = replace(run, duration=_num("[run] duration_s", run_t["duration_s"], where))
+    if "margin_m" in run_t:
+        run = replace(run, margin=_num("[run] margin_m", run_t["margin_m"], where, False))
+    kw = {"design": design, "spec": spec, "run": run, **cons, **sol}
+    win = toml_table(d, "window", ("start_s", "end_s"), where)
+    if win:
+        if set(win) != {"start_s", "end_s"}:
+            raise InputError("[window]", win, "both start_s and end_s", where)
+        kw["window"] = (_num("[window] start_s", win["start_s"], where, False),
+                        _num("[window] end_s", win["end_s"], where))
+    irr = toml_table(d, "irregularity", ("class", "seed", "band_m", "k"), where)
+    if "class" in irr:
+        kw["track_class"] = case_files.track_class("[irregularity] class", irr["class"], where)
+    if "seed" in irr:
+        kw["seed"] = case_files.seed("[irregularity] seed", irr["seed"], where)
+    if "band_m" in irr:
+        b = irr["band_m"]
+        if not (isinstance(b, list) and len(b) == 2 and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) for x in b)
+                and 0 < b[0] < b[1]):
+            raise InputError("[irregularity] band_m", b, "[shortest, longest] in m", where)
+        kw["band_m"] = (float(b[0]), float(b[1]))
+    if "k" in irr:
+        kw["psd_k"] = _num("[irregularity] k", irr["k"], where)
+    obj = toml_table(d, "objective", ("quantity", "bands_hz", "point"), where)
+    if "quantity" in obj:
+        if obj["quantity"] not in optimize_dynamic.QUANTITIES:
+            raise InputError("[objective] quantity", obj["quantity"],
+                             " or ".join(optimize_dynamic.QUANTITIES), where)
+        kw["quantity"] = obj["quantity"]
+    if "bands_hz" in obj:
+        bl = obj["bands_hz"]
+        if not isinstance(bl, list) or not bl:
+            raise InputError("[objective] bands_hz", bl, "a non-empty list of 1/3-octave "
+                             "band labels (Hz)", where)
+        allb = metrics.third_octave_bands(0.5, 500.0)
+        for b in bl:
+            try:
+                allb.index(_num("[objective] bands_hz", b, where))
+            except ValueError:
+                raise InputError("[objective] bands_hz", b, "a nominal 1/3-octave band label "
+                                 "(e.g. 8, 10, 12.5)", where) from None
+        kw["bands"] = tuple(float(b) for b in bl)
+    if "point" in obj:
+        kw["point"] = _int("[objective] point", obj["point"], where, 0)
+    integ = toml_table(d, "integrator", ("rtol", "atol", "dt_out"), where)
+    for k in integ:
+        kw[k] = _num(f"[integrator] {k}", integ[k], where)
+    if kw.get("dt_out", 5e-4) > case_files.MAX_DT_OUT * (1 + 1e-9):
+        raise InputError("[integrator] dt_out", kw["dt_out"], f"<= {case_files.MAX_DT_OUT:g} s",
+                         where)
+    params = toml_table(d, "parameters", tuple(case_files.parameter_names()), where)
+    kw["overrides"] = {k: case_files.parameter_value(k, v, where) for k, v in params.items()}
+    chk = toml_table(d, "check", ("full_model", "method"), where)
+    extras["full_model"] = _bool("[check] full_model", chk.get("full_model", True), where)
+    extras["method"] = case_files.method("[check] method", chk.get("method", "cvodes"), where)
+    extras["cases"] = _cases(d, where, ("case1", "case4"))
+    prob = optimize_dynamic.DynamicProblem(**kw)
+    if prob.window is None:
+        case_run.check_run(prob.spec, prob.run)
+    else:
+        model_spec.validate_run(prob.spec, prob.run)
+    return kind, case_files.safe_name(name), prob, extras

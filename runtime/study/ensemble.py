@@ -1,0 +1,201 @@
+"""Ensembles: the same cases over many irregularity seeds, changes formed seed by seed, and
+their statistics.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from fstdyn.runtime.core import irregularity, metrics
+from fstdyn.runtime.study.stats import LEVEL, describe, seeds_needed
+from fstdyn.runtime.study.tables import (
+    change_columns,
+    metric_columns,
+    run_row,
+    time_split,
+    unit_of,
+    write_table,
+)
+from fstdyn.runtime.study.tasks import BAND_KEYS, CHANGE_KEYS, RunTask
+
+
+# ================================================================================ ensembles
+def seed_list(n: int, seed0: int = irregularity.DEFAULT_SEED) -> list[int]:
+    return [int(seed0) + i for i in range(int(n))]
+
+
+def ensemble_tasks(configs: dict, seeds) -> list[RunTask]:
+    """N seeded realisations per case, the same seeds for every case (cases outer)."""
+    return [RunTask(replace(cfg, seed=s), {}) for cfg in configs.values() for s in seeds]
+
+
+@dataclass
+class EnsembleResult:
+    cases: list
+    baseline: str
+    seeds: list
+    rows: list                        # one per run (cases outer, seeds inner)
+    columns: list
+    stats: dict                       # case -> column -> describe()
+    bands: dict                       # case -> per-band mean/std, comparisons per band
+    missing: int
+    failed: int
+    precision: dict
+    timing: dict
+
+
+def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
+                    precision_db: float = 0.5, precision_pct: float = 5.0) -> EnsembleResult:
+    """Tables and statistics of an ensemble from its records (missing runs allowed)."""
+    cases = list(configs)
+    tasks = {c: [RunTask(replace(configs[c], seed=s)) for s in seeds] for c in cases}
+    nominal = next((r["bands"]["nominal_hz"] for r in records.values() if r.get("bands")),
+                   metrics.third_octave_bands().nominal.tolist())
+    columns = ["case", "seed", "status", "run_key", "error"] + \
+        metric_columns(nominal, len(cases) > 1)
+    rows, per_case = [], {}
+    for c in cases:
+        per_case[c] = []
+        for t, tb in zip(tasks[c], tasks[baseline]):
+            rec, ref = records.get(t.key), records.get(tb.key)
+            row = run_row(t, rec, ref if (c != baseline and ref is not None) else None)
+            rows.append(row)
+            per_case[c].append(row)
+    stats, bands = {}, {}
+    for c in cases:
+        ok = [r for r in per_case[c] if r["status"] == "ok"]
+        stats[c] = {col: describe([r.get(col, math.nan) for r in ok])
+                    for col in columns[5:] if c != baseline or not col.startswith("d")}
+        bands[c] = {"nominal_hz": nominal}
+        for p, key, u in BAND_KEYS:
+            d = [describe([r.get(f"{p}_{f:g}Hz_{u}", math.nan) for r in ok]) for f in nominal]
+            bands[c][key] = {"mean": [x["mean"] for x in d], "std": [x["std"] for x in d]}
+        if c != baseline:
+            for prefix, _, _, unit in CHANGE_KEYS:
+                arr = [r[f"{prefix}_per_band"] for r in ok if f"{prefix}_per_band" in r]
+                d = [describe([a[j] for a in arr]) for j in range(len(nominal))]
+                bands[c][prefix] = {k: [x[k] for x in d] for k in ("mean", "std", "ci_low",
+                                                                    "ci_high", "half_width")}
+                bands[c][prefix]["n"] = len(arr)
+    prec = {"level": LEVEL, "half_width_dB": precision_db, "half_width_pct": precision_pct,
+            "needed": {}}
+    for c in cases:
+        for col, d in stats[c].items():
+            h = precision_db if unit_of(col) == "dB" else precision_pct \
+                if unit_of(col) == "%" else None
+            if h is not None and (col.startswith("d") or col == "VAL_peak_dB"):
+                d["seeds_for_precision"] = seeds_needed(d["std"], h)
+        key = "dVAL_peak_dB" if c != baseline else "VAL_peak_dB"
+        prec["needed"][c] = {"metric": key, **stats[c][key]}
+    all_recs = [records[t.key] for c in cases for t in tasks[c] if t.key in records]
+    return EnsembleResult(cases=cases, baseline=baseline, seeds=list(seeds), rows=rows,
+                          columns=columns, stats=stats, bands=bands,
+                          missing=sum(1 for r in rows if r["status"] == "missing"),
+                          failed=sum(1 for r in rows if r["status"] == "failed"),
+                          precision=prec, timing=time_split(all_recs))
+
+
+def fmt_number(v, nd=2) -> str:
+    return "nan" if v is None or not np.isfinite(v) else f"{v:.{nd}f}"
+
+
+def _interval(d: dict, nd: int = 2) -> str:
+    if d["n"] == 0:
+        return "no runs"
+    if d["n"] < 2:
+        return f"{fmt_number(d['mean'], nd)} (1 run)"
+    return (f"{fmt_number(d['mean'], nd)} ± {fmt_number(d['half_width'], nd)} "
+            f"[{fmt_number(d['ci_low'], nd)}, {fmt_number(d['ci_high'], nd)}]")
+
+
+HEADLINE = ("max_slab_mid_mm", "max_slab_slab_mm", "max_rail_slab_mm", "wheel_load_reduction",
+            "VAL_peak_dB", "resonance_band_hz", "VLz_dB")
+
+
+def headline_columns(with_changes: bool) -> list[str]:
+    return list(HEADLINE) + (change_columns() if with_changes else [])
+
+
+def precision_lines(res: EnsembleResult) -> list[str]:
+    p = res.precision
+    out = []
+    for c, d in p["needed"].items():
+        what = (f"ΔVAL at the resonance band (peak band vs peak band), {c} − {res.baseline}"
+                if d["metric"].startswith("d") else f"VAL at the resonance band, {c}")
+        if d["n"] < 2:
+            out.append(f"{what}: fewer than 2 successful seeds, no spread yet")
+            continue
+        need = seeds_needed(d["std"], p["half_width_dB"])
+        out.append(f"{what}: s = {d['std']:.2f} dB over {d['n']} seeds, now ±"
+                   f"{d['half_width']:.2f} dB ({100 * p['level']:g} %); ±{p['half_width_dB']:g} dB "
+                   f"needs {need} seeds (n ≈ (t·s/h)²)")
+    return out
+
+
+def ensemble_text(res: EnsembleResult) -> str:
+    lines = [f"Ensemble of {len(res.seeds)} seeds ({res.seeds[0]}…{res.seeds[-1]}) per case, "
+             f"baseline {res.baseline}; mean ± half-width [95 % interval] (Student t)"]
+    if res.missing or res.failed:
+        lines.append(f"  {res.failed} failed and {res.missing} missing runs are left out")
+    for c in res.cases:
+        n_ok = sum(1 for r in res.rows if r["case"] == c and r["status"] == "ok")
+        lines.append(f"\n{c} ({n_ok} of {len(res.seeds)} runs ok)")
+        for col in headline_columns(c != res.baseline):
+            d = res.stats[c].get(col)
+            if d is not None:
+                lines.append(f"  {col:<28s} {unit_of(col):>4s}  {_interval(d)}")
+    lines += [""] + precision_lines(res)
+    t = res.timing
+    if np.isfinite(t["total"]):
+        lines.append(f"\ntime per run (mean of the successful runs): static "
+                     f"{t['static']:.1f} s, integration {t['integration']:.1f} s, "
+                     f"post-processing {t['post_processing']:.2f} s, total {t['total']:.1f} s; "
+                     f"model loads {t['model_loads']} ({t['model_load_per_process']:.1f} s "
+                     "each: one per process and session)")
+    return "\n".join(lines)
+
+
+def _stats_rows(res: EnsembleResult) -> list[dict]:
+    rows = []
+    for c in res.cases:
+        for col, d in res.stats[c].items():
+            rows.append({"case": c, "metric": col, "unit": unit_of(col), **d})
+    return rows
+
+
+def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
+    """runs.csv (one row per run), timing.csv, summary.csv / .json / .md."""
+    folder = Path(folder)
+    paths = [write_table(folder / "runs.csv", res.rows, res.columns)]
+    cols = ["case", "metric", "unit", "n", "mean", "std", "ci_low", "ci_high", "half_width",
+            "seeds_for_precision"]
+    paths.append(write_table(folder / "summary.csv", _stats_rows(res), cols))
+    summary = {"cases": res.cases, "baseline": res.baseline, "seeds": res.seeds,
+               "level": LEVEL, "failed": res.failed, "missing": res.missing,
+               "stats": res.stats, "bands": res.bands, "precision": res.precision,
+               "timing_s": res.timing,
+               "units": {col: unit_of(col) for col in res.columns[5:]}}
+    (folder / "summary.json").write_text(json.dumps(metrics.jsonable(summary), indent=1,
+                                                    allow_nan=False))
+    paths.append(folder / "summary.json")
+    md = [f"# Ensemble: {', '.join(res.cases)} (baseline {res.baseline})", "",
+          f"{len(res.seeds)} irregularity seeds per case ({res.seeds[0]}…{res.seeds[-1]}), the "
+          f"same for every case; changes formed seed by seed. Mean, standard deviation and "
+          f"{100 * LEVEL:g} % confidence interval of the mean (Student t).", ""]
+    for c in res.cases:
+        md += [f"## {c}", "", "| metric | unit | n | mean | std | 95 % interval |",
+               "|---|---|---:|---:|---:|---|"]
+        for col in headline_columns(c != res.baseline):
+            d = res.stats[c].get(col)
+            if d is not None:
+                md.append(f"| {col} | {unit_of(col)} | {d['n']} | {fmt_number(d['mean'])} | "
+                          f"{fmt_number(d['std'])} | [{fmt_number(d['ci_low'])}, {fmt_number(d['ci_high'])}] |")
+        md.append("")
+    md += [f"- {line}" for line in precision_lines(res)]
+    (folder / "summary.md").write_text("\n".join(md) + "\n")
+    paths.append(folder / "summary.md")
+    return paths

@@ -1,0 +1,238 @@
+"""Executing study tasks: in process (:class:`SerialBackend`) or on ``dask.distributed`` workers
+(:class:`DaskBackend`), streaming each finished run to disk so that a restarted study skips
+every run already done (:func:`run_study`).
+"""
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fstdyn.generated import store
+from fstdyn.runtime.case.run import log_stderr
+from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.study.tasks import (
+    RunTask,
+    execute,
+    failed_record,
+    prepare_models,
+    read_record,
+    write_record,
+)
+
+
+# ================================================================================ execution
+class blas_threads:
+    """Context manager: OpenBLAS (NumPy's) limited to `n` threads, restored on exit; a no-op
+    where the library or its setter cannot be found. Like the Dask workers (OMP/OPENBLAS_
+    NUM_THREADS=1), serial runs then use one BLAS thread: on this 2-core machine the
+    multithreaded small solves of the static Newton were ~10x slower, and the results agree
+    with the workers' to the last bit."""
+
+    _NAMES = ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_",
+              "scipy_openblas_set_num_threads", "openblas_set_num_threads")
+
+    def __init__(self, n: int = 1):
+        self.n, self.restore = int(n), []
+
+    @staticmethod
+    def _libraries():
+        import ctypes
+        try:
+            maps = Path("/proc/self/maps").read_text()
+        except OSError:
+            return []
+        paths = sorted({ln.split()[-1] for ln in maps.splitlines()
+                        if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
+        out = []
+        for p in paths:
+            try:
+                out.append(ctypes.CDLL(p))
+            except OSError:
+                pass
+        return out
+
+    def __enter__(self):
+        for lib in self._libraries():
+            for name in self._NAMES:
+                setter = getattr(lib, name, None)
+                getter = getattr(lib, name.replace("set_", "get_"), None)
+                if setter is not None and getter is not None:
+                    self.restore.append((setter, int(getter())))
+                    setter(self.n)
+                    break
+        return self
+
+    def __exit__(self, *exc):
+        for setter, n in self.restore:
+            setter(n)
+        self.restore = []
+        return False
+
+
+class SerialBackend:
+    """Runs the tasks one after the other in this process (one BLAS thread, see
+    :class:`blas_threads`)."""
+
+    def __enter__(self):
+        self._blas = blas_threads(1).__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self._blas.__exit__(*exc)
+        return False
+
+    def describe(self) -> str:
+        return "this process (serial)"
+
+    def run(self, tasks):
+        for t in tasks:
+            yield t, execute(t.cfg)
+
+
+class DaskBackend:
+    """Runs the tasks on dask.distributed: a LocalCluster of `n_workers` processes with one
+    thread each (no dashboard), or the existing cluster at `scheduler`. Results are yielded
+    as they finish."""
+
+    def __init__(self, scheduler: str | None = None, n_workers: int = 2):
+        self.scheduler, self.n_workers = scheduler, int(n_workers)
+        self.cluster = self.client = None
+
+    def __enter__(self):
+        from distributed import Client, LocalCluster
+        if self.scheduler:
+            try:
+                self.client = Client(self.scheduler, timeout="20s")
+            except (OSError, TimeoutError) as exc:
+                raise InputError("--scheduler", self.scheduler, "the address of a running "
+                                 f"Dask scheduler (cannot connect: {exc})") from None
+        else:
+            # workers see the same artefact store; one BLAS thread each (one task per core)
+            env = {"FSTDYN_GENERATED": str(store.store_dir()), "OMP_NUM_THREADS": "1",
+                   "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+            self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
+                                        processes=True, dashboard_address=None,
+                                        silence_logs=logging.ERROR, env=env)
+            self.client = Client(self.cluster)
+        return self
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+    def describe(self) -> str:
+        if self.scheduler:
+            n = len(self.client.scheduler_info().get("workers", {}))
+            return f"the Dask cluster at {self.scheduler} ({n} workers)"
+        return f"a local Dask cluster ({self.n_workers} worker processes, 1 thread each)"
+
+    def run(self, tasks):
+        from distributed import as_completed
+        futures = {self.client.submit(execute, t.cfg, key=f"fstdyn-run-{t.key}", pure=False): t
+                   for t in tasks}
+        try:
+            for fut in as_completed(list(futures)):
+                task = futures[fut]
+                if fut.status == "finished":
+                    rec = fut.result()
+                else:                             # the task itself did not return
+                    exc = fut.exception()
+                    rec = failed_record(task, exc, "".join(traceback.format_tb(fut.traceback())))
+                fut.release()
+                yield task, rec
+        finally:
+            pending = [f for f in futures if not f.done()]
+            if pending:
+                self.client.cancel(pending)
+
+
+def backend_for(serial: bool = False, scheduler: str | None = None, workers: int = 2):
+    return SerialBackend() if serial else DaskBackend(scheduler, workers)
+
+
+@dataclass
+class Outcome:
+    """What a study has on disk after a call of :func:`run_study`."""
+    records: dict                     # run key -> record (finished runs only)
+    executed: int = 0                 # runs simulated by this call
+    reused: int = 0                   # runs found on disk
+    remaining: int = 0                # runs neither on disk nor simulated (max_runs, interrupt)
+    interrupted: bool = False
+
+    @property
+    def failed(self) -> int:
+        return sum(1 for r in self.records.values() if r["status"] != "ok")
+
+
+def _duration(s: float) -> str:
+    if not np.isfinite(s):
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def unique_tasks(tasks) -> list[RunTask]:
+    out: dict[str, RunTask] = {}
+    for t in tasks:
+        out.setdefault(t.key, t)
+    return list(out.values())
+
+
+def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
+              retry_failed: bool = False, log=log_stderr) -> Outcome:
+    """Run the tasks not yet on disk under folder/runs/ (each record written as it finishes)
+    and return every record of the tasks. Failed runs on disk are kept (a snap-through design
+    fails again) unless `retry_failed`. `max_runs` caps the runs simulated by this call.
+    A KeyboardInterrupt stops the study; what finished is on disk (Outcome.interrupted)."""
+    log = log or (lambda m: None)
+    runs = Path(folder) / "runs"
+    tasks = unique_tasks(tasks)
+    records, pending = {}, []
+    for t in tasks:
+        rec = read_record(runs / t.filename, t.key)
+        if rec is not None and (rec["status"] == "ok" or not retry_failed):
+            records[t.key] = rec
+        else:
+            pending.append(t)
+    out = Outcome(records=records, reused=len(records))
+    todo = pending if max_runs is None else pending[:max(0, int(max_runs))]
+    out.remaining = len(pending)
+    if not todo:
+        log(f"study: all {len(records)} of {len(tasks)} runs on disk in {runs}"
+            if not pending else f"study: {len(pending)} runs left, none started (--max-runs 0)")
+        return out
+    prepare_models({t.key: t.cfg.spec for t in todo}.values(), log)
+    with backend as be:
+        log(f"study: {len(tasks)} runs, {len(records)} on disk, {len(todo)} to simulate on "
+            f"{be.describe()}; results in {runs}/")
+        t0 = time.perf_counter()
+        finished = be.run(todo)
+        try:
+            for task, rec in finished:
+                write_record(runs / task.filename, rec)
+                records[task.key] = rec
+                out.executed += 1
+                out.remaining -= 1
+                el = time.perf_counter() - t0
+                left = len(todo) - out.executed
+                msg = (f"  {len(records)}/{len(tasks)} done, {out.failed} failed, "
+                       f"{out.remaining} remaining; {out.executed / el * 60:.1f} runs/min, "
+                       f"ETA {_duration(el / out.executed * left)}")
+                if rec["status"] != "ok":
+                    msg += f"  [{task.cfg.case} seed {task.cfg.seed} FAILED: {rec['error']}]"
+                log(msg)
+        except KeyboardInterrupt:
+            out.interrupted = True
+            log(f"study interrupted: {len(records)} finished runs are on disk in {runs}; "
+                "run the same command again to resume")
+        finally:
+            finished.close()                      # cancels what is still queued
+    return out

@@ -1,0 +1,257 @@
+"""Parameter sweeps: a grid or a seeded Latin hypercube over isolator and track parameters,
+each point optionally an ensemble; the sweep file reader.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from fstdyn.runtime.case import config as case_config
+from fstdyn.runtime.case import files as case_files
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.core import groups, irregularity, metrics
+from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.study.ensemble import seed_list
+from fstdyn.runtime.study.execution import unique_tasks
+from fstdyn.runtime.study.stats import describe, latin_hypercube
+from fstdyn.runtime.study.tables import change_columns, metric_columns, run_row, time_split
+from fstdyn.runtime.study.tasks import RunTask
+
+# ================================================================================ sweeps
+ISOLATOR_KEYS = ("Kv_kN_per_mm", "alpha", "L_mm", "l_hat")
+SWEEP_TOP = ("name", "base", "baseline", "seeds", "seed0", "design", "parameters", "plot",
+             "model", "run", "integrator")
+#: Parameters of the isolator design (replaced by the baseline's in its runs); the rest
+#: (speed, class, track parameters) are conditions the baseline shares.
+DESIGN_KEYS = ISOLATOR_KEYS + ("Cv",)
+
+
+@dataclass
+class Sweep:
+    name: str
+    base: case_config.CaseConfig
+    baseline: case_config.CaseConfig | None
+    seeds: list
+    method: str                       # grid | lhs
+    parameters: dict                  # name -> list of values (grid / discrete) or (lo, hi)
+    points: list                      # list of {name: value} in user units
+    plot: dict
+    lhs_seed: int = 0
+
+
+def _values(name: str, v, method: str, where: str):
+    """A grid's list of values, or an lhs range (lo, hi) / list of discrete values."""
+    discrete = isinstance(v, dict) or name == "class" or method == "grid"
+    if isinstance(v, dict):
+        if set(v) != {"values"}:
+            raise InputError(f"[parameters] {name}", v, "a list, or {values = [...]}", where)
+        v = v["values"]
+    if not isinstance(v, list) or not v or any(isinstance(x, bool) or not isinstance(
+            x, (int, float)) or not math.isfinite(x) for x in v):
+        raise InputError(f"[parameters] {name}", v, "a non-empty list of finite numbers", where)
+    if name == "class":
+        for x in v:
+            case_files.track_class("[parameters] class", x, where)
+    if discrete:
+        return [float(x) if name != "class" else int(x) for x in v]
+    if len(v) != 2 or not v[0] < v[1]:
+        raise InputError(f"[parameters] {name}", v, "[low, high] with low < high (lhs range), or "
+                         "{values = [...]} for discrete values", where)
+    return (float(v[0]), float(v[1]))
+
+
+def _sweep_names() -> tuple:
+    return ISOLATOR_KEYS + ("Cv", "speed_kmh", "class") + tuple(
+        n for n in case_files.parameter_names() if n != "Cv")
+
+
+def read_sweep(path, args=None) -> Sweep:
+    """Read and validate a sweep file (format: README, `fstdyn sweep`); command-line flags
+    (--method, --spec, --duration, ...) apply on top of its tables."""
+    p = Path(path)
+    if not p.is_file():
+        from fstdyn.runtime.errors import FileInputError
+        raise FileInputError(p, "no such sweep file")
+    d, where, name = case_files.read_named(p, SWEEP_TOP)
+
+    def case_path(c):
+        if not isinstance(c, str):
+            raise InputError("base/baseline", c, "a case name or a case file", where)
+        q = Path(c)
+        return str(p.parent / q) if c.lower().endswith(".toml") and not q.is_absolute() else c
+
+    def settings(case):
+        s = case_files.resolve(case_path(case))
+        s.model = case_files.merge_tables(s.model, d.get("model", {}))
+        run = case_files.toml_table(d, "run", case_files.RUN_KEYS, where)
+        if "speed_kmh" in run:
+            s.speed_kmh = case_files.positive("[run] speed_kmh", run["speed_kmh"], where, "km/h")
+        if "duration_s" in run:
+            s.duration_s = case_files.positive("[run] duration_s", run["duration_s"], where, "s")
+        for k, v in case_files.toml_table(d, "integrator", case_files.INTEGRATOR_KEYS, where).items():
+            s.integrator[k] = case_files.method(f"[integrator] {k}", v, where) if k == "method" \
+                else case_files.positive(f"[integrator] {k}", v, where)
+        if args is not None:
+            s = case_files.apply_flags(s, args)
+        cfg, _ = case_files.to_config(s, progress=False)
+        if cfg.profile_csv:
+            raise InputError("base", case, "an FRA class sample (a measured profile has no "
+                             "seeds to sweep)", where)
+        return cfg
+
+    base = settings(d.get("base", "case1"))
+    baseline = settings(d["baseline"]) if "baseline" in d else None
+    seeds_n = d.get("seeds", 1)
+    if isinstance(seeds_n, bool) or not isinstance(seeds_n, int) or seeds_n < 1:
+        raise InputError("seeds", seeds_n, "an integer >= 1 (realisations per point)", where)
+    seed0 = case_files.seed("seed0", d.get("seed0", irregularity.DEFAULT_SEED), where)
+    design = case_files.toml_table(d, "design", ("method", "samples", "seed"), where)
+    method = design.get("method", "grid")
+    if method not in ("grid", "lhs"):
+        raise InputError("[design] method", method, "grid or lhs", where)
+    params = d.get("parameters", {})
+    if not isinstance(params, dict) or not params:
+        raise InputError("[parameters]", params, "a table of at least one parameter", where)
+    known = _sweep_names()
+    values = {}
+    for k, v in params.items():
+        if k not in known:
+            raise InputError("[parameters] key", k, f"one of {', '.join(known)}", where)
+        values[k] = _values(k, v, method, where)
+    lhs_seed = 0
+    if method == "grid":
+        if "samples" in design:
+            raise InputError("[design] samples", design["samples"], "only with method = lhs",
+                             where)
+        points = [dict(zip(values, combo)) for combo in itertools.product(*values.values())]
+    else:
+        n = design.get("samples")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InputError("[design] samples", n if n is not None else groups.MISSING,
+                             "an integer >= 1 (lhs points)", where)
+        lhs_seed = case_files.seed("[design] seed", design.get("seed", 0), where)
+        u = latin_hypercube(n, len(values), lhs_seed)
+        points = []
+        for row in u:
+            pt = {}
+            for (k, v), x in zip(values.items(), row):
+                pt[k] = v[0] + x * (v[1] - v[0]) if isinstance(v, tuple) else \
+                    v[min(int(x * len(v)), len(v) - 1)]
+            points.append(pt)
+    plot = case_files.toml_table(d, "plot", ("x", "y", "z"), where)
+    names = list(values)
+    plot = {"x": plot.get("x", names[0]), "y": plot.get("y", names[1] if len(names) > 1 else None),
+            "z": plot.get("z", "dVAL_peak_dB" if baseline else "VAL_peak_dB")}
+    for axis in ("x", "y"):
+        if plot[axis] is not None and plot[axis] not in names:
+            raise InputError(f"[plot] {axis}", plot[axis], f"a swept parameter ({', '.join(names)})",
+                             where)
+    zcols = metric_columns(metrics.third_octave_bands().nominal, baseline is not None)
+    if plot["z"] not in zcols:
+        raise InputError("[plot] z", plot["z"], "a metric column of sweep.csv, e.g. "
+                         "dVAL_peak_dB, VAL_peak_dB, dVAL_10Hz_dB, max_slab_slab_mm", where)
+    sw = Sweep(name=case_files.safe_name(name), base=base, baseline=baseline,
+               seeds=seed_list(seeds_n, seed0), method=method, parameters=values,
+               points=points, plot=plot, lhs_seed=lhs_seed)
+    for i, _ in enumerate(points):          # every point must make a valid run (fail early)
+        case_run.check_run(point_config(sw, i).spec, point_config(sw, i).run)
+    return sw
+
+
+def point_config(sw: Sweep, i: int, seed: int | None = None) -> case_config.CaseConfig:
+    """The configuration of sweep point i: the base with the point's values (user units)."""
+    pt, base = sw.points[i], sw.base
+    iso = base.isolator_values()
+    user = {"Kv_kN_per_mm": iso["Kv"] / groups.KN_PER_MM, "alpha": iso["alpha"],
+            "L_mm": iso["L"] / groups.MM, "l_hat": iso["l_hat"]}
+    user.update({k: v for k, v in pt.items() if k in ISOLATOR_KEYS})
+    g = groups.make_group("point", user["Kv_kN_per_mm"], user["alpha"], user["L_mm"],
+                          user["l_hat"], where=f"sweep point {i}")
+    over = {**base.overrides, **{k: float(v) for k, v in pt.items()
+                                 if k not in ISOLATOR_KEYS + ("speed_kmh", "class")}}
+    for k, v in over.items():
+        case_files.parameter_value(k, v, f"sweep point {i}")
+    run = base.run
+    if "speed_kmh" in pt:            # same travel distance as the base run: T scales with 1/v
+        v = case_files.positive("speed_kmh", pt["speed_kmh"], f"sweep point {i}", "km/h") / 3.6
+        run = replace(run, speed=v, duration=run.duration * run.speed / v)
+    return replace(base, case="point", isolator={"Kv": g.Kv, "alpha": g.alpha, "L": g.L,
+                                                 "l_hat": g.l_hat},
+                   overrides=over, run=run,
+                   track_class=int(pt.get("class", base.track_class)),
+                   seed=base.seed if seed is None else seed, source=f"sweep point {i}")
+
+
+def baseline_config(sw: Sweep, point: case_config.CaseConfig) -> case_config.CaseConfig:
+    """The baseline design under a point's conditions (speed, class, seed, track values)."""
+    b = sw.baseline
+    over = {k: v for k, v in point.overrides.items() if k not in DESIGN_KEYS}
+    if "Cv" in b.overrides:
+        over["Cv"] = b.overrides["Cv"]
+    return replace(b, overrides=over, run=point.run, track_class=point.track_class,
+                   seed=point.seed)
+
+
+def point_inputs(i: int, cfg: case_config.CaseConfig, role: str = "point") -> dict:
+    iso = cfg.isolator_values()
+    vals = case_run.parameter_values(cfg)
+    return {"point": i if role == "point" else "baseline", "Kv_kN_per_mm": iso["Kv"] / 1e6,
+            "alpha": iso["alpha"], "L_mm": iso["L"] * 1e3, "l_hat": iso["l_hat"],
+            "Cv": vals["Cv"], "speed_kmh": cfg.run.speed * 3.6, "class": cfg.track_class,
+            **{k: v for k, v in cfg.overrides.items() if k != "Cv"}}
+
+
+def sweep_tasks(sw: Sweep) -> tuple[list, list]:
+    """(point tasks, baseline tasks): every point × seed, and the baseline runs they need
+    (shared by the points with the same conditions)."""
+    pts, bases = [], []
+    for i in range(len(sw.points)):
+        for s in sw.seeds:
+            cfg = point_config(sw, i, s)
+            pts.append(RunTask(cfg, point_inputs(i, cfg)))
+            if sw.baseline is not None:
+                b = baseline_config(sw, cfg)
+                bases.append(RunTask(b, point_inputs(i, b, "baseline")))
+    return pts, unique_tasks(bases)
+
+
+INPUT_COLUMNS = ("point", "Kv_kN_per_mm", "alpha", "L_mm", "l_hat", "Cv", "speed_kmh", "class")
+POINT_METRICS = ("max_slab_slab_mm", "max_rail_slab_mm", "wheel_load_reduction", "VAL_peak_dB",
+                 "resonance_band_hz")
+
+
+def sweep_result(sw: Sweep, records: dict) -> dict:
+    """Rows (one per run: points, then baseline runs), per-point statistics and columns."""
+    pts, bases = sweep_tasks(sw)
+    base_by = {}
+    if sw.baseline is not None:
+        for t in pts:
+            base_by[t.key] = baseline_config(sw, t.cfg).key()
+    nominal = next((r["bands"]["nominal_hz"] for r in records.values() if r.get("bands")),
+                   metrics.third_octave_bands().nominal.tolist())
+    extra = sorted({k for t in pts for k in t.inputs if k not in INPUT_COLUMNS})
+    columns = list(INPUT_COLUMNS) + extra + ["seed", "status", "run_key", "error"] + \
+        metric_columns(nominal, sw.baseline is not None)
+    rows = [run_row(t, records.get(t.key), records.get(base_by.get(t.key, ""))) for t in pts]
+    rows += [run_row(t, records.get(t.key)) for t in bases]
+    zcols = list(POINT_METRICS) + ([sw.plot["z"]] if sw.plot["z"] not in POINT_METRICS else []) \
+        + (change_columns() if sw.baseline is not None else [])
+    zcols = list(dict.fromkeys(zcols))
+    points = []
+    for i, pt in enumerate(sw.points):
+        rs = [r for r in rows if r["point"] == i]
+        ok = [r for r in rs if r["status"] == "ok"]
+        rec = {**{k: rs[0][k] for k in list(INPUT_COLUMNS) + extra if k in rs[0]},
+               "n_ok": len(ok), "n_failed": sum(1 for r in rs if r["status"] == "failed"),
+               "errors": "; ".join(sorted({r["error"] for r in rs if r["error"]}))}
+        for col in zcols:
+            dsc = describe([r.get(col, math.nan) for r in ok])
+            rec[col] = dsc["mean"]
+            rec[f"{col}_half_width"] = dsc["half_width"]
+        points.append(rec)
+    pcols = list(INPUT_COLUMNS) + extra + ["n_ok", "n_failed"] + \
+        [c for col in zcols for c in (col, f"{col}_half_width")] + ["errors"]
+    return {"rows": rows, "columns": columns, "points": points, "point_columns": pcols,
+            "timing": time_split([records[t.key] for t in pts + bases if t.key in records])}
