@@ -45,7 +45,7 @@ def opts(work, out=None, *extra):
 def simulated(work):
     rc, out, err = run(["simulate", "case1", *opts(work)])
     assert rc == 0, err
-    return work / "res" / "case1", out
+    return work / "res" / "case1" / "latest", out
 
 
 def read_bands(path: Path) -> dict[float, float]:
@@ -116,25 +116,46 @@ def test_reuse_force_and_same_seed_identical(simulated, work):
     rc, out, err = run(["simulate", "case1", *opts(work), "--seed", "7", "--no-plots",
                         "--out", work / "seed7"])
     assert rc == 0
-    s7 = json.loads((work / "seed7" / "case1" / "summary.json").read_text())
+    s7 = json.loads((work / "seed7" / "case1" / "latest" / "summary.json").read_text())
     s0 = json.loads((folder / "summary.json").read_text())
     assert s7["irregularity"]["seed"] == 7 and s7["key"] != s0["key"]
     assert s7["max_wheel_force_kN"] != s0["max_wheel_force_kN"]
+
+
+def test_another_seed_into_the_same_out_keeps_both_results(work, tmp_path):
+    """Results are key-tagged: a second configuration never replaces the first one's folder."""
+    out = tmp_path / "res"
+    rc, _, err = run(["simulate", "case1", *opts(work, out, "--no-plots")])
+    assert rc == 0, err
+    first = (out / "case1" / "latest").resolve()
+    s0 = json.loads((first / "summary.json").read_text())
+    rc, _, err = run(["simulate", "case1", *opts(work, out, "--no-plots", "--seed", "7")])
+    assert rc == 0, err
+    second = (out / "case1" / "latest").resolve()
+    assert second != first and second.name == json.loads((second / "summary.json").read_text())["key"]
+    assert json.loads((first / "summary.json").read_text()) == s0     # untouched
+    assert sorted(p.name for p in (out / "case1").iterdir() if not p.is_symlink()) == \
+        sorted([first.name, second.name])
+    with np.load(second / "timeseries.npz") as z:
+        assert str(z["key"]) == second.name
+    with open(second / "summary.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows and all(r["key"] == second.name for r in rows)
 
 
 def test_compare_table_figures_and_band_changes(simulated, work):
     rc, out, err = run(["compare", "case1", "case4", *opts(work)])
     assert rc == 0, err
     assert "case1: reusing" in out and "ΔVAL" in out
-    folder = work / "res" / "compare_case1_case4"
+    folder = work / "res" / "compare_case1_case4" / "latest"
     for name in ("comparison.csv", "comparison.md", "comparison.json", "comparison.txt"):
         assert (folder / name).stat().st_size > 0
     for fig in (*FIGS, "band_changes_val", "band_changes_force"):
         assert (folder / f"{fig}.png").is_file() and (folder / f"{fig}.pdf").is_file()
     comp = json.loads((folder / "comparison.json").read_text())
     assert comp["baseline"] == "case1" and comp["cases"] == ["case1", "case4"]
-    b1 = read_bands(work / "res" / "case1" / "bands.csv")
-    b4 = read_bands(work / "res" / "case4" / "bands.csv")
+    b1 = read_bands(work / "res" / "case1" / "latest" / "bands.csv")
+    b4 = read_bands(work / "res" / "case4" / "latest" / "bands.csv")
     val = comp["band_changes"]["case4"]["val"]
     for rec in val["same_band"]:
         assert rec["change"] == pytest.approx(b4[rec["band_hz"]] - b1[rec["band_hz"]], abs=1e-8)
@@ -144,8 +165,8 @@ def test_compare_table_figures_and_band_changes(simulated, work):
     pk = val["peak_band"]
     assert (pk["ref_band_hz"], pk["case_band_hz"]) == (p1, p4)
     assert pk["change"] == pytest.approx(b4[p4] - b1[p1], abs=1e-8)
-    s1 = json.loads((work / "res" / "case1" / "summary.json").read_text())
-    s4 = json.loads((work / "res" / "case4" / "summary.json").read_text())
+    s1 = json.loads((work / "res" / "case1" / "latest" / "summary.json").read_text())
+    s4 = json.loads((work / "res" / "case4" / "latest" / "summary.json").read_text())
     assert s1["irregularity"] == s4["irregularity"]                      # same seed
     with open(folder / "comparison.csv") as f:
         rows = list(csv.DictReader(f))
@@ -169,9 +190,9 @@ def test_integration_failure_is_kept_and_reported(work, tmp_path):
     rc, out, err = run(["simulate", "case1", *opts(work, tmp_path), "--dt", "5e-4", "--no-plots"])
     assert rc == 1 and "Traceback" not in err
     assert "incomplete" in err and "zhai failed" in err
-    s = json.loads((tmp_path / "case1" / "summary.json").read_text())
+    s = json.loads((tmp_path / "case1" / "latest" / "summary.json").read_text())
     assert s["complete"] is False and "diverged" in s["integrator"]["failure"].lower()
-    assert (tmp_path / "case1" / "timeseries.npz").is_file()
+    assert (tmp_path / "case1" / "latest" / "timeseries.npz").is_file()
 
 
 def test_case_file(tmp_path):

@@ -70,7 +70,9 @@ class Case:
         self._settings, self._config, self._notes = settings, cfg, tuple(notes)
 
     @classmethod
-    def _from_settings(cls, settings: case_files.Settings) -> "Case":
+    def from_settings(cls, settings: case_files.Settings) -> "Case":
+        """A case from settings in user units as the case-file reader and the command line
+        produce them (:class:`fstdyn.runtime.case.files.Settings`)."""
         case = cls.__new__(cls)
         case._init(settings)
         return case
@@ -85,7 +87,7 @@ class Case:
         """
         if name not in TABLE4:
             raise InputError("Table 4 case", name, f"one of {', '.join(TABLE4)}")
-        return cls._from_settings(case_files.from_name(name))
+        return cls.from_settings(case_files.from_name(name))
 
     @classmethod
     def shipped(cls, name: str) -> "Case":
@@ -95,7 +97,7 @@ class Case:
         >>> Case.shipped("T4-4").name
         'case4'
         """
-        return cls._from_settings(case_files.from_name(name))
+        return cls.from_settings(case_files.from_name(name))
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Case":
@@ -107,7 +109,7 @@ class Case:
         if not p.is_file():
             from fstdyn.runtime.errors import FileInputError
             raise FileInputError(p, "no such case file")
-        return cls._from_settings(case_files.from_file(p))
+        return cls.from_settings(case_files.from_file(p))
 
     @classmethod
     def resolve(cls, case: "Case | str | Path") -> "Case":
@@ -115,7 +117,7 @@ class Case:
         the command line reads a CASE argument."""
         if isinstance(case, Case):
             return case
-        return cls._from_settings(case_files.resolve(str(case)))
+        return cls.from_settings(case_files.resolve(str(case)))
 
     # ---------------------------------------------------------------- what it is
     @property
@@ -145,13 +147,18 @@ class Case:
         return {"Kv_kN_per_mm": v["Kv"] / KN_PER_MM, "alpha": v["alpha"], "L_mm": v["L"] / MM,
                 "l_hat": v["l_hat"]}
 
+    def isolator_text(self) -> str:
+        """The isolator in words, e.g. 'QZS Kv 15 kN/mm, alpha 0.8, L 10 mm, l_hat 0.6'."""
+        iso = self.isolator
+        if iso["alpha"] == 0:
+            return f"steel spring {iso['Kv_kN_per_mm']:g} kN/mm"
+        return (f"QZS Kv {iso['Kv_kN_per_mm']:g} kN/mm, alpha {iso['alpha']:g}, "
+                f"L {iso['L_mm']:g} mm, l_hat {iso['l_hat']:g}")
+
     def describe(self) -> str:
         """One line: isolator, model, run and irregularity."""
         c = self._config
-        iso = self.isolator
-        what = (f"steel spring {iso['Kv_kN_per_mm']:g} kN/mm" if iso["alpha"] == 0 else
-                f"QZS Kv {iso['Kv_kN_per_mm']:g} kN/mm, alpha {iso['alpha']:g}, "
-                f"L {iso['L_mm']:g} mm, l_hat {iso['l_hat']:g}")
+        what = self.isolator_text()
         irr = (f"profile {c.profile_csv}" if c.profile_csv else
                f"FRA class {c.track_class}, seed {c.seed}")
         return (f"{self.name}: {what}; {c.spec.train.n_cars} car(s), {c.spec.slab.n_slabs} slabs, "
@@ -168,7 +175,7 @@ class Case:
                     integrator=dict(s.integrator), parameters=dict(s.parameters))
         for k, v in changes.items():
             setattr(s, k, v)
-        return type(self)._from_settings(s)
+        return type(self).from_settings(s)
 
     def renamed(self, name: str) -> "Case":
         """The same case under another name (results folder, labels)."""

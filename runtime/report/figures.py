@@ -265,3 +265,18 @@ def plot_profile(x, eta, path_stem, title: str | None = None) -> list[Path]:
         fig.savefig(pth, dpi=150)
     plt.close(fig)
     return paths
+
+
+def plot_series(t, y, name: str, unit: str, title: str = "", ax=None):
+    """One time series (SI) against time into `ax` (a new figure if None), displacements in mm
+    and forces in kN; returns the Axes. What :meth:`fstdyn.Result.plot` draws."""
+    scale, label = {"m": (1e3, "mm"), "N": (1e-3, "kN")}.get(unit, (1.0, unit))
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7.0, 3.5), layout="constrained")
+    ax.plot(t, np.asarray(y) * scale, lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(f"{name.replace('_', ' ')} ({label})")
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.grid(True, alpha=0.3)
+    return ax

@@ -1,0 +1,48 @@
+"""fstdyn: vertical vehicle-track dynamics of floating slab tracks on quasi-zero-stiffness isolators.
+
+The Python API. A :class:`Case` is an isolator design on a track, run and irregularity;
+:func:`simulate` runs it and returns a :class:`Result` (summary with units, time series by name,
+figures, files, xarray export); :func:`compare`, :func:`ensemble`, :func:`sweep` and
+:func:`optimize` do what the commands of the same names do; :mod:`fstdyn.qzs` is the isolator
+law. SI units inside; user units (mm, kN/mm, km/h) only in names that say so.
+
+Examples
+--------
+>>> import fstdyn
+>>> case = fstdyn.Case.table4("case4").with_isolator(Kv_kN_per_mm=18.0)
+>>> result = fstdyn.simulate(case)                                  # doctest: +SKIP
+>>> result.summary["max_slab_mid_mm"], result.units["max_slab_mid_mm"]   # doctest: +SKIP
+>>> result.plot("slab_displacement")                                # doctest: +SKIP
+
+The names are loaded on first use, so ``import fstdyn`` is quick and importing the generator
+(``fstdyn.generator``) does not load the runtime.
+"""
+from __future__ import annotations
+
+import importlib
+
+from fstdyn.runtime.provenance import version as _version
+
+__version__ = _version()
+
+#: public name -> module of the package that defines it
+_EXPORTS = {
+    "Case": "cases", "Result": "results", "load": "results",
+    "simulate": "running", "compare": "running", "generate": "running",
+    "ensemble": "studies", "sweep": "studies", "optimize": "studies",
+}
+__all__ = ["__version__", "qzs", *_EXPORTS]
+
+
+def __getattr__(name: str):
+    if name == "qzs":
+        return importlib.import_module(".qzs", __name__)
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'fstdyn' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

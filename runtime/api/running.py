@@ -1,0 +1,205 @@
+"""Running cases from Python: :func:`simulate` one case, :func:`compare` several on the same track
+and irregularity, :func:`generate` a model ahead of time.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Callable, Iterable
+
+from fstdyn.runtime.case import results as case_results
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.report import case as case_report
+
+from .cases import Case
+from .results import Result
+
+Log = Callable[[str], None]
+
+
+def stderr_log(msg: str) -> None:
+    """The default progress log: one line on stderr."""
+    print(msg, file=sys.stderr, flush=True)
+
+
+def saved(case: Case, out: str | Path) -> Result | None:
+    """The result of `case` saved under `out` by an earlier run with the same configuration
+    key (``out/<case>/<key>/``), or None."""
+    folder = case_results.tagged_folder(Path(out), case.name, case.key)
+    raw = case_results.load_saved(folder)
+    if raw is None or raw.summary.get("key") != case.key or not raw.complete:
+        return None
+    return Result(raw, folder)
+
+
+def simulate(case: Case | str, *, method: str | None = None, out: str | Path | None = None,
+             force: bool = False, progress: bool = False, log: Log | None = None,
+             model=None) -> Result:
+    """Simulate one case: static equilibrium of the loaded track, then the train's run.
+
+    Parameters
+    ----------
+    case : Case or str
+        A :class:`Case`, or a shipped name (``"case4"``) or TOML case file path.
+    method : {"cvodes", "idas", "zhai"}, optional
+        The integrator (default: the case's, CVODES unless changed).
+    out : str or Path, optional
+        Save the result under ``out/<case>/<key>/`` (``out/<case>/latest`` points at it) and
+        reuse a result saved there with the same configuration key instead of simulating again.
+    force : bool
+        With `out`: simulate even if a saved result matches.
+    progress : bool
+        Show a progress bar of the integration on stderr.
+    log : callable, optional
+        Called with one line per stage (model, statics, integration, post-processing).
+    model : fstdyn.runtime.core.model.Model, optional
+        An already loaded model of the case's spec (saves the load when running many cases).
+
+    Returns
+    -------
+    Result
+
+    Examples
+    --------
+    >>> import fstdyn
+    >>> r = fstdyn.simulate(fstdyn.Case.table4("case4").reduced())       # doctest: +SKIP
+    >>> r.summary["wheel_load_reduction"]                                # doctest: +SKIP
+    """
+    case = Case.resolve(case)
+    if method is not None:
+        case = case.with_integrator(method=method)
+    if out is not None and not force:
+        found = saved(case, out)
+        if found is not None:
+            return found
+    cfg = replace(case.config, integrator=replace(case.config.integrator, progress=progress))
+    raw = case_run.run_case(cfg, model=model, log=log)
+    result = Result(raw)
+    if out is not None:
+        result.folder = case_results.save_tagged(raw, Path(out))
+    return result
+
+
+def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
+            out: str | Path | None = None, force: bool = False, figures: bool = True,
+            log: Log | None = None, on_result: Callable[[Result, bool], None] | None = None) -> dict:
+    """Simulate (or reuse) several cases on the same model, run and irregularity, and compare
+    them with a baseline: maxima, wheel-load reduction, resonance band, band-level changes
+    ΔVAL (dB) and supporting-force changes (%) at 8, 10 and 12.5 Hz, safety checks, each beside
+    the paper's number where it gives one.
+
+    Parameters
+    ----------
+    cases : iterable of Case or str
+        At least two distinct cases (names, TOML paths or :class:`Case` objects).
+    baseline : Case or str, optional
+        The reference (default: case1 if compared, else the first case).
+    out : str or Path, optional
+        Save each case under ``out/<case>/<key>/`` and the comparison (text, CSV, Markdown,
+        JSON and, with `figures`, the figures) under ``out/compare_<names>/<key>/``.
+    force, log : as for :func:`simulate`.
+    on_result : callable, optional
+        Called with (result, reused) as each case is obtained.
+
+    Returns
+    -------
+    dict
+        The comparison (``rows``, ``band_changes``, ``safety``, ...), with ``results`` (name →
+        :class:`Result`) and ``folder`` (where it was written, or None).
+
+    Examples
+    --------
+    >>> c = fstdyn.compare([fstdyn.Case.table4(n).reduced() for n in ("case1", "case4")])  # doctest: +SKIP
+    """
+    chosen = [Case.resolve(c) for c in cases]
+    if baseline is not None:
+        base = Case.resolve(baseline)
+        if base.name not in [c.name for c in chosen]:
+            chosen.insert(0, base)
+    by_name: dict[str, Case] = {}
+    for c in chosen:
+        if c.name in by_name:
+            if by_name[c.name].key != c.key:
+                raise InputError("CASE", c.name, f"cases with distinct names: {c.name!r} is "
+                                 "already among the compared cases with another configuration")
+            continue
+        by_name[c.name] = c
+    if len(by_name) < 2:
+        raise InputError("CASE", " ".join(by_name), "at least two distinct cases to compare")
+    ref_name = (Case.resolve(baseline).name if baseline is not None
+                else "case1" if "case1" in by_name else next(iter(by_name)))
+    check_comparable(by_name, ref_name)
+    order = [ref_name] + [n for n in by_name if n != ref_name]
+    results: dict[str, Result] = {}
+    model = None
+    for name in order:
+        case = by_name[name]
+        found = saved(case, out) if out is not None and not force else None
+        if found is None:
+            if log:
+                log(f"{name}: simulating ({case.isolator_text()})")
+            if model is None:
+                model, _ = case_run.load_model(case.config.spec, log)
+            found = simulate(case, out=out, force=True, log=log, model=model,
+                             progress=bool(case.config.integrator.progress))
+            reused = False
+        else:
+            reused = True
+        results[name] = found
+        if on_result is not None:
+            on_result(found, reused)
+    comp = case_report.comparison({n: r.raw for n, r in results.items()}, ref_name)
+    comp["results"] = results
+    comp["folder"] = None
+    if out is not None:
+        key = comparison_key(results[n].key for n in order)
+        folder = case_results.tagged_folder(Path(out), "compare_" + "_".join(order), key)
+        written = {k: v for k, v in comp.items() if k not in ("results", "folder")}
+        paths = case_report.write_comparison(written, folder)
+        if figures:
+            paths += case_report.case_figures({n: r.raw for n, r in results.items()}, folder,
+                                              ref_name, comp["band_changes"])
+        case_results.point_latest(folder)
+        comp["folder"], comp["paths"] = folder, paths
+    return comp
+
+
+def comparison_key(keys: Iterable[str]) -> str:
+    """The key of a comparison: a hash of its cases' keys, in order."""
+    return hashlib.sha256(json.dumps(list(keys)).encode()).hexdigest()[:16]
+
+
+def check_comparable(cases: dict[str, Case], baseline: str) -> None:
+    """Compared cases share the model spec, the run and the irregularity sample (InputError)."""
+    ref = cases[baseline].config
+    for name, case in cases.items():
+        cfg = case.config
+        for what, a, b in (("irregularity", cfg.irregularity_dict(), ref.irregularity_dict()),
+                           ("model spec", cfg.spec.structural(), ref.spec.structural()),
+                           ("run (speed, duration)", (cfg.run.speed, cfg.run.duration),
+                            (ref.run.speed, ref.run.duration))):
+            if a != b:
+                raise InputError("CASE", name, f"the same {what} as the baseline {baseline!r}: "
+                                 "compared cases run on the same model and irregularity sample "
+                                 "(set it on the command line, e.g. --seed, --spec, --duration)")
+
+
+def generate(case: Case | str | None = None, *, log: Log | None = None):
+    """Generate (or find) the model a case runs on — the default model without an argument — so
+    that later runs start at once; returns the loaded model.
+
+    >>> m = fstdyn.generate(fstdyn.Case.table4("case1").reduced())      # doctest: +SKIP
+    >>> m.n_x                                                            # doctest: +SKIP
+    """
+    spec = (Case.resolve(case).config.spec if case is not None
+            else Case.table4("case1").config.spec)
+    t0 = time.perf_counter()
+    model, _ = case_run.load_model(spec, log)
+    if log:
+        log(f"model ready in {time.perf_counter() - t0:.1f} s")
+    return model
