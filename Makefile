@@ -29,8 +29,10 @@ test: $(STAMP)
 test-all: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
+# The JSON report, then docs/performance.md rendered from it (the page is never edited by hand).
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m fstdyn.runtime.bench --out $(OUT)/bench.json
+	$(PY) -m fstdyn.runtime.bench --from $(OUT)/bench.json --markdown docs/performance.md
 
 clean:
 	rm -rf $(OUT) .pytest_cache
