@@ -1,13 +1,13 @@
 """The QZS isolator, Sections 2.1–2.2 and the natural frequencies of Section 4.
 
 Numbers the paper prints are compared at its printed precision only where Eqs. 4–5 reproduce
-them; the others are asserted at the formula's value (closed form) and listed in the README's
-"computed vs printed" table (checked against the code in test_readme_table_matches_code).
+them; the others are asserted at the formula's value (closed form) and listed in the
+"computed vs printed" table of docs/validation.md (checked against the code in
+test_validation_table_matches_code).
 """
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +19,6 @@ from fstdyn.generator import qzs as sym
 from fstdyn.runtime.core import isolator as core_isolator
 from fstdyn.runtime.core.groups import KN_PER_MM, MM, Group, shipped
 
-ROOT = Path(__file__).resolve().parent.parent
 LIMIT = 3.0 * MM
 
 
@@ -217,7 +216,7 @@ def test_section_222_length_ratio():
     # proposed l_hat = 0.6 (= Table 4 case 3): "6.6 kN/mm to 9.0 kN/mm ... 22.6 kN"
     e = ev("T1-3", l_hat=0.6)
     assert printed(kN_mm(e.K_max), "9.0") and printed(e.F_limit / 1e3, "22.6")
-    # the lower value is K(0) = 10 (1 + 0.5 (1 - 1/0.6)) = 6.67, printed 6.6 (README table)
+    # the lower value is K(0) = 10 (1 + 0.5 (1 - 1/0.6)) = 6.67, printed 6.6 (docs/validation.md)
     assert kN_mm(e.K_min) == pytest.approx(10 * (1 + 0.5 * (1 - 1 / 0.6)), rel=1e-12)
     assert not printed(kN_mm(e.K_min), "6.6")
 
@@ -230,7 +229,7 @@ def test_section_223_cases_5_6_follow_from_l_hat_06_not_table1():
         assert hi is None or printed(kN_mm(e.K_max), hi)
         as_printed = ev(case)                                   # Table 1's l_hat = 0.7
         assert not printed(kN_mm(as_printed.K_min), lo) and not printed(as_printed.F_limit / 1e3, f)
-    # case 6's upper end, printed 8.0: even with l_hat = 0.6 the formula gives 8.07 (README table)
+    # case 6's upper end, printed 8.0: even with l_hat = 0.6 the formula gives 8.07 (docs/validation.md)
     e6 = ev("T1-6", l_hat=0.6)
     assert kN_mm(e6.K_max) == pytest.approx(_closed(10.0, 1.0, 0.6, 3.0)[1], rel=1e-12)
     assert not printed(kN_mm(e6.K_max), "8.0")
@@ -260,7 +259,7 @@ def _closed(Kv, a, lh, x_mm, L=10.0):
     ("case5", "K", 4.0, 0.0), ("case5", "K", 15.4, 3.0),
 ])
 def test_section_223_values_the_formulas_do_not_reproduce(case, quantity, paper, at_x):
-    """Asserted at the formula's value; the printed value is in the README table."""
+    """Asserted at the formula's value; the printed value is in docs/validation.md's table."""
     e = ev(case)
     g = e.group
     F_c, K_c = _closed(g.Kv_kN_per_mm, g.alpha, g.l_hat, at_x)
@@ -286,7 +285,7 @@ def test_section4_natural_frequencies_as_ratios_to_case1():
     assert printed(_paper_hz(r["case2"].ratio_min), "8.4") and printed(_paper_hz(r["case2"].ratio_max), "8.4")
     assert printed(_paper_hz(r["case3"].ratio_min), "8.2") and printed(_paper_hz(r["case3"].ratio_max), "9.5")
     assert printed(_paper_hz(r["case4"].ratio_max), "11.3")
-    # "about 12.5 Hz": 10 sqrt(15.76 / 10) = 12.56 (12.6 at printed precision; README table)
+    # "about 12.5 Hz": 10 sqrt(15.76 / 10) = 12.56 (12.6 at printed precision; docs/validation.md)
     f5 = _paper_hz(r["case5"].ratio_max)
     assert 12.5 <= f5 < 12.6
     # lower bounds printed 8.0 and 6.4 Hz: the formula gives 10 sqrt(7/10) and 10 sqrt(5.33/10)
@@ -299,16 +298,16 @@ def test_section4_natural_frequencies_as_ratios_to_case1():
         assert e.K_min == pytest.approx(e.K0, rel=1e-12)
 
 
-# --------------------------------------------------------------- README
+# --------------------------------------------------------------- docs/validation.md
 
-def test_readme_table_matches_code():
+def test_validation_table_matches_code():
     import paper_table
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    page = paper_table.PAGE.read_text(encoding="utf-8")
     begin, end = paper_table.MARKERS
-    assert begin in readme and end in readme
-    block = readme.split(begin, 1)[1].split(end, 1)[0].strip()
+    assert begin in page and end in page
+    block = page.split(begin, 1)[1].split(end, 1)[0].strip()
     assert block == paper_table.markdown().strip(), \
-        "README table is stale: run `.venv/bin/python tests/paper_table.py --write`"
+        "docs/validation.md's table is stale: run `.venv/bin/python tests/paper_table.py --write`"
 
 
 def test_root_refinement_finds_interior_stationary_points():
