@@ -14,7 +14,7 @@ from fstdyn.generator import beams
 # Frequency and Mode Shape; Rao, Vibration of Continuous Systems).
 LITERATURE_ROOTS = [4.730040744862704, 7.853204624095838, 10.99560783800167, 14.13716549125746]
 
-# Half slab of the default track (DESIGN.md, Conventions).
+# Half slab of the default track (docs/model.md, "Coordinates and signs").
 E_S, WIDTH, THICK, RHO, L_S = 35e9, 1.6, 0.5, 2500.0, 6.0
 I_S, RHOA = WIDTH * THICK**3 / 12, RHO * WIDTH * THICK
 M_S = RHOA * L_S

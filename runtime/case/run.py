@@ -19,7 +19,7 @@ from fstdyn.runtime.errors import InputError
 # ------------------------------------------------------------------------------ set-up
 def required_duration(spec: ModelSpec, run: RunSpec) -> float:
     """Least simulated time (s) for the analysis window: the last wheel one slab length past
-    the observed slab (DESIGN.md, "What is reported, and how")."""
+    the observed slab (docs/model.md, "What is reported")."""
     o_end = (spec.observed_slab + 1) * spec.slab.length
     back0 = run_start(spec, run) - spec.train_span()
     if run.speed <= 0:
@@ -100,7 +100,7 @@ def _nan_if_empty(values, n_bins) -> np.ndarray:
 
 def post_process(model: Model, cfg: CaseConfig, t: np.ndarray, out: dict, p: np.ndarray,
                  complete: bool = True) -> tuple[dict, dict]:
-    """The reported quantities of one case (DESIGN.md, "What is reported, and how") and the
+    """The reported quantities of one case (docs/model.md, "What is reported") and the
     layout record (observation points, analysis window).
 
     With complete=False (a failed integration) the window is cut at the end of the record and

@@ -47,7 +47,7 @@ def register(sub) -> None:
     p = sub.add_parser(
         "simulate", help="simulate one case (Table 4 name or TOML case file)",
         description="Simulate the train over the floating slab track for one isolator case "
-                    "and write its results (see README: 'fstdyn simulate').")
+                    "and write its results (see docs/user-guide.md, 'fstdyn simulate').")
     p.add_argument("case", metavar="CASE",
                    help="case1..case5 (Table 4), another shipped group, or a TOML case file")
     _common(p)
@@ -56,7 +56,7 @@ def register(sub) -> None:
         "compare", help="simulate (or reuse) several cases and compare them",
         description="Simulate or reuse each case with the same irregularity sample and write "
                     "their comparison beside the paper's Section 4 values "
-                    "(see README: 'fstdyn compare').")
+                    "(see docs/user-guide.md, 'fstdyn compare').")
     c.add_argument("cases", nargs="+", metavar="CASE", help="cases to compare")
     c.add_argument("--baseline", default=None, metavar="CASE",
                    help="reference case (default: case1 if compared, else the first)")

@@ -79,7 +79,7 @@ def register(sub) -> None:
         "sweep", help="a grid or Latin hypercube over isolator and run parameters",
         description="Simulate the points of a sweep file (grid or Latin hypercube), each "
                     "optionally an ensemble, into one table and a design map.")
-    s.add_argument("sweep_file", metavar="SPEC.toml", help="the sweep file (see README)")
+    s.add_argument("sweep_file", metavar="SPEC.toml", help="the sweep file (format: docs/user-guide.md)")
     commands_options.add_run_flags(s)
     _study_options(s)
     s.set_defaults(func=run_sweep)
