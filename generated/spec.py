@@ -207,25 +207,64 @@ _SECTIONS = {"rail": RailSpec, "slab": SlabSpec, "train": TrainSpec,
              "irregularity": IrregularitySpec, "output": OutputSpec}
 
 
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _field_value(name: str, value, default):
+    """A spec field's value of the type its default has (int, float or a list of numbers);
+    the ranges are validate()'s. A wrong type is a SpecError naming the field, never a
+    TypeError later."""
+    if isinstance(default, tuple):
+        if not (isinstance(value, (list, tuple)) and all(_is_number(x) for x in value)):
+            raise SpecError(f"{name} = {value!r}: must be a list of numbers")
+        return tuple(value)
+    if isinstance(default, bool) or not isinstance(default, (int, float)):
+        return value
+    if isinstance(default, int) and not (isinstance(value, int) and not isinstance(value, bool)):
+        raise SpecError(f"{name} = {value!r}: must be an integer")
+    if isinstance(default, float) and not _is_number(value):
+        raise SpecError(f"{name} = {value!r}: must be a number")
+    return value
+
+
 def from_dict(d: dict) -> ModelSpec:
-    """Build a ModelSpec from nested dicts (e.g. TOML); unknown keys are errors."""
+    """Build a ModelSpec from nested dicts (e.g. TOML); unknown keys and wrong types are errors."""
+    if not isinstance(d, dict):
+        raise SpecError(f"model spec = {d!r}: must be a table of spec sections "
+                        f"({', '.join([*_SECTIONS, 'contact'])})")
     spec = ModelSpec()
     for key, value in d.items():
         if key == "contact":
+            if not isinstance(value, str):
+                raise SpecError(f"contact = {value!r}: must be 'hertz' or 'linear'")
             spec = replace(spec, contact=value)
             continue
         if key not in _SECTIONS:
             raise SpecError(f"unknown spec section '{key}' (known: {', '.join([*_SECTIONS, 'contact'])})")
         cls = _SECTIONS[key]
-        known = {f.name for f in fields(cls)}
+        defaults = {f.name: getattr(cls(), f.name) for f in fields(cls)}
         if not isinstance(value, dict):
-            raise SpecError(f"spec section '{key}' must be a table")
+            raise SpecError(f"spec section '{key}' = {value!r}: must be a table")
         for k in value:
-            if k not in known:
-                raise SpecError(f"unknown field '{key}.{k}' (known: {', '.join(sorted(known))})")
-        vals = {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+            if k not in defaults:
+                raise SpecError(f"unknown field '{key}.{k}' (known: {', '.join(sorted(defaults))})")
+        vals = {k: _field_value(f"{key}.{k}", v, defaults[k]) for k, v in value.items()}
         spec = replace(spec, **{key: replace(getattr(spec, key), **vals)})
     return spec
+
+
+def spec_tables(d: dict, origin: str) -> dict:
+    """The spec tables of a parsed spec file: its [model] table if it has one (then nothing
+    else may stand beside it), else its top level ([rail], [slab], ..., contact)."""
+    if "model" not in d:
+        return d
+    for key in d:
+        if key != "model":
+            raise SpecError(f"{origin}: unknown top-level key '{key}' beside [model] (a spec "
+                            f"file holds either [model.*] tables or, without [model], the "
+                            f"sections {', '.join([*_SECTIONS, 'contact'])})")
+    return d["model"]
 
 
 def load_toml(path: str | Path) -> ModelSpec:
@@ -235,4 +274,6 @@ def load_toml(path: str | Path) -> ModelSpec:
             d = tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: malformed TOML ({exc})") from None
-    return from_dict(d.get("model", d))
+    except UnicodeDecodeError:
+        raise SpecError(f"{path}: not UTF-8 text") from None
+    return from_dict(spec_tables(d, f"file {str(path)!r}"))
