@@ -16,7 +16,7 @@ def load_spec(path: str | None) -> model_spec.ModelSpec:
     if path is None:
         return model_spec.check(model_spec.ModelSpec())
     if not Path(path).is_file():
-        raise FileInputError(f"{path}: no such spec file")
+        raise FileInputError(path, "no such spec file")
     return model_spec.check(model_spec.load_toml(path))
 
 
