@@ -18,6 +18,7 @@ runtime/data/groups.toml) or a TOML case file. Every table of a case file is opt
     [run]
     speed_kmh = 80.0            # > 0
     duration_s = 6.5            # > 0
+                                # (margin_m: optimisation files only)
 
     [irregularity]              # FRA class sample ...
     class = 5                   # 1..6
@@ -39,6 +40,12 @@ runtime/data/groups.toml) or a TOML case file. Every table of a case file is opt
     zeta_s = 0.02
 
 Command-line flags override the file; `--spec` tables override the file's [model].
+
+The tables [isolator], [model], [run], [irregularity], [integrator] and [parameters] have one
+reader each here (read_isolator, read_model, read_run, ...), shared by case files, sweep files
+(runtime/study/sweep.py) and optimisation files (runtime/optimize/files.py): the same bad value
+gets the same one-line message whichever file it is in. A key of a table's schema that a kind
+of file cannot use is refused by that file's reader with a line saying where it belongs.
 """
 from __future__ import annotations
 
@@ -58,14 +65,24 @@ from fstdyn.runtime.errors import FileInputError, InputError
 MAX_DT_OUT = 5e-4
 
 _TOP = ("name", "isolator", "model", "run", "irregularity", "integrator", "parameters")
-RUN_KEYS = ("speed_kmh", "duration_s")
-_IRR = ("class", "seed", "band_m", "k", "profile")
+#: The keys of each shared table (one schema for every kind of file).
+ISOLATOR_KEYS = ("Kv_kN_per_mm", "alpha", "L_mm", "l_hat")
+RUN_KEYS = ("speed_kmh", "duration_s", "margin_m")
+IRREGULARITY_KEYS = ("class", "seed", "band_m", "k", "profile")
 INTEGRATOR_KEYS = ("method", "rtol", "atol", "atol_v", "dt", "dt_out")
-_ISO = ("Kv_kN_per_mm", "alpha", "L_mm", "l_hat")
+#: Where a key a case or sweep file cannot use belongs instead.
+MARGIN_ONLY = "only in an optimisation file (case and sweep runs keep a 10 m margin)"
 # physical parameters settable under [parameters], and where the others are set instead
-_ELSEWHERE = {"Kv": "[isolator] Kv_kN_per_mm", "alpha": "[isolator] alpha",
-              "L": "[isolator] L_mm", "l_hat": "[isolator] l_hat", "v": "[run] speed_kmh",
-              "contact": "[parameters] wheel_radius"}
+_ELSEWHERE = {
+    **{n: f"[isolator] {u} in a case file, [design] {u} in an optimisation file"
+       for n, u in (("Kv", "Kv_kN_per_mm"), ("alpha", "alpha"), ("L", "L_mm"),
+                    ("l_hat", "l_hat"))},
+    "v": "[run] speed_kmh", "contact": "[parameters] wheel_radius"}
+#: The isolator law's range of each parameter, in user units (as groups.make_group checks it).
+ISOLATOR_RULES = {"Kv_kN_per_mm": ("Kv_kN_per_mm > 0 kN/mm", lambda v: v > 0),
+                  "alpha": ("alpha >= 0 (0 = linear spring)", lambda v: v >= 0),
+                  "L_mm": ("L_mm > 0 mm", lambda v: v > 0),
+                  "l_hat": ("0 < l_hat < 1 (open interval)", lambda v: 0 < v < 1)}
 
 
 def parameter_names() -> list[str]:
@@ -134,15 +151,74 @@ def method(name: str, value, where: str | None = None) -> str:
     return value
 
 
-def toml_table(d, key: str, allowed, where: str) -> dict:
-    """Table `key` of a parsed TOML dict (empty if absent); wrong type or unknown keys → InputError."""
-    t = d.get(key, {})
+def non_negative(name: str, value, where: str | None = None, unit: str = "") -> float:
+    u = f" {unit}" if unit else ""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(name, value, f"a number >= 0{u}", where)
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0):
+        raise InputError(name, v, f"{name} >= 0{u} (finite)", where)
+    return v
+
+
+def output_step(name: str, value, where: str | None = None) -> float:
+    """The output step dt_out in s: > 0 and fine enough for the 1/3-octave bands."""
+    v = positive(name, value, where, "s")
+    if v > MAX_DT_OUT * (1 + 1e-9):
+        raise InputError(name, v, f"0 < dt_out <= {MAX_DT_OUT:g} s (accelerations are stored "
+                         "at >= 2 kHz for the 1/3-octave bands up to 200 Hz)", where)
+    return v
+
+
+def isolator_value(key: str, value, where: str | None = None, label: str | None = None) -> float:
+    """An isolator parameter in user units (`key` one of ISOLATOR_KEYS) within the law's range;
+    `label` names it in the message (default: the key)."""
+    rule, ok = ISOLATOR_RULES[key]
+    label = label or key
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(label, value, f"a number, {rule}", where)
+    v = float(value)
+    if not (math.isfinite(v) and ok(v)):
+        raise InputError(label, v, rule, where)
+    return v
+
+
+def parameter_value(name: str, value, where: str) -> float:
+    """A physical parameter in SI: finite; >= 0 for dampings and damping ratios, else > 0."""
+    label = f"[parameters] {name}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(label, value, "a finite number (SI units)", where)
+    v = float(value)
+    if name.startswith(("C_", "Cv", "zeta")):
+        if v < 0:
+            raise InputError(label, v, f"{name} >= 0 (SI units)", where)
+    elif v <= 0:
+        raise InputError(label, v, f"{name} > 0 (SI units)", where)
+    return v
+
+
+def check_table(label: str, t, allowed, where: str | None) -> dict:
+    """`t` as a table whose keys are among `allowed`; else InputError naming `label`."""
     if not isinstance(t, dict):
-        raise InputError(f"[{key}]", t, "a table", where)
+        raise InputError(label, t, "a table", where)
     for k in t:
         if k not in allowed:
-            raise InputError(f"[{key}] key", k, f"one of {', '.join(allowed)}", where)
+            raise InputError(f"{label} key", k, f"one of {', '.join(allowed)}", where)
     return t
+
+
+def toml_table(d, key: str, allowed, where: str) -> dict:
+    """Table `key` of a parsed TOML dict (empty if absent); wrong type or unknown keys → InputError."""
+    return check_table(f"[{key}]", d.get(key, {}), allowed, where)
+
+
+def refuse(t, label: str, keys, allowed: str, where: str | None) -> None:
+    """InputError for the first of `keys` in table `t`: keys of the table's shared schema that
+    this kind of file cannot use (`allowed` says where they belong)."""
+    if isinstance(t, dict):
+        for k in keys:
+            if k in t:
+                raise InputError(f"{label} {k}", t[k], allowed, where)
 
 
 def safe_name(name: str) -> str:
@@ -169,69 +245,115 @@ def read_named(path, top_keys) -> tuple[dict, str, str]:
     return d, where, name
 
 
+# ------------------------------------------------------------------------------ tables
+def read_isolator(table, where: str) -> dict:
+    """[isolator]: the QZS law's parameters (user units) → SI {Kv, alpha, L, l_hat}; L_mm and
+    l_hat may be left out when alpha = 0."""
+    t = check_table("[isolator]", table, ISOLATOR_KEYS, where)
+    v = {k: isolator_value(k, x, where, f"[isolator] {k}") for k, x in t.items()}
+    labels = {"Kv": "[isolator] Kv_kN_per_mm", "alpha": "[isolator] alpha",
+              "L": "[isolator] L_mm", "l_hat": "[isolator] l_hat"}
+    g = groups.make_group("isolator", v.get("Kv_kN_per_mm"), v.get("alpha"), v.get("L_mm"),
+                          v.get("l_hat"), where=where, labels=labels)
+    return {"Kv": g.Kv, "alpha": g.alpha, "L": g.L, "l_hat": g.l_hat}
+
+
+def read_model(table, where: str, label: str = "[model]") -> dict:
+    """[model]: model spec tables ([model.rail], ...), checked for unknown keys and types (a
+    SpecError naming the field and the file); the ranges are checked on the merged spec."""
+    if not isinstance(table, dict):
+        raise InputError(label, table, "a table of model spec tables ([model.rail], "
+                         "[model.slab], ...)", where)
+    try:
+        model_spec.from_dict(table)
+    except model_spec.SpecError as exc:
+        raise model_spec.SpecError(f"{exc} ({label} in {where})") from None
+    return table
+
+
+def read_run(table, where: str) -> dict:
+    """[run] → {speed_kmh (km/h), duration_s (s), margin_m (m)}, the keys given, validated."""
+    t = check_table("[run]", table, RUN_KEYS, where)
+    out = {}
+    if "speed_kmh" in t:
+        out["speed_kmh"] = positive("[run] speed_kmh", t["speed_kmh"], where, "km/h")
+    if "duration_s" in t:
+        out["duration_s"] = positive("[run] duration_s", t["duration_s"], where, "s")
+    if "margin_m" in t:
+        out["margin_m"] = non_negative("[run] margin_m", t["margin_m"], where, "m")
+    return out
+
+
+def read_irregularity(table, where: str, folder=None) -> dict:
+    """[irregularity] → Settings' {track_class, seed, band_m (m), k, profile}, the keys given;
+    a relative profile path is taken from `folder` (the file's)."""
+    t = check_table("[irregularity]", table, IRREGULARITY_KEYS, where)
+    out = {}
+    if "class" in t:
+        out["track_class"] = track_class("[irregularity] class", t["class"], where)
+    if "seed" in t:
+        out["seed"] = seed("[irregularity] seed", t["seed"], where)
+    if "band_m" in t:
+        out["band_m"] = band("[irregularity] band_m", t["band_m"], where)
+    if "k" in t:
+        out["k"] = positive("[irregularity] k", t["k"], where)
+    if "profile" in t:
+        prof = t["profile"]
+        if not isinstance(prof, str) or not prof.strip():
+            raise InputError("[irregularity] profile", prof, "a CSV file path", where)
+        if any(k in t for k in ("class", "seed", "band_m", "k")):
+            raise InputError("[irregularity] profile", prof, "either a measured profile or "
+                             "class/seed/band_m/k, not both", where)
+        path = Path(prof)
+        out["profile"] = str(path if path.is_absolute() or folder is None else Path(folder) / path)
+    return out
+
+
+def read_integrator(table, where: str) -> dict:
+    """[integrator] → {method, rtol, atol, atol_v (m/s), dt (s), dt_out (s)}, the keys given."""
+    t = check_table("[integrator]", table, INTEGRATOR_KEYS, where)
+    out = {}
+    for k, v in t.items():
+        label = f"[integrator] {k}"
+        if k == "method":
+            out[k] = method(label, v, where)
+        elif k == "dt_out":
+            out[k] = output_step(label, v, where)
+        else:
+            out[k] = positive(label, v, where, "s" if k == "dt" else "m/s" if k == "atol_v" else "")
+    return out
+
+
+def read_parameters(table, where: str) -> dict:
+    """[parameters] → SI overrides of runtime/data/track.toml by name (parameter_names())."""
+    known = tuple(parameter_names())
+    if isinstance(table, dict):
+        for k in table:
+            if k in _ELSEWHERE:
+                raise InputError("[parameters] key", k, f"set it as {_ELSEWHERE[k]}", where)
+    t = check_table("[parameters]", table, known, where)
+    return {k: parameter_value(k, v, where) for k, v in t.items()}
+
+
+# ------------------------------------------------------------------------------ case files
 def from_file(path) -> Settings:
     """The settings of a TOML case file (validated, user units; isolator in SI)."""
     p = Path(path)
     d, where, name = read_named(p, _TOP)
-    iso = toml_table(d, "isolator", _ISO, where)
     if "isolator" not in d:
         raise InputError("[isolator]", groups.MISSING, "a table with Kv_kN_per_mm, alpha "
                          "(and L_mm, l_hat when alpha > 0)", where)
-    g = groups.make_group(name, iso.get("Kv_kN_per_mm"), iso.get("alpha"), iso.get("L_mm"),
-                          iso.get("l_hat"), where=f"[isolator] in {where}")
     s = Settings(name=safe_name(name), source=f"case file {p}",
-                 isolator={"Kv": g.Kv, "alpha": g.alpha, "L": g.L, "l_hat": g.l_hat},
-                 origin=where)
-    model = d.get("model", {})
-    if not isinstance(model, dict):
-        raise InputError("[model]", model, "a table of model spec tables ([model.rail], ...)", where)
-    s.model = model
-    run = toml_table(d, "run", RUN_KEYS, where)
-    if "speed_kmh" in run:
-        s.speed_kmh = positive("[run] speed_kmh", run["speed_kmh"], where, "km/h")
-    if "duration_s" in run:
-        s.duration_s = positive("[run] duration_s", run["duration_s"], where, "s")
-    irr = toml_table(d, "irregularity", _IRR, where)
-    if "class" in irr:
-        s.track_class = track_class("[irregularity] class", irr["class"], where)
-    if "seed" in irr:
-        s.seed = seed("[irregularity] seed", irr["seed"], where)
-    if "band_m" in irr:
-        s.band_m = band("[irregularity] band_m", irr["band_m"], where)
-    if "k" in irr:
-        s.k = positive("[irregularity] k", irr["k"], where)
-    if "profile" in irr:
-        if not isinstance(irr["profile"], str):
-            raise InputError("[irregularity] profile", irr["profile"], "a CSV file path", where)
-        if any(k in irr for k in ("class", "seed", "band_m", "k")):
-            raise InputError("[irregularity] profile", irr["profile"], "either a measured "
-                             "profile or class/seed/band_m/k, not both", where)
-        prof = Path(irr["profile"])
-        s.profile = str(prof if prof.is_absolute() else p.parent / prof)
-    integ = toml_table(d, "integrator", INTEGRATOR_KEYS, where)
-    for k, v in integ.items():
-        s.integrator[k] = method(f"[integrator] {k}", v, where) if k == "method" else \
-            positive(f"[integrator] {k}", v, where, "s" if k.startswith("dt") else "")
-    params = toml_table(d, "parameters", tuple(parameter_names()) + tuple(_ELSEWHERE), where)
-    for k, v in params.items():
-        if k in _ELSEWHERE:
-            raise InputError("[parameters] key", k, f"set it as {_ELSEWHERE[k]}", where)
-        s.parameters[k] = parameter_value(k, v, where)
+                 isolator=read_isolator(d["isolator"], where), origin=where)
+    s.model = read_model(d.get("model", {}), where)
+    refuse(d.get("run"), "[run]", ("margin_m",), MARGIN_ONLY, where)
+    run = read_run(d.get("run", {}), where)
+    s.speed_kmh, s.duration_s = run.get("speed_kmh"), run.get("duration_s")
+    for k, v in read_irregularity(d.get("irregularity", {}), where, p.parent).items():
+        setattr(s, k, v)
+    s.integrator = read_integrator(d.get("integrator", {}), where)
+    s.parameters = read_parameters(d.get("parameters", {}), where)
     return s
-
-
-def parameter_value(name: str, value, where: str) -> float:
-    """A physical parameter in SI: finite; >= 0 for dampings and damping ratios, else > 0."""
-    label = f"[parameters] {name}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputError(label, value, "a finite number (SI units)", where)
-    v = float(value)
-    if name.startswith(("C_", "Cv", "zeta")):
-        if v < 0:
-            raise InputError(label, v, f"{name} >= 0 (SI units)", where)
-    elif v <= 0:
-        raise InputError(label, v, f"{name} > 0 (SI units)", where)
-    return v
 
 
 def from_name(name: str) -> Settings:
@@ -254,9 +376,6 @@ def resolve(case: str) -> Settings:
         known = ", ".join(f"case{i}" for i in range(1, 6))
         raise InputError("CASE", case, f"a Table 4 case ({known}), another shipped group name "
                          f"or alias (T1-1 ... T1-10, T4-1 ... T4-5), or a TOML case file") from None
-
-
-
 
 
 def apply_flags(s: Settings, args) -> Settings:
@@ -288,8 +407,9 @@ def apply_flags(s: Settings, args) -> Settings:
                                          unit="s" if key.startswith("dt") else "")
     spec_file = getattr(args, "spec", None)
     if spec_file is not None:
-        d = read_toml(spec_file)
-        s.model = merge_tables(s.model, d.get("model", d))
+        where = f"file {str(spec_file)!r}"
+        tables = model_spec.spec_tables(read_toml(spec_file), where)
+        s.model = merge_tables(s.model, read_model(tables, where, "--spec"))
     return s
 
 
@@ -319,9 +439,7 @@ def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]
         run = replace(run, duration=s.duration_s)
     base = integrate.Options()
     opt = replace(base, **s.integrator, progress=progress)
-    if opt.dt_out > MAX_DT_OUT * (1 + 1e-9):
-        raise InputError("dt_out", opt.dt_out, f"0 < dt_out <= {MAX_DT_OUT:g} s (accelerations "
-                         "are stored at >= 2 kHz for the 1/3-octave bands up to 200 Hz)")
+    output_step("dt_out", opt.dt_out)
     try:
         opt.check()
     except ValueError as exc:
