@@ -56,6 +56,11 @@ table is optional; unknown keys are errors (one line, exit status 2).
     [check]       full_model = true (re-simulate the optimum and [compare] cases with the full
                   default model), method = "cvodes"
 
+[model], [run], [irregularity], [integrator] and [parameters] are read by the readers case
+files and sweep files use (runtime/case/files.py), and [design] values are checked as a case
+file's [isolator]: the same bad value gets the same message in every kind of file. The keys an
+optimisation cannot use ([irregularity] profile, [integrator] method, atol_v, dt) are refused.
+
 Results in DIR/<name>/: result.json, report.txt and figures (PNG and PDF).
 Exit status: 0 solved and feasible; 1 Ipopt failed or the optimum violates a constraint when
 re-evaluated; 2 bad input.
@@ -95,6 +100,8 @@ _FIELD = {"F_req_kN": "F_req", "limit_mm": "limit", "K_min_kN_per_mm": "K_min",
 _SOLVER = {"static": ("max_iter", "tol", "multistart", "ipopt"),
            "dynamic": ("max_iter", "tol", "acceptable_tol", "ipopt")}
 _BY_USER = {u: n for n, (u, _, _) in optimize_design.USER.items()}
+# read_irregularity's names → DynamicProblem's
+_IRREGULARITY = {"k": "psd_k"}
 
 
 # ------------------------------------------------------------------------------ parsing
@@ -118,8 +125,23 @@ def _bool(label: str, v, where: str) -> bool:
     return v
 
 
+def _design_value(u: str, v, where: str, label: str) -> float:
+    """A design variable's value (user units → SI), in the isolator law's range."""
+    n = _BY_USER[u]
+    return case_files.isolator_value(u, v, where, label) * optimize_design.USER[n][1]
+
+
+def _bounds(u: str, lo, hi, where: str, label: str) -> tuple[float, float]:
+    unit = optimize_design.USER[_BY_USER[u]][2]
+    lo_si, hi_si = _design_value(u, lo, where, label), _design_value(u, hi, where, label)
+    if not lo_si <= hi_si:
+        raise InputError(label, [lo, hi], f"[min, max] with min <= max ({unit})", where)
+    return lo_si, hi_si
+
+
 def parse_design(d: dict, kind: str, base: str, where: str) -> optimize_design.Design:
-    """The [design] table: free variables with bounds (and start), fixed values (SI)."""
+    """The [design] table: free variables with bounds (and start), fixed values (SI); every
+    value in the isolator law's range, as [isolator] of a case file checks it."""
     bvals = optimize_design.group_values(base)
     if "design" not in d:
         free = optimize_design.VARIABLES if kind == "static" else ("Kv", "alpha", "l_hat")
@@ -127,7 +149,7 @@ def parse_design(d: dict, kind: str, base: str, where: str) -> optimize_design.D
     t = toml_table(d, "design", tuple(_BY_USER), where)
     free, fixed, start = {}, {}, {}
     for u, n in _BY_USER.items():
-        f, unit = optimize_design.USER[n][1], optimize_design.USER[n][2]
+        unit = optimize_design.USER[n][2]
         label = f"[design] {u}"
         if u not in t:
             fixed[n] = bvals[n]
@@ -140,23 +162,23 @@ def parse_design(d: dict, kind: str, base: str, where: str) -> optimize_design.D
         elif isinstance(v, list):
             if len(v) != 2:
                 raise InputError(label, v, f"[min, max] in {unit}", where)
-            lo, hi = (_num(label, x, where, positive=False) * f for x in v)
-            free[n] = (lo, hi)
+            free[n] = lo, hi = _bounds(u, v[0], v[1], where, label)
             start[n] = min(max(bvals[n], lo), hi)
         elif isinstance(v, dict):
-            for k in v:
-                if k not in ("min", "max", "start"):
-                    raise InputError(f"{label} key", k, "min, max, start", where)
+            case_files.check_table(label, v, ("min", "max", "start"), where)
             if "min" not in v or "max" not in v:
                 raise InputError(label, v, "a table with min and max (and optionally start)",
                                  where)
-            lo, hi = (_num(label, v[k], where, positive=False) * f for k in ("min", "max"))
-            free[n] = (lo, hi)
-            s = v.get("start")
-            start[n] = (_num(f"{label} start", s, where, positive=False) * f if s is not None
-                        else min(max(bvals[n], lo), hi))
+            free[n] = lo, hi = _bounds(u, v["min"], v["max"], where, label)
+            if "start" in v:
+                start[n] = _design_value(u, v["start"], where, f"{label}.start")
+                if not lo <= start[n] <= hi:
+                    raise InputError(f"{label}.start", v["start"], f"within [min, max] = "
+                                     f"[{v['min']:g}, {v['max']:g}] {unit}", where)
+            else:
+                start[n] = min(max(bvals[n], lo), hi)
         elif isinstance(v, (int, float)) and not isinstance(v, bool):
-            fixed[n] = _num(label, v, where, positive=False) * f
+            fixed[n] = _design_value(u, v, where, label)
         else:
             raise InputError(label, v, f"a number (fixed), [min, max], {{min, max, start}} or "
                              f"\"free\" ({unit})", where)
@@ -194,6 +216,10 @@ def _solver(d: dict, kind: str, where: str) -> dict:
     if "ipopt" in t:
         if not isinstance(t["ipopt"], dict):
             raise InputError("[solver.ipopt]", t["ipopt"], "a table of Ipopt options", where)
+        for k, v in t["ipopt"].items():
+            if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+                raise InputError(f"[solver.ipopt] {k}", v, "a number or a string (Ipopt's "
+                                 "yes/no options take \"yes\" or \"no\")", where)
         out["ipopt_options"] = dict(t["ipopt"])
     return out
 
@@ -217,7 +243,7 @@ def load(path) -> tuple[str, str, object, dict]:
     d = groups.read_toml(p)
     where = f"file {str(p)!r}"
     kind = d.get("kind", "static")
-    if kind not in _TOP:
+    if not isinstance(kind, str) or kind not in _TOP:
         raise InputError("kind", kind, "\"static\" or \"dynamic\"", where)
     for k in d:
         if k not in _TOP[kind]:
@@ -242,28 +268,29 @@ def load(path) -> tuple[str, str, object, dict]:
         if F != "model":
             kw["F_op"] = _num("[operating_point] F_op_kN", F, where) * 1e3
         if "case" in op:
+            if not isinstance(op["case"], str):
+                raise InputError("[operating_point] case", op["case"], "a shipped group name",
+                                 where)
             kw["F_op_case"] = groups.shipped().get(op["case"]).name
         if "model" in op:
-            kw["F_op_spec"], notes = case_files.build_spec(op["model"])
+            model = case_files.read_model(op["model"], where, "[operating_point.model]")
+            kw["F_op_spec"], notes = case_files.build_spec(model)
             extras["notes"] = notes
         kw["compare"] = _cases(d, where, optimize_static.StaticProblem().compare)
         prob = optimize_static.StaticProblem(**kw)
         prob.check()
         return kind, case_files.safe_name(name), prob, extras
-    # dynamic
-    model = d.get("model", {})
-    if not isinstance(model, dict):
-        raise InputError("[model]", model, "a table of model spec tables", where)
-    spec, notes = case_files.build_spec(model)
+    # dynamic: the tables shared with case and sweep files have one reader each
+    spec, notes = case_files.build_spec(case_files.read_model(d.get("model", {}), where))
     extras["notes"] = notes
-    run_t = toml_table(d, "run", ("speed_kmh", "duration_s", "margin_m"), where)
+    run_t = case_files.read_run(d.get("run", {}), where)
     run = model_spec.RunSpec()
     if "speed_kmh" in run_t:
-        run = replace(run, speed=_num("[run] speed_kmh", run_t["speed_kmh"], where) / 3.6)
+        run = replace(run, speed=run_t["speed_kmh"] / 3.6)
     if "duration_s" in run_t:
-        run = replace(run, duration=_num("[run] duration_s", run_t["duration_s"], where))
+        run = replace(run, duration=run_t["duration_s"])
     if "margin_m" in run_t:
-        run = replace(run, margin=_num("[run] margin_m", run_t["margin_m"], where, False))
+        run = replace(run, margin=run_t["margin_m"])
     kw = {"design": design, "spec": spec, "run": run, **cons, **sol}
     win = toml_table(d, "window", ("start_s", "end_s"), where)
     if win:
@@ -271,23 +298,14 @@ def load(path) -> tuple[str, str, object, dict]:
             raise InputError("[window]", win, "both start_s and end_s", where)
         kw["window"] = (_num("[window] start_s", win["start_s"], where, False),
                         _num("[window] end_s", win["end_s"], where))
-    irr = toml_table(d, "irregularity", ("class", "seed", "band_m", "k"), where)
-    if "class" in irr:
-        kw["track_class"] = case_files.track_class("[irregularity] class", irr["class"], where)
-    if "seed" in irr:
-        kw["seed"] = case_files.seed("[irregularity] seed", irr["seed"], where)
-    if "band_m" in irr:
-        b = irr["band_m"]
-        if not (isinstance(b, list) and len(b) == 2 and all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) for x in b)
-                and 0 < b[0] < b[1]):
-            raise InputError("[irregularity] band_m", b, "[shortest, longest] in m", where)
-        kw["band_m"] = (float(b[0]), float(b[1]))
-    if "k" in irr:
-        kw["psd_k"] = _num("[irregularity] k", irr["k"], where)
+    case_files.refuse(d.get("irregularity"), "[irregularity]", ("profile",), "only in a case "
+                      "file (the optimisation runs on an FRA class sample)", where)
+    irr = case_files.read_irregularity(d.get("irregularity", {}), where)
+    kw.update({_IRREGULARITY.get(k, k): v for k, v in irr.items()})
     obj = toml_table(d, "objective", ("quantity", "bands_hz", "point"), where)
     if "quantity" in obj:
-        if obj["quantity"] not in optimize_dynamic.QUANTITIES:
+        q = obj["quantity"]
+        if not isinstance(q, str) or q not in optimize_dynamic.QUANTITIES:
             raise InputError("[objective] quantity", obj["quantity"],
                              " or ".join(optimize_dynamic.QUANTITIES), where)
         kw["quantity"] = obj["quantity"]
@@ -306,14 +324,11 @@ def load(path) -> tuple[str, str, object, dict]:
         kw["bands"] = tuple(float(b) for b in bl)
     if "point" in obj:
         kw["point"] = _int("[objective] point", obj["point"], where, 0)
-    integ = toml_table(d, "integrator", ("rtol", "atol", "dt_out"), where)
-    for k in integ:
-        kw[k] = _num(f"[integrator] {k}", integ[k], where)
-    if kw.get("dt_out", 5e-4) > case_files.MAX_DT_OUT * (1 + 1e-9):
-        raise InputError("[integrator] dt_out", kw["dt_out"], f"<= {case_files.MAX_DT_OUT:g} s",
-                         where)
-    params = toml_table(d, "parameters", tuple(case_files.parameter_names()), where)
-    kw["overrides"] = {k: case_files.parameter_value(k, v, where) for k, v in params.items()}
+    case_files.refuse(d.get("integrator"), "[integrator]", ("method", "atol_v", "dt"),
+                      "only in a case or sweep file (the optimisation integrates with CVODES; "
+                      "[check] method chooses the full-model check's integrator)", where)
+    kw.update(case_files.read_integrator(d.get("integrator", {}), where))
+    kw["overrides"] = case_files.read_parameters(d.get("parameters", {}), where)
     chk = toml_table(d, "check", ("full_model", "method"), where)
     extras["full_model"] = _bool("[check] full_model", chk.get("full_model", True), where)
     extras["method"] = case_files.method("[check] method", chk.get("method", "cvodes"), where)

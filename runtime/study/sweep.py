@@ -12,7 +12,7 @@ from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import groups, irregularity, metrics
-from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.errors import FileInputError, InputError
 from fstdyn.runtime.study.ensemble import seed_list
 from fstdyn.runtime.study.execution import unique_tasks
 from fstdyn.runtime.study.stats import describe, latin_hypercube
@@ -20,7 +20,7 @@ from fstdyn.runtime.study.tables import change_columns, metric_columns, run_row,
 from fstdyn.runtime.study.tasks import RunTask
 
 # ================================================================================ sweeps
-ISOLATOR_KEYS = ("Kv_kN_per_mm", "alpha", "L_mm", "l_hat")
+ISOLATOR_KEYS = case_files.ISOLATOR_KEYS
 SWEEP_TOP = ("name", "base", "baseline", "seeds", "seed0", "design", "parameters", "plot",
              "model", "run", "integrator")
 #: Parameters of the isolator design (replaced by the baseline's in its runs); the rest
@@ -41,6 +41,19 @@ class Sweep:
     lhs_seed: int = 0
 
 
+def _value(name: str, x, where: str):
+    """One value of swept parameter `name`, checked as the table it belongs to would check it
+    ([isolator], [run] speed_kmh, [irregularity] class or [parameters])."""
+    label = f"[parameters] {name}"
+    if name in ISOLATOR_KEYS:
+        return case_files.isolator_value(name, x, where, label)
+    if name == "speed_kmh":
+        return case_files.positive(label, x, where, "km/h")
+    if name == "class":
+        return case_files.track_class(label, x, where)
+    return case_files.parameter_value(name, x, where)
+
+
 def _values(name: str, v, method: str, where: str):
     """A grid's list of values, or an lhs range (lo, hi) / list of discrete values."""
     discrete = isinstance(v, dict) or name == "class" or method == "grid"
@@ -51,9 +64,7 @@ def _values(name: str, v, method: str, where: str):
     if not isinstance(v, list) or not v or any(isinstance(x, bool) or not isinstance(
             x, (int, float)) or not math.isfinite(x) for x in v):
         raise InputError(f"[parameters] {name}", v, "a non-empty list of finite numbers", where)
-    if name == "class":
-        for x in v:
-            case_files.track_class("[parameters] class", x, where)
+    v = [_value(name, x, where) for x in v]
     if discrete:
         return [float(x) if name != "class" else int(x) for x in v]
     if len(v) != 2 or not v[0] < v[1]:
@@ -72,7 +83,6 @@ def read_sweep(path, args=None) -> Sweep:
     (--method, --spec, --duration, ...) apply on top of its tables."""
     p = Path(path)
     if not p.is_file():
-        from fstdyn.runtime.errors import FileInputError
         raise FileInputError(p, "no such sweep file")
     d, where, name = case_files.read_named(p, SWEEP_TOP)
 
@@ -82,17 +92,18 @@ def read_sweep(path, args=None) -> Sweep:
         q = Path(c)
         return str(p.parent / q) if c.lower().endswith(".toml") and not q.is_absolute() else c
 
+    # the shared tables: read once, applied on top of the base (and baseline) case
+    model = case_files.read_model(d.get("model", {}), where)
+    case_files.refuse(d.get("run"), "[run]", ("margin_m",), case_files.MARGIN_ONLY, where)
+    run = case_files.read_run(d.get("run", {}), where)
+    integ = case_files.read_integrator(d.get("integrator", {}), where)
+
     def settings(case):
         s = case_files.resolve(case_path(case))
-        s.model = case_files.merge_tables(s.model, d.get("model", {}))
-        run = case_files.toml_table(d, "run", case_files.RUN_KEYS, where)
-        if "speed_kmh" in run:
-            s.speed_kmh = case_files.positive("[run] speed_kmh", run["speed_kmh"], where, "km/h")
-        if "duration_s" in run:
-            s.duration_s = case_files.positive("[run] duration_s", run["duration_s"], where, "s")
-        for k, v in case_files.toml_table(d, "integrator", case_files.INTEGRATOR_KEYS, where).items():
-            s.integrator[k] = case_files.method(f"[integrator] {k}", v, where) if k == "method" \
-                else case_files.positive(f"[integrator] {k}", v, where)
+        s.model = case_files.merge_tables(s.model, model)
+        s.speed_kmh = run.get("speed_kmh", s.speed_kmh)
+        s.duration_s = run.get("duration_s", s.duration_s)
+        s.integrator.update(integ)
         if args is not None:
             s = case_files.apply_flags(s, args)
         cfg, _ = case_files.to_config(s, progress=False)
