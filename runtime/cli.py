@@ -5,7 +5,8 @@ A subcommand module has `register(subparsers)`, which adds its parser and sets
 optimize, ...), write the module and add its name to SUBCOMMANDS; nothing else changes here.
 
 Errors the user can cause (bad values, unknown names, unreadable or malformed files, bad
-arguments) end as one line on stderr and exit status 2, never a traceback.
+arguments) end as one line on stderr and exit status 2, never a traceback; which exceptions
+end so, and with which status, is `fstdyn.runtime.errors.describe`.
 """
 from __future__ import annotations
 
@@ -13,8 +14,7 @@ import argparse
 import importlib
 import sys
 
-from fstdyn.generated.spec import SpecError
-from fstdyn.runtime.errors import EXIT_INPUT, FstdynError
+from fstdyn.runtime.errors import EXIT_INPUT, EXIT_INTERRUPTED, FstdynError, describe
 
 SUBCOMMANDS = (
     "fstdyn.runtime.commands.qzs",        # fstdyn qzs
@@ -25,9 +25,14 @@ SUBCOMMANDS = (
 )
 
 
-class _UsageError(Exception):
+class _UsageError(FstdynError):
+    """A bad command line (argparse's message), reported by the program that parsed it."""
+
+    exit_status = EXIT_INPUT
+
     def __init__(self, prog: str, message: str):
-        super().__init__(f"{prog}: error: {message}")
+        self.prog = prog
+        super().__init__(message)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command; return the exit status (0 ok, 2 bad input)."""
+    """Run the command; return the exit status (0 ok, 1 failed, 2 bad input, 130 interrupted)."""
     argv = sys.argv[1:] if argv is None else list(argv)
     args = None
     try:
@@ -57,20 +62,16 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help(sys.stderr)
             return EXIT_INPUT
         return int(args.func(args) or 0)
-    except _UsageError as exc:
-        print(str(exc), file=sys.stderr)
-        return EXIT_INPUT
-    except FstdynError as exc:
+    except (Exception, KeyboardInterrupt) as exc:
+        known = describe(exc)
+        if known is None:
+            raise                                   # a bug: its traceback is the report
+        message, status = known
         cmd = getattr(args, "command", None)
-        prog = f"fstdyn {cmd}" if cmd else "fstdyn"
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return exc.exit_status
-    except SpecError as exc:
-        print(f"fstdyn {getattr(args, 'command', '')}: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
-    except KeyboardInterrupt:
-        print("fstdyn: interrupted", file=sys.stderr)
-        return 130
+        prog = exc.prog if isinstance(exc, _UsageError) else f"fstdyn {cmd}" if cmd else "fstdyn"
+        kind = "" if status == EXIT_INTERRUPTED else "error: "
+        print(f"{prog}: {kind}{message}", file=sys.stderr)
+        return status
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,14 +1,35 @@
-"""User-facing errors of the fstdyn command.
+"""User-facing errors of the fstdyn command, and the one mapping of exceptions to messages.
 
 Anything the user typed or wrote in a file that cannot be used raises `InputError`; the CLI
 turns it into one line on stderr naming the parameter, the value and what is allowed, and
 exits with status 2. Nothing the user can get wrong should reach them as a traceback.
+
+`describe(exc)` is the one place that says which exceptions the user sees as one line and
+with which exit status; `fstdyn.runtime.cli.main` uses it:
+
+    InputError, FileInputError, a model SpecError     2   bad input
+    RunError, OptimizeError (any FstdynError)          1   the run or optimisation failed
+    StaleArtefactError (a stale or damaged artefact)   1   names the folder and what to do
+    KeyboardInterrupt                                  130
+    anything else                                      None: a bug, its traceback shows
+
+This module sits at the bottom of runtime/ and imports none of it, nor the artefact store:
+SpecError and StaleArtefactError are recognised by their class names and modules.
 """
 from __future__ import annotations
 
 import math
+import re
 
+EXIT_FAILURE = 1
 EXIT_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+#: (module, class name) of the errors defined outside runtime/ that the user can cause.
+SPEC_ERROR = ("fstdyn.generated.spec", "SpecError")
+STALE_ARTEFACT_ERROR = ("fstdyn.generated.store", "StaleArtefactError")
+#: What to do about a stale or damaged artefact.
+STALE_ARTEFACT_HINT = "delete the folder or run `fstdyn generate`"
 
 
 def _show(value) -> str:
@@ -70,3 +91,36 @@ class FileInputError(FstdynError, ValueError):
 
     def __str__(self) -> str:
         return self.message
+
+
+# ------------------------------------------------------------------------------ mapping
+def one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def is_a(exc: BaseException, module_and_name: tuple[str, str]) -> bool:
+    """Whether exc is an instance of the class (module, name), without importing it."""
+    return any((c.__module__, c.__name__) == module_and_name for c in type(exc).__mro__)
+
+
+def _stale_artefact(exc: BaseException) -> str:
+    """The store's own text (it names the artefact folder), with one piece of advice."""
+    text = re.sub(r"[;,.]?\s*delete the folder to regenerate it\.?$", "", one_line(exc))
+    path = getattr(exc, "path", None)
+    if path is not None and str(path) not in text:
+        text = f"artefact {path}: {text}"
+    return f"{text} (a stale or damaged artefact: {STALE_ARTEFACT_HINT})"
+
+
+def describe(exc: BaseException) -> tuple[str, int] | None:
+    """(one-line message, exit status) of an exception the user can act on; None for any
+    other (a bug: let its traceback show)."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted", EXIT_INTERRUPTED
+    if isinstance(exc, FstdynError):
+        return one_line(exc), exc.exit_status
+    if is_a(exc, SPEC_ERROR):
+        return one_line(exc), EXIT_INPUT
+    if is_a(exc, STALE_ARTEFACT_ERROR):
+        return _stale_artefact(exc), EXIT_FAILURE
+    return None
