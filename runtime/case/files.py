@@ -183,9 +183,10 @@ def isolator_value(key: str, value, where: str | None = None, label: str | None 
     return v
 
 
-def parameter_value(name: str, value, where: str) -> float:
-    """A physical parameter in SI: finite; >= 0 for dampings and damping ratios, else > 0."""
-    label = f"[parameters] {name}"
+def parameter_value(name: str, value, where: str, label: str | None = None) -> float:
+    """A physical parameter in SI: finite; >= 0 for dampings and damping ratios, else > 0;
+    `label` names it in the message (default: [parameters] name)."""
+    label = label or f"[parameters] {name}"
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise InputError(label, value, "a finite number (SI units)", where)
     v = float(value)

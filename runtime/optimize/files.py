@@ -131,9 +131,11 @@ def _design_value(u: str, v, where: str, label: str) -> float:
     return case_files.isolator_value(u, v, where, label) * optimize_design.USER[n][1]
 
 
-def _bounds(u: str, lo, hi, where: str, label: str) -> tuple[float, float]:
+def _bounds(u: str, lo, hi, where: str, label: str, table: bool = False) -> tuple[float, float]:
+    """[min, max] (or {min, max} when `table`) of a free design variable, SI."""
     unit = optimize_design.USER[_BY_USER[u]][2]
-    lo_si, hi_si = _design_value(u, lo, where, label), _design_value(u, hi, where, label)
+    lo_label, hi_label = (f"{label}.min", f"{label}.max") if table else (label, label)
+    lo_si, hi_si = _design_value(u, lo, where, lo_label), _design_value(u, hi, where, hi_label)
     if not lo_si <= hi_si:
         raise InputError(label, [lo, hi], f"[min, max] with min <= max ({unit})", where)
     return lo_si, hi_si
@@ -169,7 +171,7 @@ def parse_design(d: dict, kind: str, base: str, where: str) -> optimize_design.D
             if "min" not in v or "max" not in v:
                 raise InputError(label, v, "a table with min and max (and optionally start)",
                                  where)
-            free[n] = lo, hi = _bounds(u, v["min"], v["max"], where, label)
+            free[n] = lo, hi = _bounds(u, v["min"], v["max"], where, label, table=True)
             if "start" in v:
                 start[n] = _design_value(u, v["start"], where, f"{label}.start")
                 if not lo <= start[n] <= hi:

@@ -41,34 +41,33 @@ class Sweep:
     lhs_seed: int = 0
 
 
-def _value(name: str, x, where: str):
+def _value(name: str, x, where: str, label: str):
     """One value of swept parameter `name`, checked as the table it belongs to would check it
     ([isolator], [run] speed_kmh, [irregularity] class or [parameters])."""
-    label = f"[parameters] {name}"
     if name in ISOLATOR_KEYS:
         return case_files.isolator_value(name, x, where, label)
     if name == "speed_kmh":
         return case_files.positive(label, x, where, "km/h")
     if name == "class":
         return case_files.track_class(label, x, where)
-    return case_files.parameter_value(name, x, where)
+    return case_files.parameter_value(name, x, where, label)
 
 
 def _values(name: str, v, method: str, where: str):
     """A grid's list of values, or an lhs range (lo, hi) / list of discrete values."""
     discrete = isinstance(v, dict) or name == "class" or method == "grid"
+    label = f"[parameters] {name}"
     if isinstance(v, dict):
         if set(v) != {"values"}:
-            raise InputError(f"[parameters] {name}", v, "a list, or {values = [...]}", where)
-        v = v["values"]
-    if not isinstance(v, list) or not v or any(isinstance(x, bool) or not isinstance(
-            x, (int, float)) or not math.isfinite(x) for x in v):
-        raise InputError(f"[parameters] {name}", v, "a non-empty list of finite numbers", where)
-    v = [_value(name, x, where) for x in v]
+            raise InputError(label, v, "a list, or {values = [...]}", where)
+        v, label = v["values"], f"{label}.values"
+    if not isinstance(v, list) or not v:
+        raise InputError(label, v, "a non-empty list of finite numbers", where)
+    v = [_value(name, x, where, label) for x in v]   # types and ranges, as their tables check
     if discrete:
         return [float(x) if name != "class" else int(x) for x in v]
     if len(v) != 2 or not v[0] < v[1]:
-        raise InputError(f"[parameters] {name}", v, "[low, high] with low < high (lhs range), or "
+        raise InputError(label, v, "[low, high] with low < high (lhs range), or "
                          "{values = [...]} for discrete values", where)
     return (float(v[0]), float(v[1]))
 
@@ -86,9 +85,9 @@ def read_sweep(path, args=None) -> Sweep:
         raise FileInputError(p, "no such sweep file")
     d, where, name = case_files.read_named(p, SWEEP_TOP)
 
-    def case_path(c):
+    def case_path(key, c):
         if not isinstance(c, str):
-            raise InputError("base/baseline", c, "a case name or a case file", where)
+            raise InputError(key, c, "a case name or a case file", where)
         q = Path(c)
         return str(p.parent / q) if c.lower().endswith(".toml") and not q.is_absolute() else c
 
@@ -98,8 +97,8 @@ def read_sweep(path, args=None) -> Sweep:
     run = case_files.read_run(d.get("run", {}), where)
     integ = case_files.read_integrator(d.get("integrator", {}), where)
 
-    def settings(case):
-        s = case_files.resolve(case_path(case))
+    def settings(key, case):
+        s = case_files.resolve(case_path(key, case))
         s.model = case_files.merge_tables(s.model, model)
         s.speed_kmh = run.get("speed_kmh", s.speed_kmh)
         s.duration_s = run.get("duration_s", s.duration_s)
@@ -108,12 +107,12 @@ def read_sweep(path, args=None) -> Sweep:
             s = case_files.apply_flags(s, args)
         cfg, _ = case_files.to_config(s, progress=False)
         if cfg.profile_csv:
-            raise InputError("base", case, "an FRA class sample (a measured profile has no "
+            raise InputError(key, case, "an FRA class sample (a measured profile has no "
                              "seeds to sweep)", where)
         return cfg
 
-    base = settings(d.get("base", "case1"))
-    baseline = settings(d["baseline"]) if "baseline" in d else None
+    base = settings("base", d.get("base", "case1"))
+    baseline = settings("baseline", d["baseline"]) if "baseline" in d else None
     seeds_n = d.get("seeds", 1)
     if isinstance(seeds_n, bool) or not isinstance(seeds_n, int) or seeds_n < 1:
         raise InputError("seeds", seeds_n, "an integer >= 1 (realisations per point)", where)
