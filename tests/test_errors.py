@@ -1,0 +1,158 @@
+"""One mapping of exceptions to one-line messages and exit statuses (errors.describe), used
+by `fstdyn`: every error a user can cause or meet is one line on stderr with its status, a
+stale or damaged artefact included; anything else (a bug) keeps its traceback."""
+from __future__ import annotations
+
+import ast
+import contextlib
+import io
+import shutil
+import warnings
+from pathlib import Path
+
+import pytest
+
+from fstdyn.generated import store
+from fstdyn.generated.spec import SpecError
+from fstdyn.runtime import cli, errors
+from fstdyn.runtime.case.config import RunError
+from fstdyn.runtime.commands import simulate as simulate_command
+from fstdyn.runtime.errors import FileInputError, InputError, describe
+from fstdyn.runtime.optimize.design import OptimizeError
+
+TINY = ("[rail]\nn_modes = 4\n[slab]\nn_slabs = 2\nn_bending = 0\n"
+        "[train]\nn_cars = 0\nn_moving_loads = 1\n")
+
+
+def run_cli(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = cli.main([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()
+
+
+def one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+# ------------------------------------------------------------------------------ real causes
+def test_input_error_is_one_line_and_status_2(tmp_path):
+    rc, _, err = run_cli(["simulate", "case9", "--out", tmp_path])
+    line = one_line(err)
+    assert rc == 2 and line.startswith("fstdyn simulate: error: CASE = 'case9'"), line
+
+
+def test_file_input_error_is_one_line_and_status_2(tmp_path):
+    rc, _, err = run_cli(["generate", tmp_path / "nope.toml"])
+    line = one_line(err)
+    assert rc == 2 and "nope.toml" in line and "no such spec file" in line, line
+
+
+def test_spec_error_is_one_line_and_status_2(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text("[rail]\nn_modes = 0\n")
+    rc, _, err = run_cli(["generate", f])
+    assert rc == 2 and one_line(err) == "fstdyn generate: error: rail.n_modes = 0: must be an " \
+                                        "integer > 0"
+
+
+def test_usage_error_is_one_line_and_status_2():
+    rc, _, err = run_cli(["simulate"])
+    line = one_line(err)
+    assert rc == 2 and line.startswith("fstdyn simulate: error: ") and "--help" in line, line
+
+
+@pytest.fixture(scope="module")
+def tiny_store(tmp_path_factory):
+    """A store holding one tiny generated model (4 rail modes, 2 slabs, one moving load)."""
+    root = tmp_path_factory.mktemp("tiny")
+    (root / "tiny.toml").write_text(TINY)
+    mp = pytest.MonkeyPatch()
+    mp.setenv("FSTDYN_GENERATED", str(root / "store"))
+    try:
+        with warnings.catch_warnings():                   # too few rail modes: a note
+            warnings.simplefilter("ignore")
+            rc, out, err = run_cli(["generate", root / "tiny.toml"])
+    finally:
+        mp.undo()
+    assert rc == 0, err
+    return root
+
+
+@pytest.mark.parametrize("damage, words", [
+    ("function", "ode.casadi.gz is missing or was modified"),
+    ("manifest", "no readable manifest"),
+    ("stale", "manifest field 'generator' differs"),
+])
+def test_a_stale_or_damaged_artefact_is_one_line_naming_the_folder(damage, words, tiny_store,
+                                                                   tmp_path, monkeypatch):
+    store_dir = tmp_path / "store"
+    shutil.copytree(tiny_store / "store", store_dir)
+    monkeypatch.setenv("FSTDYN_GENERATED", str(store_dir))
+    (folder,) = [p for p in store_dir.iterdir() if p.name.startswith("model-")]
+    if damage == "function":
+        with open(folder / "ode.casadi.gz", "ab") as f:
+            f.write(b"damage")
+    elif damage == "manifest":
+        (folder / "manifest.json").write_text("{")
+    else:                                             # written by another generator version
+        text = (folder / "manifest.json").read_text()
+        (folder / "manifest.json").write_text(text.replace(store.generator_hash(), "0" * 64))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc, _, err = run_cli(["generate", tiny_store / "tiny.toml"])
+    line = one_line(err)
+    assert rc == 1, line
+    assert line.startswith("fstdyn generate: error: ") and str(folder) in line, line
+    assert words in line and "delete the folder or run `fstdyn generate`" in line, line
+
+
+# ------------------------------------------------------------------------------ each class
+@pytest.mark.parametrize("exc, status, text", [
+    (InputError("--speed", -1.0, "> 0 km/h"), 2, "error: --speed = -1: allowed > 0 km/h"),
+    (FileInputError("x.toml", "cannot be read"), 2, "error: file 'x.toml': cannot be read"),
+    (SpecError("rail.n_modes = 0: must be\nan integer > 0"), 2,
+     "error: rail.n_modes = 0: must be an integer > 0"),
+    (store.StaleArtefactError("artefact /s/model-1: file a is missing or was modified; delete "
+                              "the folder to regenerate it"), 1,
+     "error: artefact /s/model-1: file a is missing or was modified (a stale or damaged "
+     "artefact: delete the folder or run `fstdyn generate`)"),
+    (RunError("no static equilibrium:\n snap-through"), 1,
+     "error: no static equilibrium: snap-through"),
+    (OptimizeError("no feasible start"), 1, "error: no feasible start"),
+    (KeyboardInterrupt(), 130, "interrupted"),
+])
+def test_each_class_through_the_cli_is_one_line_with_its_status(exc, status, text, monkeypatch,
+                                                                tmp_path):
+    def fail(args):
+        raise exc
+    monkeypatch.setattr(simulate_command, "run_simulate", fail)
+    rc, _, err = run_cli(["simulate", "case1", "--out", tmp_path])
+    assert rc == status and one_line(err) == f"fstdyn simulate: {text}", err
+
+
+def test_a_bug_keeps_its_traceback(monkeypatch, tmp_path):
+    def fail(args):
+        raise TypeError("a bug")
+    monkeypatch.setattr(simulate_command, "run_simulate", fail)
+    assert describe(TypeError("a bug")) is None
+    with pytest.raises(TypeError, match="a bug"):
+        run_cli(["simulate", "case1", "--out", tmp_path])
+
+
+def test_classes_from_generated_are_known_by_module_and_name_only():
+    """A class of the same name elsewhere is not taken for the store's."""
+    same_name = type("StaleArtefactError", (RuntimeError,), {"__module__": "elsewhere"})
+    assert describe(same_name("x")) is None
+    sub = type("Mine", (store.StaleArtefactError,), {})
+    assert describe(sub("artefact /s: broken"))[1] == 1
+    assert describe(SpecError("x")) == ("x", 2)
+
+
+def test_errors_module_imports_no_runtime_module_nor_the_store():
+    tree = ast.parse(Path(errors.__file__).read_text())
+    names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    assert names and not [m for m in names if m.startswith("fstdyn")], names
