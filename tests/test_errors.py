@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import contextlib
 import io
+import json
 import shutil
 import warnings
 from pathlib import Path
@@ -84,7 +85,7 @@ def tiny_store(tmp_path_factory):
 @pytest.mark.parametrize("damage, words", [
     ("function", "ode.casadi.gz is missing or was modified"),
     ("manifest", "no readable manifest"),
-    ("stale", "manifest field 'generator' differs"),
+    ("stale", "does not match"),
 ])
 def test_a_stale_or_damaged_artefact_is_one_line_naming_the_folder(damage, words, tiny_store,
                                                                    tmp_path, monkeypatch):
@@ -97,9 +98,10 @@ def test_a_stale_or_damaged_artefact_is_one_line_naming_the_folder(damage, words
             f.write(b"damage")
     elif damage == "manifest":
         (folder / "manifest.json").write_text("{")
-    else:                                             # written by another generator version
-        text = (folder / "manifest.json").read_text()
-        (folder / "manifest.json").write_text(text.replace(store.generator_hash(), "0" * 64))
+    else:                                             # the folder of another model's key
+        manifest = json.loads((folder / "manifest.json").read_text())
+        manifest["key"] = "0" * 64
+        (folder / "manifest.json").write_text(json.dumps(manifest))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rc, _, err = run_cli(["generate", tiny_store / "tiny.toml"])
