@@ -71,7 +71,8 @@ RUN_KEYS = ("speed_kmh", "duration_s", "margin_m")
 IRREGULARITY_KEYS = ("class", "seed", "band_m", "k", "profile")
 INTEGRATOR_KEYS = ("method", "rtol", "atol", "atol_v", "dt", "dt_out")
 #: Where a key a case or sweep file cannot use belongs instead.
-MARGIN_ONLY = "only in an optimisation file (case and sweep runs keep a 10 m margin)"
+MARGIN_ONLY = (f"only in an optimisation file (case and sweep runs keep a "
+               f"{model_spec.RunSpec().margin:g} m margin)")
 # physical parameters settable under [parameters], and where the others are set instead
 _ELSEWHERE = {
     **{n: f"[isolator] {u} in a case file, [design] {u} in an optimisation file"
