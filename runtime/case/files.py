@@ -58,6 +58,7 @@ from pathlib import Path
 from fstdyn.generated import spec as model_spec
 from fstdyn.runtime.case.config import CaseConfig
 from fstdyn.runtime.core import groups, integrate, irregularity
+from fstdyn.runtime.core.isolator import PARAMETERS
 from fstdyn.runtime.core.model import default_values
 from fstdyn.runtime.errors import FileInputError, InputError
 
@@ -448,7 +449,10 @@ def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]
         raise InputError("integrator", opt.method, str(exc)) from None
     if s.profile is not None:
         irregularity.load_csv(s.profile)          # a bad profile fails here, before any work
-    cfg = CaseConfig(case=s.name, isolator=s.isolator, overrides=dict(s.parameters), spec=spec,
+    # the isolator settled in SI here, once: a shipped group is not looked up again per use
+    iso = s.isolator if s.isolator is not None else dict(zip(PARAMETERS, groups.shipped().get(
+        s.group or s.name).params))
+    cfg = CaseConfig(case=s.name, isolator=iso, overrides=dict(s.parameters), spec=spec,
                      run=run, integrator=opt, source=s.source,
                      track_class=s.track_class if s.track_class is not None else 5,
                      seed=s.seed if s.seed is not None else irregularity.DEFAULT_SEED,
