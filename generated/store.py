@@ -64,9 +64,32 @@ def cpu_id() -> str:
 
 
 def store_dir() -> Path:
-    """Where artefacts live: $FSTDYN_GENERATED, else this package's folder."""
+    """Where artefacts live, in this order:
+
+    1. ``$FSTDYN_GENERATED``, when set (a store shared by a Dask cluster, a test's store);
+    2. this package's folder, ``generated/``, when fstdyn runs from its source tree (a checkout
+       or an editable install, ``make setup``). The source tree is recognised by the package
+       folder's parent holding both the ``generator/`` folder and a ``pyproject.toml`` with
+       ``name = "fstdyn"``; an installed wheel has no ``pyproject.toml`` beside its packages;
+    3. else the user's cache, ``$XDG_CACHE_HOME/fstdyn/generated`` (``~/.cache/fstdyn/generated``
+       when XDG_CACHE_HOME is unset or empty): an installed package's folder may be read-only
+       and must not change at run time (~70 MB of generated models would land in
+       site-packages).
+
+    The folder is created on the first write, not here.
+    """
     env = os.environ.get("FSTDYN_GENERATED")
-    return Path(env) if env else Path(__file__).resolve().parent
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parent
+    try:
+        pyproject = (here.parent / "pyproject.toml").read_text(encoding="utf-8")
+    except OSError:
+        pyproject = ""
+    if (here.parent / "generator").is_dir() and 'name = "fstdyn"' in pyproject:
+        return here
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(cache) / "fstdyn" / "generated"
 
 
 def canonical_json(obj) -> str:

@@ -24,6 +24,8 @@ from fstdyn.runtime.optimize.design import OptimizeError, group_values
 
 # ============================================================================== design load
 def _cache_dir() -> Path:
+    """$FSTDYN_CACHE, else $XDG_CACHE_HOME/fstdyn, else ~/.cache/fstdyn: never the package's
+    folder (an installed package must not change at run time)."""
     env = os.environ.get("FSTDYN_CACHE")
     if env:
         return Path(env)
@@ -44,8 +46,9 @@ def design_load(case: str = "case4", spec: ModelSpec | None = None, t0: float = 
     design load does not depend on a seed).
 
     Returns {F_op_N, x_op_m (that isolator's static displacement), slab, isolator, case,
-    model, t0_s, cached}. Cached on disk ($FSTDYN_CACHE, else ~/.cache/fstdyn) by the model's
-    artefact key, the group's values and the static solver's sources.
+    model, t0_s, cached}. Cached on disk ($FSTDYN_CACHE, else $XDG_CACHE_HOME/fstdyn or
+    ~/.cache/fstdyn) by the model's artefact key, the group's values and the static solver's
+    sources.
     """
     spec = spec or ModelSpec()
     vals = group_values(case)
