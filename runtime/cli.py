@@ -14,6 +14,7 @@ import importlib
 import sys
 
 from fstdyn.generated.spec import SpecError
+from fstdyn.runtime import provenance
 from fstdyn.runtime.errors import EXIT_INPUT, FstdynError
 
 SUBCOMMANDS = (
@@ -37,9 +38,23 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(self.prog, f"{message} (see '{self.prog} --help')")
 
 
+def version_line() -> str:
+    """What `fstdyn --version` prints: the version, the git commit when fstdyn runs from a
+    checkout, and the versions that can change a result, e.g. ``fstdyn 0.2.0 (commit abc123,
+    Python 3.11.7, CasADi 3.7.2, SymPy 1.14.0, NumPy 2.4.6)``."""
+    v = provenance.versions()
+    commit = provenance.git_commit()
+    parts = ([f"commit {commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}"]
+             if commit else []) + [f"Python {v['python']}", f"CasADi {v['casadi']}",
+                                   f"SymPy {v['sympy']}", f"NumPy {v['numpy']}"]
+    return f"fstdyn {provenance.version()} ({', '.join(parts)})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fstdyn", description="Vehicle–floating-slab-track dynamics on "
                      "nonlinear quasi-zero-stiffness isolators (Zhao et al.).")
+    parser.add_argument("--version", action="store_true",
+                        help="print the fstdyn, Python and dependency versions and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in SUBCOMMANDS:
         importlib.import_module(name).register(sub)
@@ -53,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+        if args.version:
+            print(version_line())
+            return 0
         if getattr(args, "func", None) is None:
             parser.print_help(sys.stderr)
             return EXIT_INPUT
