@@ -3,29 +3,77 @@ their statistics.
 """
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from fstdyn.runtime import provenance
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.case.config import CaseConfig
 from fstdyn.runtime.core import irregularity, metrics
+from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.study.execution import run_study
 from fstdyn.runtime.study.stats import LEVEL, describe, seeds_needed
 from fstdyn.runtime.study.tables import (
+    CONFIG_COLUMNS,
     change_columns,
     metric_columns,
+    provenance_lines,
     run_row,
     time_split,
     unit_of,
+    write_json,
     write_table,
+    write_timing,
 )
-from fstdyn.runtime.study.tasks import BAND_KEYS, CHANGE_KEYS, RunTask
+from fstdyn.runtime.study.tasks import BAND_KEYS, CHANGE_KEYS, RunTask, run_configuration
+
+#: The columns of runs.csv before the metrics: the run, its status and its configuration.
+RUN_COLUMNS = ["case", "seed", "status", "error"] + CONFIG_COLUMNS
 
 
 # ================================================================================ ensembles
 def seed_list(n: int, seed0: int = irregularity.DEFAULT_SEED) -> list[int]:
     return [int(seed0) + i for i in range(int(n))]
+
+
+def ensemble_configs(configs, baseline: CaseConfig | None = None) -> tuple[dict, str]:
+    """The cases of an ensemble checked and ordered: ({name: config}, baseline name), the
+    baseline first (default: case1 if given, else the first case).
+
+    Every case must make a valid run on an FRA class sample (a measured profile has no seeds),
+    distinct cases need distinct names, and all share the baseline's irregularity, model spec
+    and run (speed, duration): the changes are formed seed by seed. Raises InputError.
+    """
+    given = ([baseline] if baseline is not None else []) + list(configs)
+    out: dict[str, CaseConfig] = {}
+    for cfg in given:
+        case_run.check_run(cfg.spec, cfg.run)
+        if cfg.profile_csv:
+            raise InputError("case", cfg.case, "an FRA class sample (a measured profile has no "
+                             "seeds to vary)")
+        if cfg.case in out and out[cfg.case].key() != cfg.key():
+            raise InputError("case", cfg.case, f"cases with distinct names: {cfg.case!r} is "
+                             "already in the ensemble with another configuration")
+        out.setdefault(cfg.case, cfg)
+    if not out:
+        raise InputError("cases", [], "at least one case")
+    name = baseline.case if baseline is not None else ("case1" if "case1" in out else next(iter(out)))
+    ref = out[name]
+    for c, cfg in out.items():
+        for what, a, b in (("irregularity (class, wavelengths, k)",
+                            (cfg.track_class, cfg.band, cfg.psd_k),
+                            (ref.track_class, ref.band, ref.psd_k)),
+                           ("model spec", cfg.spec.structural(), ref.spec.structural()),
+                           ("run (speed, duration)", (cfg.run.speed, cfg.run.duration),
+                            (ref.run.speed, ref.run.duration))):
+            if a != b:
+                raise InputError("case", c, f"the same {what} as the baseline {name!r}: "
+                                 "cases of an ensemble are compared seed by seed")
+    order = [name] + [c for c in out if c != name]
+    return {c: out[c] for c in order}, name
 
 
 def ensemble_tasks(configs: dict, seeds) -> list[RunTask]:
@@ -46,6 +94,17 @@ class EnsembleResult:
     failed: int
     precision: dict
     timing: dict
+    metrics: list = field(default_factory=list)       # the metric columns of rows
+    configuration: dict = field(default_factory=dict)  # what provenance records (full config)
+    folder: Path | None = None                        # where it was written
+    files: list = field(default_factory=list)         # the files written there (names)
+    runs: int = 0                                     # runs of the ensemble (cases x seeds)
+    interrupted: bool = False                         # stopped by Ctrl-C (finished runs kept)
+
+    @property
+    def complete(self) -> bool:
+        """Every run simulated and none failed."""
+        return not (self.missing or self.failed or self.interrupted)
 
 
 def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
@@ -55,8 +114,8 @@ def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
     tasks = {c: [RunTask(replace(configs[c], seed=s)) for s in seeds] for c in cases}
     nominal = next((r["bands"]["nominal_hz"] for r in records.values() if r.get("bands")),
                    metrics.third_octave_bands().nominal.tolist())
-    columns = ["case", "seed", "status", "run_key", "error"] + \
-        metric_columns(nominal, len(cases) > 1)
+    metric_cols = metric_columns(nominal, len(cases) > 1)
+    columns = RUN_COLUMNS + metric_cols
     rows, per_case = [], {}
     for c in cases:
         per_case[c] = []
@@ -69,7 +128,7 @@ def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
     for c in cases:
         ok = [r for r in per_case[c] if r["status"] == "ok"]
         stats[c] = {col: describe([r.get(col, math.nan) for r in ok])
-                    for col in columns[5:] if c != baseline or not col.startswith("d")}
+                    for col in metric_cols if c != baseline or not col.startswith("d")}
         bands[c] = {"nominal_hz": nominal}
         for p, key, u in BAND_KEYS:
             d = [describe([r.get(f"{p}_{f:g}Hz_{u}", math.nan) for r in ok]) for f in nominal]
@@ -96,7 +155,25 @@ def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
                           columns=columns, stats=stats, bands=bands,
                           missing=sum(1 for r in rows if r["status"] == "missing"),
                           failed=sum(1 for r in rows if r["status"] == "failed"),
-                          precision=prec, timing=time_split(all_recs))
+                          precision=prec, timing=time_split(all_recs), metrics=metric_cols,
+                          configuration=ensemble_configuration(configs, baseline, seeds, prec))
+
+
+def ensemble_configuration(configs: dict, baseline: str, seeds, precision: dict) -> dict:
+    """What an ensemble's provenance records: every case's full configuration (model spec,
+    run, integrator, isolator, irregularity; SI; its seed replaced by the ensemble's), the
+    baseline, the seeds, the precision asked for, and each run's key (as in runs.csv)."""
+    cases = {}
+    for c, cfg in configs.items():
+        d = run_configuration(cfg)
+        for k in ("seed", "key"):
+            d.pop(k, None)
+        cases[c] = d
+    runs = [{"key": t.key, "case": t.cfg.case, "seed": t.cfg.seed}
+            for t in ensemble_tasks(configs, seeds)]
+    return {"study": "ensemble", "baseline": baseline, "seeds": list(seeds),
+            "precision": {k: precision[k] for k in ("level", "half_width_dB", "half_width_pct")},
+            "cases": cases, "runs": runs}
 
 
 def fmt_number(v, nd=2) -> str:
@@ -168,24 +245,26 @@ def _stats_rows(res: EnsembleResult) -> list[dict]:
 
 
 def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
-    """runs.csv (one row per run), timing.csv, summary.csv / .json / .md."""
+    """runs.csv (one row per run), summary.csv / .json / .md and provenance.json (the
+    provenance record, which summary.json holds too)."""
     folder = Path(folder)
     paths = [write_table(folder / "runs.csv", res.rows, res.columns)]
     cols = ["case", "metric", "unit", "n", "mean", "std", "ci_low", "ci_high", "half_width",
             "seeds_for_precision"]
     paths.append(write_table(folder / "summary.csv", _stats_rows(res), cols))
+    prov = provenance.provenance(res.configuration)
     summary = {"cases": res.cases, "baseline": res.baseline, "seeds": res.seeds,
                "level": LEVEL, "failed": res.failed, "missing": res.missing,
                "stats": res.stats, "bands": res.bands, "precision": res.precision,
                "timing_s": res.timing,
-               "units": {col: unit_of(col) for col in res.columns[5:]}}
-    (folder / "summary.json").write_text(json.dumps(metrics.jsonable(summary), indent=1,
-                                                    allow_nan=False))
-    paths.append(folder / "summary.json")
-    md = [f"# Ensemble: {', '.join(res.cases)} (baseline {res.baseline})", "",
-          f"{len(res.seeds)} irregularity seeds per case ({res.seeds[0]}…{res.seeds[-1]}), the "
-          f"same for every case; changes formed seed by seed. Mean, standard deviation and "
-          f"{100 * LEVEL:g} % confidence interval of the mean (Student t).", ""]
+               "units": {col: unit_of(col) for col in res.metrics}, "provenance": prov}
+    paths.append(write_json(folder / "summary.json", summary))
+    paths.append(write_json(folder / "provenance.json", prov))
+    md = [f"# Ensemble: {', '.join(res.cases)} (baseline {res.baseline})", ""]
+    md += [f"- {line}" for line in provenance_lines(prov, res.configuration["cases"])] + [""]
+    md += [f"{len(res.seeds)} irregularity seeds per case ({res.seeds[0]}…{res.seeds[-1]}), the "
+           f"same for every case; changes formed seed by seed. Mean, standard deviation and "
+           f"{100 * LEVEL:g} % confidence interval of the mean (Student t).", ""]
     for c in res.cases:
         md += [f"## {c}", "", "| metric | unit | n | mean | std | 95 % interval |",
                "|---|---|---:|---:|---:|---|"]
@@ -199,3 +278,23 @@ def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
     (folder / "summary.md").write_text("\n".join(md) + "\n")
     paths.append(folder / "summary.md")
     return paths
+
+
+def run_ensemble(configs: dict, baseline: str, seeds, folder: Path, backend, *,
+                 max_runs: int | None = None, retry_failed: bool = False,
+                 precision_db: float = 0.5, precision_pct: float = 5.0,
+                 log=None) -> EnsembleResult:
+    """Simulate the runs of an ensemble not yet on disk (configs and baseline as from
+    :func:`ensemble_configs`), then write its tables into `folder`: runs/, runs.csv,
+    timing.csv, summary.csv / .json / .md, provenance.json. Missing runs (max_runs, Ctrl-C)
+    and failed ones are left out of the statistics and counted in the result."""
+    folder = Path(folder)
+    tasks = ensemble_tasks(configs, seeds)
+    out = run_study(tasks, folder, backend, max_runs=max_runs, retry_failed=retry_failed,
+                    log=log)
+    res = ensemble_result(configs, baseline, seeds, out.records, precision_db, precision_pct)
+    paths = write_ensemble(res, folder)
+    paths.insert(1, write_timing(folder / "timing.csv", tasks, out.records))
+    res.folder, res.files = folder, [p.name for p in paths]
+    res.runs, res.interrupted = len(tasks), out.interrupted
+    return res

@@ -8,16 +8,26 @@ import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from fstdyn.runtime import provenance
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import groups, irregularity, metrics
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.study.ensemble import seed_list
-from fstdyn.runtime.study.execution import unique_tasks
+from fstdyn.runtime.study.execution import run_study, unique_tasks
 from fstdyn.runtime.study.stats import describe, latin_hypercube
-from fstdyn.runtime.study.tables import change_columns, metric_columns, run_row, time_split
-from fstdyn.runtime.study.tasks import RunTask
+from fstdyn.runtime.study.tables import (
+    CONFIG_COLUMNS,
+    change_columns,
+    metric_columns,
+    run_row,
+    time_split,
+    write_json,
+    write_table,
+    write_timing,
+)
+from fstdyn.runtime.study.tasks import RunTask, run_configuration
 
 # ================================================================================ sweeps
 ISOLATOR_KEYS = ("Kv_kN_per_mm", "alpha", "L_mm", "l_hat")
@@ -39,6 +49,7 @@ class Sweep:
     points: list                      # list of {name: value} in user units
     plot: dict
     lhs_seed: int = 0
+    source: str = ""                  # the sweep file
 
 
 def _values(name: str, v, method: str, where: str):
@@ -154,7 +165,7 @@ def read_sweep(path, args=None) -> Sweep:
                          "dVAL_peak_dB, VAL_peak_dB, dVAL_10Hz_dB, max_slab_slab_mm", where)
     sw = Sweep(name=case_files.safe_name(name), base=base, baseline=baseline,
                seeds=seed_list(seeds_n, seed0), method=method, parameters=values,
-               points=points, plot=plot, lhs_seed=lhs_seed)
+               points=points, plot=plot, lhs_seed=lhs_seed, source=str(p))
     for i, _ in enumerate(points):          # every point must make a valid run (fail early)
         case_run.check_run(point_config(sw, i).spec, point_config(sw, i).run)
     return sw
@@ -232,7 +243,8 @@ def sweep_result(sw: Sweep, records: dict) -> dict:
     nominal = next((r["bands"]["nominal_hz"] for r in records.values() if r.get("bands")),
                    metrics.third_octave_bands().nominal.tolist())
     extra = sorted({k for t in pts for k in t.inputs if k not in INPUT_COLUMNS})
-    columns = list(INPUT_COLUMNS) + extra + ["seed", "status", "run_key", "error"] + \
+    columns = list(INPUT_COLUMNS) + extra + ["seed", "status", "error"] + \
+        [c for c in CONFIG_COLUMNS if c not in INPUT_COLUMNS] + \
         metric_columns(nominal, sw.baseline is not None)
     rows = [run_row(t, records.get(t.key), records.get(base_by.get(t.key, ""))) for t in pts]
     rows += [run_row(t, records.get(t.key)) for t in bases]
@@ -255,3 +267,56 @@ def sweep_result(sw: Sweep, records: dict) -> dict:
         [c for col in zcols for c in (col, f"{col}_half_width")] + ["errors"]
     return {"rows": rows, "columns": columns, "points": points, "point_columns": pcols,
             "timing": time_split([records[t.key] for t in pts + bases if t.key in records])}
+
+
+def sweep_configuration(sw: Sweep) -> dict:
+    """What a sweep's provenance records: the sweep file, the design (method, parameters,
+    points in user units, seeds), the full configuration of the base and baseline cases
+    (model spec, run, integrator, isolator, irregularity; SI) and each run's key, point and
+    seed (as in sweep.csv)."""
+    def case(cfg):
+        if cfg is None:
+            return None
+        d = run_configuration(cfg)
+        for k in ("seed", "key"):
+            d.pop(k, None)
+        return d
+    pts, bases = sweep_tasks(sw)
+    return {"study": "sweep", "file": sw.source, "name": sw.name, "method": sw.method,
+            "lhs_seed": sw.lhs_seed, "parameters": {k: list(v) for k, v in sw.parameters.items()},
+            "points": sw.points, "seeds": sw.seeds, "plot": sw.plot, "base": case(sw.base),
+            "baseline": case(sw.baseline),
+            "runs": [{"key": t.key, "point": t.inputs["point"], "case": t.cfg.case,
+                      "seed": t.cfg.seed} for t in pts + bases]}
+
+
+def run_sweep(sw: Sweep, folder: Path, backend, *, max_runs: int | None = None,
+              retry_failed: bool = False, log=None) -> dict:
+    """Simulate the runs of a sweep not yet on disk, then write its tables into `folder`:
+    runs/, sweep.csv (one row per run), points.csv (per point: means and 95 % half-widths),
+    timing.csv, sweep.json (the design, counts, timing and provenance) and provenance.json.
+
+    Returns :func:`sweep_result` plus sweep (the Sweep), folder, files (names written), runs
+    (how many), failed, missing and interrupted."""
+    folder = Path(folder)
+    pts, bases = sweep_tasks(sw)
+    tasks = unique_tasks(bases + pts)
+    out = run_study(tasks, folder, backend, max_runs=max_runs, retry_failed=retry_failed,
+                    log=log)
+    result = sweep_result(sw, out.records)
+    paths = [write_table(folder / "sweep.csv", result["rows"], result["columns"]),
+             write_table(folder / "points.csv", result["points"], result["point_columns"]),
+             write_timing(folder / "timing.csv", tasks, out.records)]
+    prov = provenance.provenance(sweep_configuration(sw))
+    design = {"name": sw.name, "method": sw.method, "lhs_seed": sw.lhs_seed,
+              "parameters": {k: list(v) for k, v in sw.parameters.items()},
+              "points": sw.points, "seeds": sw.seeds, "base": sw.base.case,
+              "baseline": sw.baseline.case if sw.baseline else None, "plot": sw.plot,
+              "runs": len(tasks), "failed": out.failed, "timing_s": result["timing"],
+              "provenance": prov}
+    paths.append(write_json(folder / "sweep.json", design))
+    paths.append(write_json(folder / "provenance.json", prov))
+    result.update(sweep=sw, folder=folder, files=[p.name for p in paths], runs=len(tasks),
+                  failed=out.failed, missing=len(tasks) - len(out.records),
+                  interrupted=out.interrupted)
+    return result

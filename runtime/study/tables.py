@@ -3,14 +3,24 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from fstdyn.generated import store
+from fstdyn.generated import spec as model_spec
+from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.core import metrics
 from fstdyn.runtime.study.tasks import BAND_KEYS, CHANGE_KEYS, REPORT_BANDS, SCALARS, RunTask
+
+#: Columns that say which configuration a row ran: the run's configuration key (its record in
+#: runs/ and its entry in provenance.json), the model spec (a summary and the generated
+#: model's key), the simulated time (s), the train speed (km/h) and the integrator. A column
+#: rather than comment lines above the header: spreadsheets read it as data.
+CONFIG_COLUMNS = ["key", "model", "model_key", "duration_s", "speed_kmh", "method"]
 
 
 # ================================================================================ tables
@@ -55,11 +65,37 @@ def changes(ref: dict, rec: dict) -> dict:
     return out
 
 
+def spec_summary(spec: ModelSpec | dict) -> str:
+    """The model spec (or its structural dict) in a few words, without commas for CSV cells,
+    e.g. ``'1 car; 13 slabs (3 bending modes); 130 rail modes'``; the full spec is in
+    provenance.json, and the model key identifies it exactly."""
+    if isinstance(spec, dict):
+        spec = model_spec.from_dict(spec)
+    t, sl = spec.train, spec.slab
+    parts = [f"{t.n_cars} car{'s' if t.n_cars != 1 else ''}"]
+    if t.n_moving_loads:
+        parts.append(f"{t.n_moving_loads} moving load{'s' if t.n_moving_loads != 1 else ''}")
+    parts += [f"{sl.n_slabs} slabs ({sl.n_bending} bending modes)", f"{spec.rail.n_modes} rail modes"]
+    if spec.contact != "hertz":
+        parts.append(f"{spec.contact} contact")
+    return "; ".join(parts)
+
+
+def config_cells(cfg: case_config.CaseConfig, key: str | None = None) -> dict:
+    """The CONFIG_COLUMNS of a run's row (user units: s, km/h); `key`: cfg.key() if known."""
+    return {"key": key or cfg.key(), "model": spec_summary(cfg.spec),
+            "model_key": store.artefact_key("model", cfg.spec.structural())[:16],
+            "duration_s": cfg.run.duration, "speed_kmh": cfg.run.speed * 3.6,
+            "method": cfg.integrator.method}
+
+
 def run_row(task: RunTask, rec: dict | None, ref: dict | None = None) -> dict:
-    """One table row: the task's inputs, status, scalar metrics, band levels, changes."""
-    row = {**task.inputs, "run_key": task.key, "case": task.cfg.case, "seed": task.cfg.seed,
+    """One table row: the task's inputs, status, configuration, scalar metrics, band levels,
+    changes."""
+    row = {**task.inputs, "case": task.cfg.case, "seed": task.cfg.seed,
            "status": "missing" if rec is None else rec["status"],
-           "error": "" if rec is None else (rec.get("error") or "")}
+           "error": "" if rec is None else (rec.get("error") or ""),
+           **config_cells(task.cfg, task.key)}
     if rec is None:
         return row
     row.update({k: _num(rec["metrics"].get(k)) for k in SCALARS + ["VAL_peak_dB"]})
@@ -89,8 +125,37 @@ def write_table(path: Path, rows: list[dict], columns: list[str]) -> Path:
     return path
 
 
+def write_json(path: Path, obj) -> Path:
+    """JSON of obj (NumPy values and NaN made JSON-ready), indented."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(metrics.jsonable(obj), indent=1, allow_nan=False))
+    return path
+
+
+def provenance_lines(prov: dict, configs: dict) -> list[str]:
+    """A provenance record in words (the header of a Markdown summary): the fstdyn version,
+    commit and dependency versions, the time, and per distinct setup of `configs`
+    ({name: run_configuration dict}) the model spec, run and integrator."""
+    v = prov["versions"]
+    commit = f"commit {prov['commit']}, " if prov.get("commit") else ""
+    lines = [f"fstdyn {prov['fstdyn']} ({commit}Python {v['python']}, CasADi {v['casadi']}, "
+             f"SymPy {v['sympy']}, NumPy {v['numpy']}), written {prov['created']}"]
+    setups: dict[str, list[str]] = {}
+    for name, d in configs.items():
+        run, integ = d["run"], d["integrator"]
+        text = (f"model {spec_summary(d['spec'])} (model key {d['model_key']}); "
+                f"{run['duration']:g} s at {run['speed'] * 3.6:g} km/h; integrator "
+                f"{integ['method']}")
+        setups.setdefault(text, []).append(name)
+    for text, names in setups.items():
+        lines.append(text if len(setups) == 1 else f"{', '.join(names)}: {text}")
+    lines.append("the full configuration of every run is in provenance.json, by the `key` "
+                 "column of the tables")
+    return lines
+
+
 def write_timing(path: Path, tasks, records) -> Path:
-    cols = ["run_key", "case", "seed", "status", "worker", "model_load_s", "static_s",
+    cols = ["key", "case", "seed", "status", "worker", "model_load_s", "static_s",
             "integration_s", "post_processing_s", "total_s"]
     rows = []
     for t in tasks:
@@ -98,7 +163,7 @@ def write_timing(path: Path, tasks, records) -> Path:
         if r is None:
             continue
         tm = r.get("timing_s") or {}
-        rows.append({"run_key": t.key, "case": t.cfg.case, "seed": t.cfg.seed,
+        rows.append({"key": t.key, "case": t.cfg.case, "seed": t.cfg.seed,
                      "status": r["status"], "worker": r.get("worker"),
                      **{f"{k}_s": tm.get(k) for k in ("model_load", "static", "integration",
                                                        "post_processing", "total")}})

@@ -17,6 +17,7 @@ import numpy as np
 
 from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec
+from fstdyn.runtime import provenance
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.case import run as case_run
@@ -40,6 +41,12 @@ CHANGE_KEYS = (("dVAL", "VAL_dB", "val", "dB"), ("dF_iso", "isolator_force_band_
 
 
 # ================================================================================ run tasks
+def run_configuration(cfg: case_config.CaseConfig) -> dict:
+    """A run's full configuration for a provenance record (SI, JSON-ready): model spec, run
+    (speed m/s, duration s), integrator, isolator, parameters, irregularity, and its key."""
+    return metrics.jsonable({**cfg.to_dict(), "key": cfg.key()})
+
+
 @dataclass
 class RunTask:
     """One run of a study: its configuration, the inputs shown in the table, its key."""
@@ -93,7 +100,8 @@ def execute(cfg: case_config.CaseConfig) -> dict:
     t0 = time.perf_counter()
     rec = {"record_version": RECORD_VERSION, "key": cfg.key(), "case": cfg.case,
            "seed": cfg.seed, "status": "failed", "error": None, "traceback": None,
-           "metrics": {}, "bands": {}, "worker": f"{socket.gethostname()}:{os.getpid()}"}
+           "metrics": {}, "bands": {}, "worker": f"{socket.gethostname()}:{os.getpid()}",
+           "provenance": provenance.provenance(run_configuration(cfg))}
     timing = {"model_load": 0.0}
     try:
         model, timing["model_load"] = worker_model(cfg.spec)
@@ -130,6 +138,7 @@ def failed_record(task: RunTask, exc: BaseException, tb: str = "") -> dict:
             "seed": task.cfg.seed, "status": "failed",
             "error": " ".join(f"{type(exc).__name__}: {exc}".split()), "traceback": tb,
             "metrics": {}, "bands": {}, "timing_s": {}, "worker": None,
+            "provenance": provenance.provenance(run_configuration(task.cfg)),
             "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
