@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import casadi as ca
@@ -551,6 +552,17 @@ class DynamicResult:
     model: dict
     window: dict
     full_model: dict | None = None  # re-simulation with the full default model
+    folder: Path | None = None      # where its files were written, and their names
+    files: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """Ipopt converged, the optimum is feasible by its sampled (true) maxima and, when
+        the full model re-simulated it, safe there."""
+        ok = self.success and bool(self.optimum.get("feasible_true"))
+        if self.full_model:
+            ok = ok and bool(self.full_model["runs"]["optimum"]["safe"])
+        return ok
 
     @property
     def success(self) -> bool:

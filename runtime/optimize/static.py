@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import casadi as ca
@@ -194,10 +195,17 @@ class StaticResult:
     comparison: list[StaticEvaluation]
     history: list[dict]               # per Ipopt iteration of the winning start
     grid_refinements: int = 0
+    folder: Path | None = None        # where its files were written, and their names
+    files: list[str] = field(default_factory=list)
 
     @property
     def success(self) -> bool:
         return bool(self.ipopt.get("success")) and self.optimum.feasible
+
+    @property
+    def ok(self) -> bool:
+        """Ipopt converged and the optimum passes the dense re-evaluation (= success)."""
+        return self.success
 
     def not_worse_than_feasible_cases(self, rtol: float = 1e-7) -> list[tuple[str, bool]]:
         """(case, optimum <= case objective) for each compared case that is feasible and inside
