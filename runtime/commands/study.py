@@ -1,15 +1,19 @@
 """`fstdyn ensemble CASE... --seeds N` and `fstdyn sweep SPEC.toml`: studies on Dask.
 
+Both are argparse faces of the Python API (:mod:`fstdyn.runtime.api.studies`: ``ensemble``,
+``sweep``): this module reads the arguments, calls the API, prints and returns the status.
+
 ensemble: N irregularity seeds (seed0, seed0 + 1, ...) per case, the same seeds for every
 case, into DIR/ensemble_<cases>/: runs/ (one JSON record per run, written as it finishes),
-runs.csv (one row per run: case, seed, status, metrics, changes against the baseline of the
-same seed), timing.csv, summary.csv / .json / .md (mean, std, 95 % interval per metric and
-case, seeds needed for a stated precision) and the figures ensemble_spectra, ensemble_changes.
+runs.csv (one row per run: case, seed, status, the run's key and configuration, metrics,
+changes against the baseline of the same seed), timing.csv, summary.csv / .json / .md (mean,
+std, 95 % interval per metric and case, seeds needed for a stated precision), provenance.json
+and the figures ensemble_spectra, ensemble_changes.
 
 sweep: a grid or Latin hypercube over isolator and run parameters (format: the README and
 :func:`fstdyn.runtime.study.sweep.read_sweep`) into DIR/sweep_<name>/: runs/, sweep.csv (one row
-per run: inputs and metrics), points.csv (per point: means and 95 % half-widths),
-timing.csv, sweep.json and the figure design_map.
+per run: inputs, key, configuration and metrics), points.csv (per point: means and 95 %
+half-widths), timing.csv, sweep.json, provenance.json and the figure design_map.
 
 Runs go to a LocalCluster of 2 worker processes by default (--workers K), to an existing
 Dask cluster (--scheduler ADDRESS) or run in this process (--serial). Run again with the
@@ -20,21 +24,15 @@ reported); 2 bad input (one line); 130 interrupted (finished runs kept).
 """
 from __future__ import annotations
 
-import json
 import sys
-from pathlib import Path
 
-from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import files as case_files
-from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.commands import options as commands_options
-from fstdyn.runtime.core import irregularity, metrics
+from fstdyn.runtime.core import irregularity
 from fstdyn.runtime.errors import InputError
-from fstdyn.runtime.report import study_figures as plots_study
+from fstdyn.runtime.report.study_figures import SAFETY
 from fstdyn.runtime.study import ensemble as study_ensemble
-from fstdyn.runtime.study import execution as study_execution
 from fstdyn.runtime.study import sweep as study_sweep
-from fstdyn.runtime.study import tables as study_tables
 
 
 def _study_options(p) -> None:
@@ -86,8 +84,11 @@ def register(sub) -> None:
 
 
 # ------------------------------------------------------------------------------ helpers
-def _log(args):
-    return None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+def _api():
+    """The Python API, imported when a study runs rather than whenever the `fstdyn` parser is
+    built for any command."""
+    from fstdyn.runtime.api import studies
+    return studies
 
 
 def _check_study_args(args) -> None:
@@ -97,36 +98,35 @@ def _check_study_args(args) -> None:
         raise InputError("--max-runs", args.max_runs, "an integer >= 0")
 
 
-def _backend(args):
-    return study_execution.backend_for(args.serial, args.scheduler, args.workers or 2)
+def _execution(args) -> dict:
+    """The API's execution keywords from the study options."""
+    return {"workers": args.workers or 2, "serial": args.serial, "scheduler": args.scheduler,
+            "max_runs": args.max_runs, "retry_failed": args.retry_failed,
+            "plots": not args.no_plots, "progress": not args.quiet}
 
 
-def _finish(out: study_execution.Outcome, n_tasks: int, folder: Path) -> int:
-    if out.interrupted:
+def _config(case: str, args):
+    """A CASE argument with the command-line flags applied (validated; the flags named as
+    typed)."""
+    cfg, _ = case_files.to_config(case_files.apply_flags(case_files.resolve(case), args),
+                                  progress=False)
+    return cfg
+
+
+def _status(interrupted: bool, missing: int, failed: int, folder) -> int:
+    """0 every run ok; 1 some failed or missing (said why); 130 interrupted."""
+    if interrupted:
         return 130
-    missing = n_tasks - len(out.records)
     if missing:
         print(f"\n{missing} runs not simulated yet: run the same command again to continue")
-    if out.failed:
-        print(f"{out.failed} runs failed; their errors are in {folder}/runs/ (status "
+    if failed:
+        print(f"{failed} runs failed; their errors are in {folder}/runs/ (status "
               "\"failed\", with the traceback)", file=sys.stderr)
-    return 1 if (missing or out.failed) else 0
+    return 1 if (missing or failed) else 0
 
 
-def _configs(cases, args) -> dict:
-    configs: dict[str, case_config.CaseConfig] = {}
-    for case in cases:
-        s = case_files.apply_flags(case_files.resolve(case), args)
-        cfg, _ = case_files.to_config(s, progress=False)
-        case_run.check_run(cfg.spec, cfg.run)
-        if cfg.profile_csv:
-            raise InputError("CASE", case, "an FRA class sample (a measured profile has no "
-                             "seeds to vary)")
-        if cfg.case in configs and configs[cfg.case].key() != cfg.key():
-            raise InputError("CASE", case, f"cases with distinct names: {cfg.case!r} is already "
-                             "in the ensemble with another configuration")
-        configs.setdefault(cfg.case, cfg)
-    return configs
+def _written(folder, files: list, runs: int) -> str:
+    return f"{folder}/: runs/ ({runs} run files), " + ", ".join(files)
 
 
 # ------------------------------------------------------------------------------ ensemble
@@ -135,47 +135,18 @@ def run_ensemble(args) -> int:
     if args.seeds < 1:
         raise InputError("--seeds", args.seeds, "an integer >= 1 (2 or more for intervals)")
     seed0 = case_files.seed("--seed0", args.seed0 if args.seed0 is not None
-                          else irregularity.DEFAULT_SEED)
+                            else irregularity.DEFAULT_SEED)
     for flag, v in (("--precision", args.precision), ("--precision-force", args.precision_force)):
         case_files.positive(flag, v)
-    names = list(args.cases)
-    if args.baseline is not None and args.baseline not in names:
-        names.insert(0, args.baseline)
-    configs = _configs(names, args)
-    if args.baseline is not None:
-        baseline = case_files.apply_flags(case_files.resolve(args.baseline), args).name
-    else:
-        baseline = "case1" if "case1" in configs else next(iter(configs))
-    ref = configs[baseline]
-    for name, cfg in configs.items():
-        for what, a, b in (("irregularity (class, wavelengths, k)",
-                            (cfg.track_class, cfg.band, cfg.psd_k),
-                            (ref.track_class, ref.band, ref.psd_k)),
-                           ("model spec", cfg.spec.structural(), ref.spec.structural()),
-                           ("run (speed, duration)", (cfg.run.speed, cfg.run.duration),
-                            (ref.run.speed, ref.run.duration))):
-            if a != b:
-                raise InputError("CASE", name, f"the same {what} as the baseline {baseline!r}: "
-                                 "cases of an ensemble are compared seed by seed")
-    order = [baseline] + [n for n in configs if n != baseline]
-    configs = {n: configs[n] for n in order}
-    seeds = study_ensemble.seed_list(args.seeds, seed0)
-    folder = Path(args.out) / ("ensemble_" + "_".join(order))
-    tasks = study_ensemble.ensemble_tasks(configs, seeds)
-    out = study_execution.run_study(tasks, folder, _backend(args), max_runs=args.max_runs,
-                          retry_failed=args.retry_failed, log=_log(args))
-    res = study_ensemble.ensemble_result(configs, baseline, seeds, out.records, args.precision,
-                                args.precision_force)
-    paths = study_ensemble.write_ensemble(res, folder)
-    study_tables.write_timing(folder / "timing.csv", tasks, out.records)
+    cases = [_config(c, args) for c in args.cases]
+    baseline = None if args.baseline is None else _config(args.baseline, args)
+    res = _api().ensemble(cases, seeds=args.seeds, seed0=seed0, baseline=baseline, out=args.out,
+                          precision_dB=args.precision, precision_pct=args.precision_force,
+                          **_execution(args))
     print()
     print(study_ensemble.ensemble_text(res))
-    if not args.no_plots and len(out.records):
-        paths += plots_study.ensemble_figures(res, folder)
-    print(f"\nensemble in {folder}/: runs/ ({len(out.records)} run files), runs.csv, timing.csv, "
-          f"summary.csv, summary.json, summary.md"
-          + ("" if args.no_plots else ", ensemble_spectra and ensemble_changes (PNG, PDF)"))
-    return _finish(out, len(tasks), folder)
+    print(f"\nensemble in {_written(res.folder, res.files, res.runs - res.missing)}")
+    return _status(res.interrupted, res.missing, res.failed, res.folder)
 
 
 # ------------------------------------------------------------------------------ sweep
@@ -191,7 +162,7 @@ def sweep_text(sw: study_sweep.Sweep, result: dict, limit: int = 40) -> str:
                                      if len(sw.seeds) > 1 else "")
         flag = "" if p["n_ok"] else f"  FAILED: {p['errors']}"
         if p["n_ok"]:
-            unsafe = [lab for k, lim, lab in plots_study.SAFETY if p.get(k, 0) > lim]
+            unsafe = [lab for k, lim, lab in SAFETY if p.get(k, 0) > lim]
             flag = f"  max slab {study_ensemble.fmt_number(p['max_slab_slab_mm'])} mm" + \
                 (f"  beyond {', '.join(unsafe)}" if unsafe else "")
         lines.append(f"  {p['point']:>4}  {vals}: {z} {zs}{flag}")
@@ -202,27 +173,10 @@ def sweep_text(sw: study_sweep.Sweep, result: dict, limit: int = 40) -> str:
 
 def run_sweep(args) -> int:
     _check_study_args(args)
-    sw = study_sweep.read_sweep(args.sweep_file, args)
-    folder = Path(args.out) / f"sweep_{sw.name}"
-    pts, bases = study_sweep.sweep_tasks(sw)
-    tasks = study_execution.unique_tasks(bases + pts)
-    out = study_execution.run_study(tasks, folder, _backend(args), max_runs=args.max_runs,
-                          retry_failed=args.retry_failed, log=_log(args))
-    result = study_sweep.sweep_result(sw, out.records)
-    study_tables.write_table(folder / "sweep.csv", result["rows"], result["columns"])
-    study_tables.write_table(folder / "points.csv", result["points"], result["point_columns"])
-    study_tables.write_timing(folder / "timing.csv", tasks, out.records)
-    design = {"name": sw.name, "method": sw.method, "lhs_seed": sw.lhs_seed,
-              "parameters": {k: list(v) for k, v in sw.parameters.items()},
-              "points": sw.points, "seeds": sw.seeds, "base": sw.base.case,
-              "baseline": sw.baseline.case if sw.baseline else None, "plot": sw.plot,
-              "runs": len(tasks), "failed": out.failed, "timing_s": result["timing"]}
-    (folder / "sweep.json").write_text(json.dumps(metrics.jsonable(design), indent=1))
+    sw = study_sweep.read_sweep(args.sweep_file, args)       # the run flags on top of the file
+    result = _api().sweep(sw, out=args.out, **_execution(args))
     print()
     print(sweep_text(sw, result))
-    if not args.no_plots and any(p["n_ok"] for p in result["points"]):
-        plots_study.design_map(result, sw.plot, sw.baseline.case if sw.baseline else None,
-                               folder)
-    print(f"\nsweep in {folder}/: runs/ ({len(out.records)} run files), sweep.csv, points.csv, "
-          f"timing.csv, sweep.json" + ("" if args.no_plots else ", design_map (PNG, PDF)"))
-    return _finish(out, len(tasks), folder)
+    done = result["runs"] - result["missing"]
+    print(f"\nsweep in {_written(result['folder'], result['files'], done)}")
+    return _status(result["interrupted"], result["missing"], result["failed"], result["folder"])
