@@ -3,16 +3,20 @@ independent re-evaluation, the dynamic NLP's sensitivities against finite differ
 simulations, and the `fstdyn optimize` command."""
 from __future__ import annotations
 
+import hashlib
 import json
 import warnings
 
 import numpy as np
 import pytest
 
+from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec, RailSpec, RunSpec, SlabSpec, TrainSpec
-from fstdyn.runtime import cli
+from fstdyn.runtime import cli, provenance
+from fstdyn.runtime.api import studies
 from fstdyn.runtime.core import isolator as core_isolator
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
+from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.optimize import design as optimize_design
 from fstdyn.runtime.optimize import dynamic as optimize_dynamic
 from fstdyn.runtime.optimize import files as optimize_files
@@ -187,6 +191,48 @@ def test_optimize_command_static(fstdyn, tmp_path, capsys):
     r = json.loads((tmp_path / "lin" / "result.json").read_text())
     assert r["success"] and r["optimum"]["values"]["Kv"] == pytest.approx(28e3 / LIMIT)
     assert (tmp_path / "lin" / "stiffness.png").is_file()
+    assert "results in" in out and "result.json, report.txt, stiffness.png" in out
+    prov = r["provenance"]
+    assert prov["fstdyn"] == provenance.version() and prov["commit"] == provenance.git_commit()
+    assert {"python", "casadi", "sympy", "numpy"} <= set(prov["versions"]) and prov["created"]
+    conf = prov["configuration"]
+    assert conf["optimisation"] == "static" and conf["file"] == str(spec)
+    assert conf["file_sha256"] == hashlib.sha256(spec.read_bytes()).hexdigest()
+    assert conf["problem"]["F_op"] == 15e3 and conf["problem"]["F_req"] == 28e3
+    assert conf["problem"]["design"]["fixed"]["alpha"] == 0.0
+
+
+def test_optimize_api_returns_the_result_and_its_files(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text('kind = "static"\nname = "lin"\n[design]\nKv_kN_per_mm = [5.0, 30.0]\n'
+                    'alpha = 0.0\n[operating_point]\nF_op_kN = 15.0\n')
+    res = studies.optimize(spec, out=tmp_path, plots=False, progress=False)
+    assert isinstance(res, optimize_static.StaticResult) and res.ok
+    assert res.folder == tmp_path / "lin" and res.files == ["result.json", "report.txt"]
+    assert "9.3333" in (res.folder / "report.txt").read_text()
+    with pytest.raises(InputError, match="max_iter"):
+        studies.optimize(spec, out=tmp_path, max_iter=0)
+
+
+def test_optimize_command_dynamic_records_model_run_and_integrator(fstdyn, tmp_path, capsys):
+    """One Ipopt iteration of the tiny shipped problem (the tiny model): not converged, so
+    exit status 1, and its result.json names the model spec, run and integrator."""
+    from importlib import resources
+    spec = resources.files("fstdyn.runtime").joinpath("data/optimize_dynamic_tiny.toml")
+    assert fstdyn(["optimize", str(spec), "--max-iter", "1", "--no-plots", "--quiet",
+                   "--out", str(tmp_path)]) == 1
+    out, err = capsys.readouterr()
+    assert "note: rail.n_modes = 40" in err and "iter   1" not in err
+    assert "results in" in out and "result.json, report.txt" in out
+    r = json.loads((tmp_path / "dynamic_tiny" / "result.json").read_text())
+    assert r["ipopt"]["iter_count"] == 1
+    conf = r["provenance"]["configuration"]
+    assert conf["optimisation"] == "dynamic" and conf["problem"]["max_iter"] == 1
+    assert conf["problem"]["spec"] == tiny_spec().structural()
+    assert conf["model_key"] == store.artefact_key("model", tiny_spec().structural())[:16]
+    assert conf["run"] == {"duration_s": 0.3, "speed_kmh": pytest.approx(80.0)}
+    assert conf["integrator"]["method"] == "cvodes" and conf["integrator"]["rtol"] == 1e-8
+    assert conf["full_model_check"]["enabled"] is False
 
 
 @pytest.mark.parametrize("text, word", [

@@ -12,13 +12,19 @@ import math
 import os
 from dataclasses import replace
 
+from importlib import metadata
+
 import numpy as np
 import pytest
 from conftest import reduced_run
 
-from fstdyn.runtime import cli
+from fstdyn.generated import store
+from fstdyn.runtime import cli, provenance
+from fstdyn.runtime.api import studies
+from fstdyn.runtime.api.cases import Case
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.core import integrate
+from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.study import ensemble as study_ensemble
 from fstdyn.runtime.study import execution as study_execution
 from fstdyn.runtime.study import stats as study_stats
@@ -146,6 +152,78 @@ def test_ensemble_files_and_paired_changes(ensemble):
     assert "needs" in text and "seeds" in text
 
 
+def _check_provenance(prov, configuration_keys):
+    assert prov["fstdyn"] == provenance.version() == metadata.version("fstdyn")
+    assert prov["commit"] == provenance.git_commit()
+    assert {"python", "casadi", "sympy", "numpy"} <= set(prov["versions"])
+    assert prov["created"][:4].isdigit() and "T" in prov["created"]
+    assert configuration_keys <= set(prov["configuration"])
+
+
+def _check_setup(cfg: dict):
+    """A run configuration of the reduced model, 1.75 s at 80 km/h with Zhai's method."""
+    assert cfg["spec"]["rail"]["n_modes"] == 130 and cfg["spec"]["slab"]["n_slabs"] == 13
+    assert cfg["spec"]["train"]["n_cars"] == 1
+    assert cfg["run"]["duration"] == 1.75 and cfg["run"]["speed"] == pytest.approx(80 / 3.6)
+    assert cfg["integrator"]["method"] == "zhai"
+
+
+def _check_config_columns(rows):
+    model_key = store.artefact_key("model", reduced_run()[0].structural())[:16]
+    for r in rows:
+        assert r["model"] == "1 car; 13 slabs (3 bending modes); 130 rail modes"
+        assert r["model_key"] == model_key and r["method"] == "zhai"
+        assert float(r["duration_s"]) == 1.75 and float(r["speed_kmh"]) == pytest.approx(80.0)
+        assert len(r["key"]) == 16
+
+
+def test_ensemble_outputs_record_provenance(ensemble):
+    folder, _ = ensemble[0]
+    rows = read_rows(folder / "runs.csv")
+    _check_config_columns(rows)
+    summary = json.loads((folder / "summary.json").read_text())
+    prov = summary["provenance"]
+    assert json.loads((folder / "provenance.json").read_text()) == prov
+    _check_provenance(prov, {"cases", "baseline", "seeds", "runs"})
+    conf = prov["configuration"]
+    assert set(conf["cases"]) == {"case1", "case4"} and conf["seeds"] == SEEDS
+    for cfg in conf["cases"].values():
+        _check_setup(cfg)
+    assert conf["cases"]["case4"]["isolator_values"]["alpha"] == 0.8
+    # every row's key names its run in provenance.json and its record in runs/
+    by_key = {r["key"]: r for r in conf["runs"]}
+    assert [(by_key[r["key"]]["case"], by_key[r["key"]]["seed"]) for r in rows] == \
+        [(r["case"], int(r["seed"])) for r in rows]
+    timing = read_rows(folder / "timing.csv")
+    assert {r["key"] for r in timing} == set(by_key)
+    for f in (folder / "runs").glob("*.json"):
+        rec = json.loads(f.read_text())
+        assert rec["key"] in by_key and rec["provenance"]["configuration"]["key"] == rec["key"]
+        _check_setup(rec["provenance"]["configuration"])
+    md = (folder / "summary.md").read_text()
+    assert f"fstdyn {provenance.version()} (" in md and "CasADi" in md
+    assert "1.75 s at 80 km/h; integrator zhai" in md and "130 rail modes" in md
+
+
+def test_api_ensemble_of_cases_is_the_commands_ensemble(work, ensemble, monkeypatch):
+    """Case objects give the runs the command made from names and flags: all found on disk."""
+    folder = ensemble[0][0]
+    table = (folder / "runs.csv").read_bytes()
+
+    def no_simulation(cfg):
+        raise AssertionError(f"{cfg.case} seed {cfg.seed} simulated again")
+    monkeypatch.setattr(study_execution, "execute", no_simulation)
+    cases = [Case.table4(c).reduced().with_integrator(method="zhai") for c in ("case4", "case1")]
+    res = studies.ensemble(cases, seeds=2, seed0=SEEDS[0], baseline=cases[1], out=work / "a",
+                           serial=True, plots=False, progress=False)
+    assert res.folder == folder and res.cases == ["case1", "case4"] and res.complete
+    assert res.runs == 4 and {"runs.csv", "provenance.json", "summary.json"} <= set(res.files)
+    assert (folder / "runs.csv").read_bytes() == table
+    with pytest.raises(InputError, match="the same irregularity"):
+        studies.ensemble([cases[0], cases[1].with_irregularity(track_class=4)], seeds=2,
+                         out=work / "a", serial=True)
+
+
 def test_same_seeds_give_identical_statistics(ensemble):
     (a, _), (b, _) = ensemble
     assert (a / "runs.csv").read_bytes() == (b / "runs.csv").read_bytes()
@@ -262,6 +340,16 @@ def test_sweep_grid_table_and_design_map(work, monkeypatch):
     assert float(pts[15.0, 0.0]["max_slab_slab_mm"]) < float(pts[10.0, 0.0]["max_slab_slab_mm"])
     assert len(read_rows(folder / "points.csv")) == 4
     assert (folder / "design_map.png").is_file() and (folder / "sweep.json").is_file()
+    # provenance: the key and configuration columns, sweep.json and provenance.json
+    _check_config_columns(rows)
+    design = json.loads((folder / "sweep.json").read_text())
+    assert json.loads((folder / "provenance.json").read_text()) == design["provenance"]
+    _check_provenance(design["provenance"], {"base", "baseline", "parameters", "points", "runs"})
+    conf = design["provenance"]["configuration"]
+    _check_setup(conf["base"])
+    _check_setup(conf["baseline"])
+    assert conf["file"] == str(work / "sweep.toml") and len(conf["points"]) == 4
+    assert {r["key"] for r in conf["runs"]} == {r["key"] for r in rows}
 
 
 def test_sweep_lhs_points(work):
