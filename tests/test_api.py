@@ -32,7 +32,8 @@ def result4(reduced4):
 # ------------------------------------------------------------------------------ the front door
 def test_version_and_names():
     assert fstdyn.__version__ == metadata.version("fstdyn")
-    for name in ("Case", "Result", "simulate", "compare", "generate", "load", "qzs"):
+    for name in ("Case", "Result", "simulate", "compare", "ensemble", "sweep", "optimize",
+                 "generate", "load", "qzs"):
         obj = getattr(fstdyn, name)
         assert (obj.__doc__ or "").strip(), name
     with pytest.raises(AttributeError):

@@ -158,3 +158,17 @@ def test_runtime_never_imports_sympy_or_the_generator_when_the_model_exists():
     pattern = re.compile(r"^\s*(import|from)\s+(sympy|fstdyn\.generator|\.\.generator)\b", re.M)
     for p in RUNTIME.rglob("*.py"):
         assert not pattern.search(p.read_text()), p
+
+
+def test_the_api_is_only_ever_imported_as_fstdyn():
+    """runtime/api/ is the package `fstdyn`; importing it as fstdyn.runtime.api would load its
+    modules twice, under two names (two Case classes)."""
+    bad = []
+    for path in sorted([*RUNTIME.rglob("*.py"), *(ROOT / "tests").glob("*.py"),
+                        *(ROOT / "examples").glob("*.py")]):
+        for line, mod in _imports(path) if path.is_relative_to(RUNTIME) else \
+                [(n.lineno, n.module or "") for n in ast.walk(ast.parse(path.read_text()))
+                 if isinstance(n, ast.ImportFrom)]:
+            if mod.startswith("fstdyn.runtime.api"):
+                bad.append(f"{path.relative_to(ROOT)}:{line}: {mod}")
+    assert bad == []
