@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from fstdyn.runtime.core.buffers import BufferCall
 from fstdyn.runtime.core.model import Model
 
 METHODS = ("cvodes", "idas", "zhai")
@@ -132,15 +133,9 @@ class Outputs:
     (CasADi's map copies the parameter vector for every column: ~10× slower here)."""
 
     def __init__(self, model: Model, p: np.ndarray):
-        self.f = model.fast("outputs")
-        self.buf, self.trigger = self.f.buffer()
         self.t, self.x, self.p = np.zeros(1), np.zeros(model.n_x), np.array(p, float)
-        self.names = self.f.name_out()
-        self.res = [np.zeros(self.f.nnz_out(i)) for i in range(self.f.n_out())]
-        for i, a in enumerate((self.t, self.x, self.p)):
-            self.buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self.buf.set_res(i, memoryview(r))
+        self.call = BufferCall(model.fast("outputs"), [self.t, self.x, self.p])
+        self.names, self.res = self.call.names_out, self.call.res
 
     def __call__(self, t: np.ndarray, X: np.ndarray, lay: "IdasLayout | None" = None,
                  vH: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -154,7 +149,7 @@ class Outputs:
                 self.x[:] = X[:, k]
             else:
                 lay.fill(self.x, X[:, k], vH[:, k])
-            self.trigger()
+            self.call()
             for o, r in zip(out, self.res):
                 o[k] = r
         return dict(zip(self.names, out))
@@ -235,28 +230,21 @@ class Buffered:
 
     def __init__(self, F: ca.Function):
         self.F = F
-        self.buf, self.trigger = F.buffer()
-        self.args = [np.zeros(F.nnz_in(i)) for i in range(F.n_in())]
-        self.res = [np.zeros(F.nnz_out(i)) for i in range(F.n_out())]
-        for i, a in enumerate(self.args):
-            self.buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self.buf.set_res(i, memoryview(r))
+        self.call = BufferCall(F)
 
     def __call__(self, args: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, dict]:
         """xf and zf as (n, n_out), and the statistics; raises RuntimeError on failure. xf and zf
         are views of the output buffers, valid until the next call (copying them costs 3 % of
         IDAS's time at 860 modes)."""
-        names = self.F.name_in()
-        for a in self.args:
+        for a in self.call.args.values():
             a[:] = 0.0
         for k, v in args.items():
-            self.args[names.index(k)][:] = v
-        self.trigger()
-        xf = self.res[self.F.name_out().index("xf")].reshape(self.F.size1_out("xf"), -1, order="F")
-        zf = self.res[self.F.name_out().index("zf")]
+            self.call.args[k][:] = v
+        self.call()
+        xf = self.call.out("xf").reshape(self.F.size1_out("xf"), -1, order="F")
+        zf = self.call.out("zf")
         zf = zf.reshape(self.F.size1_out("zf"), -1, order="F") if zf.size else np.zeros((0, xf.shape[1]))
-        return xf, zf, self.buf.stats()
+        return xf, zf, self.call.stats()
 
 
 def _add_stats(total: dict, s: dict) -> None:
@@ -289,20 +277,17 @@ def _zhai_acc(model: Model, p: np.ndarray):
     t = ca.MX.sym("t")
     x = ca.MX.sym("x", model.n_x)
     f = ca.Function("acc", [t, x], [model.fast("ode")(t, x, ca.DM(p))[nd:]])
-    buf, trigger = f.buffer()
     tin = np.zeros(1)
     xin = np.zeros(model.n_x)
-    aout = np.zeros(nd)
-    buf.set_arg(0, memoryview(tin))
-    buf.set_arg(1, memoryview(xin))
-    buf.set_res(0, memoryview(aout))
+    call = BufferCall(f, [tin, xin])
+    aout = call.res[0]
 
     def acc(t_: float, X: np.ndarray, V: np.ndarray) -> np.ndarray:
         tin[0] = t_
         xin[:nd], xin[nd:] = X, V
-        trigger()
+        call()
         return aout.copy()
-    acc.keep = (f, buf)            # keep the function and buffer alive
+    acc.keep = call                # keep the function and buffer alive
     return acc
 
 

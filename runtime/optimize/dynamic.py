@@ -19,6 +19,7 @@ from fstdyn.generated.spec import ModelSpec, RunSpec, validate_run
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import irregularity, metrics, statics
+from fstdyn.runtime.core.buffers import BufferCall
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.isolator import isolator_functions
 from fstdyn.runtime.errors import InputError
@@ -32,7 +33,7 @@ from fstdyn.runtime.optimize.design import (
     group_values,
     user_value,
 )
-from fstdyn.runtime.optimize.ipopt import ipopt_options, IterationPrinter, violation
+from fstdyn.runtime.optimize.ipopt import IterationPrinter, ipopt_options, violation
 
 # ============================================================================== dynamic design
 A_REF = metrics.A_REF
@@ -121,13 +122,12 @@ def _ks(v: ca.MX, rho: float) -> ca.MX:
     return m + ca.log(ca.sum1(ca.exp(rho * (v - m)))) / rho
 
 
-class _Buffered:
+class SampleCall:
     """Call an outputs function (or its forward derivative) sample by sample through a
     zero-copy buffer: inputs t, x, p (and the seeds x_dot, p_dot), outputs stacked per sample."""
 
     def __init__(self, f: ca.Function, nx: int, npar: int, names=None, forward: bool = False):
         self.f = f
-        self.buf, self.trigger = f.buffer()
         self.forward = forward
         self.names = list(names or f.name_out())
         self.tin, self.x, self.p = np.zeros(1), np.zeros(nx), np.zeros(npar)
@@ -135,17 +135,9 @@ class _Buffered:
         ins = {"t": self.tin, "x": self.x, "p": self.p}
         if forward:
             ins.update({"fwd_t": self.st, "fwd_x": self.sx, "fwd_p": self.sp})
-        self._keep = []
-        for i, n in enumerate(f.name_in()):
-            if n in ins:
-                self.buf.set_arg(i, memoryview(ins[n]))
-            else:                                      # nominal outputs: no nonzeros
-                a = np.zeros(f.nnz_in(i))
-                self._keep.append(a)
-                self.buf.set_arg(i, memoryview(a))
-        self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
-        for i, r in enumerate(self.res):
-            self.buf.set_res(i, memoryview(r))
+        # the other inputs (nominal outputs of a forward derivative) have no nonzeros
+        self.call = BufferCall(f, ins)
+        self.res = self.call.res
 
     def __call__(self, t, X, p, S=None, dp=None) -> dict:
         self.p[:] = p
@@ -157,7 +149,7 @@ class _Buffered:
             self.x[:] = X[:, k]
             if self.forward:
                 self.sx[:] = S[:, k]
-            self.trigger()
+            self.call()
             for o, r in zip(out, self.res):
                 o[:, k] = r
         return dict(zip(self.names, out))
@@ -361,13 +353,13 @@ class DynamicEvaluator:
         """The outputs at the window's samples (columns of X): the compiled function called
         through a zero-copy buffer, sample by sample (a CasADi map copies p per column)."""
         if not hasattr(self, "_out_buf"):
-            self._out_buf = _Buffered(self._out, self.model.n_x, self.model.n_p)
+            self._out_buf = SampleCall(self._out, self.model.n_x, self.model.n_p)
         return self._out_buf(self.t[self.win], X, p)
 
     def _outputs_fwd(self, X: np.ndarray, S: np.ndarray, p: np.ndarray, j: int) -> dict:
         """Forward derivatives of the outputs along (S, E_j) at the window's samples."""
         if not hasattr(self, "_fwd_buf"):
-            self._fwd_buf = _Buffered(self._out_fwd, self.model.n_x, self.model.n_p,
+            self._fwd_buf = SampleCall(self._out_fwd, self.model.n_x, self.model.n_p,
                                       names=self._out.name_out(), forward=True)
         return self._fwd_buf(self.t[self.win], X, p, S, self.E[:, j])
 
