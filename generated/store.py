@@ -3,8 +3,8 @@
 One folder per artefact, `<kind>-<key[:16]>`, holding the serialised functions
 (`<name>.casadi.gz`, CasADi's serialisation, gzipped), `manifest.json` (spec, key, versions, names with units, file hashes) and
 any text files the generator writes (e.g. `equations.md`). The key is the SHA-256 of the
-canonical JSON of: schema version, kind, structural spec, a hash of the generator's source
-files, and the SymPy and CasADi versions — one recipe, in `artefact_key`.
+canonical JSON of: schema version, kind, structural spec, a hash of the source folders that
+make an artefact (generator/ and this package), and the SymPy and CasADi versions — one recipe, in `artefact_key`.
 
 The runtime reaches the generator only through `load`, on a miss. An artefact whose manifest
 or files do not match is refused (`StaleArtefactError`), never silently reused.
@@ -29,7 +29,10 @@ import numpy as np
 
 SCHEMA_VERSION = 1
 FUNCTION_SUFFIX = ".casadi.gz"
-_GENERATOR_DIR = Path(__file__).resolve().parent.parent / "generator"
+_PACKAGE_DIR = Path(__file__).resolve().parent
+#: The source folders an artefact is made by: the generator, and this package (the spec
+#: schema and bind_constants, which the generator uses).
+SOURCE_FOLDERS = (_PACKAGE_DIR.parent / "generator", _PACKAGE_DIR)
 
 
 class StaleArtefactError(RuntimeError):
@@ -73,23 +76,19 @@ def canonical_json(obj) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-# The generator sources each kind depends on (None: all of them), so that editing the track
-# model does not invalidate the isolator artefact.
-_KIND_SOURCES = {"isolator": ("__init__.py", "emit.py", "qzs.py", "symbolic.py")}
+def generator_hash(folders: tuple[Path, ...] = SOURCE_FOLDERS) -> str:
+    """SHA-256 over every `.py` file below `folders` (paths relative to the folders' parent,
+    and contents, in sorted order): a new or edited module is covered without a file list.
 
-
-def generator_hash(kind: str | None = None) -> str:
-    """SHA-256 over the generator's source files for `kind` (names and contents, sorted),
-    plus the spec schema (generated/spec.py), whose derived layout the generator uses."""
+    The same hash serves every kind: the isolator law (a small SymPy derivation, about 2 s)
+    then regenerates after any generator change, which is cheaper than keeping per-kind lists."""
     h = hashlib.sha256()
-    names = _KIND_SOURCES.get(kind)
-    files = sorted(_GENERATOR_DIR.rglob("*.py"))
-    files = files if names is None else [f for f in files if f.name in names]
-    if names is None:
-        files.append(Path(__file__).resolve().parent / "spec.py")
-    for p in files:
-        h.update(f"{p.parent.name}/{p.name}".encode())
-        h.update(p.read_bytes())
+    for base in folders:
+        for p in sorted(base.rglob("*.py")):
+            if "__pycache__" in p.parts:
+                continue
+            h.update(p.relative_to(base.parent).as_posix().encode())
+            h.update(p.read_bytes())
     return h.hexdigest()
 
 
@@ -99,7 +98,7 @@ def versions() -> dict[str, str]:
 
 def key_inputs(kind: str, spec: dict) -> dict:
     return {"schema": SCHEMA_VERSION, "kind": kind, "spec": spec,
-            "generator": generator_hash(kind), **versions()}
+            "generator": generator_hash(), **versions()}
 
 
 def artefact_key(kind: str, spec: dict) -> str:

@@ -54,12 +54,26 @@ def test_structural_change_makes_a_new_artefact(fresh_store, change):
 
 def test_generator_change_changes_the_key(monkeypatch):
     k1 = store.artefact_key("model", SMALL.structural())
-    monkeypatch.setattr(store, "generator_hash", lambda kind=None: "0" * 64)
+    monkeypatch.setattr(store, "generator_hash", lambda: "0" * 64)
     assert store.artefact_key("model", SMALL.structural()) != k1
 
 
-def test_isolator_key_ignores_the_track_model_sources():
-    assert store.generator_hash("isolator") != store.generator_hash("model")
+def test_source_hash_covers_every_module_of_the_folders(tmp_path):
+    """A new module, an edited one or one in a sub-folder changes the hash: no file list."""
+    import shutil
+    folders = []
+    for src in store.SOURCE_FOLDERS:
+        folders.append(tmp_path / src.name)
+        shutil.copytree(src, folders[-1], ignore=shutil.ignore_patterns("__pycache__", "*-*"))
+    h0 = store.generator_hash(tuple(folders))
+    assert h0 == store.generator_hash()                       # same files, same hash
+    (folders[0] / "law").mkdir()
+    (folders[0] / "law" / "new.py").write_text("X = 1\n")
+    h1 = store.generator_hash(tuple(folders))
+    (folders[1] / "spec.py").write_text((folders[1] / "spec.py").read_text() + "\n# edited\n")
+    h2 = store.generator_hash(tuple(folders))
+    (folders[0] / "notes.txt").write_text("not code")
+    assert len({h0, h1, h2}) == 3 and store.generator_hash(tuple(folders)) == h2
 
 
 def test_tampered_manifest_is_refused(fresh_store):
