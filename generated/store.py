@@ -1,13 +1,15 @@
 """The artefact store: generated CasADi models, keyed by what defines them.
 
 One folder per artefact, `<kind>-<key[:16]>`, holding the serialised functions
-(`<name>.casadi.gz`, CasADi's serialisation, gzipped), `manifest.json` (spec, key, versions, names with units, file hashes) and
-any text files the generator writes (e.g. `equations.md`). The key is the SHA-256 of the
-canonical JSON of: schema version, kind, structural spec, a hash of the source folders that
-make an artefact (generator/ and this package), and the SymPy and CasADi versions — one recipe, in `artefact_key`.
+(`<name>.casadi.gz`, CasADi's serialisation, gzipped), `manifest.json` (generated/manifest.py:
+spec, key, versions, names with units, file hashes) and any text files the generator writes
+(e.g. `equations.md`). The key is the SHA-256 of the canonical JSON of: schema version, kind,
+structural spec, a hash of the source folders that make an artefact (generator/ and this
+package), and the SymPy and CasADi versions — one recipe, in `artefact_key`.
 
 The runtime reaches the generator only through `load`, on a miss. An artefact whose manifest
-or files do not match is refused (`StaleArtefactError`), never silently reused.
+or files do not match, or whose manifest is of another schema or malformed, is refused
+(`StaleArtefactError`), never silently reused.
 """
 from __future__ import annotations
 
@@ -27,27 +29,32 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-SCHEMA_VERSION = 1
+from .manifest import CompiledLibrary, IsolatorInfo, Manifest, ManifestError, ModelInfo
+
+#: Bump when the layout of manifest.json changes (2: typed manifest, knot vector, C patches).
+SCHEMA_VERSION = 2
 FUNCTION_SUFFIX = ".casadi.gz"
+MANIFEST = "manifest.json"
 _PACKAGE_DIR = Path(__file__).resolve().parent
 #: The source folders an artefact is made by: the generator, and this package (the spec
-#: schema and bind_constants, which the generator uses).
+#: schema, the manifest records and bind_constants, which the generator uses).
 SOURCE_FOLDERS = (_PACKAGE_DIR.parent / "generator", _PACKAGE_DIR)
 
 
 class StaleArtefactError(RuntimeError):
-    """A stored artefact does not match the spec, the generator or its own files."""
+    """A stored artefact does not match the spec, the generator, the schema or its own files."""
 
 
 @dataclass
 class Artefact:
     """What a generator builder returns and what `load` hands to the runtime."""
     functions: dict[str, ca.Function]
-    manifest: dict = field(default_factory=dict)
+    info: ModelInfo | IsolatorInfo | None = None          # the kind's part of the manifest
     texts: dict[str, str] = field(default_factory=dict)
     arrays: dict[str, "np.ndarray"] = field(default_factory=dict)
+    build_hook: "Callable[[Path], CompiledLibrary] | None" = None   # compiled code, on write
+    manifest: Manifest | None = None                      # set by the store (write and load)
     path: Path | None = None
-    build_hook: "Callable[[Path], dict] | None" = None   # extra files (e.g. compiled code)
 
     def __getitem__(self, name: str) -> ca.Function:
         return self.functions[name]
@@ -130,15 +137,16 @@ def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final
         for name, text in art.texts.items():
             (tmp / name).write_text(text)
             files[name] = _sha256_file(tmp / name)
-        if art.build_hook is not None:
-            art.manifest["build"] = record = art.build_hook(tmp)
-            if record.get("library"):
-                files[record["library"]] = _sha256_file(tmp / record["library"])
-        manifest = {**art.manifest, **key_inputs(kind, spec), "key": key,
-                    "functions": sorted(art.functions), "files": files,
-                    "generation_seconds": round(seconds, 3),
-                    "generated_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True))
+        library = art.build_hook(tmp) if art.build_hook is not None else None
+        if library is not None and library.library:
+            files[library.library] = _sha256_file(tmp / library.library)
+        manifest = Manifest(
+            **key_inputs(kind, spec), key=key, functions=tuple(sorted(art.functions)),
+            files=files, generation_seconds=round(seconds, 3),
+            generated_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            model=art.info if isinstance(art.info, ModelInfo) else None,
+            isolator=art.info if isinstance(art.info, IsolatorInfo) else None, library=library)
+        (tmp / MANIFEST).write_text(manifest.to_json())
         try:
             os.rename(tmp, final)
         except OSError:                       # another process won the race: keep theirs
@@ -148,20 +156,40 @@ def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final
         raise
 
 
-def _check(path: Path, kind: str, spec: dict, key: str) -> dict:
-    """Read and verify a stored manifest; raise StaleArtefactError on any mismatch."""
+def read_manifest(path: Path) -> Manifest:
+    """The manifest of the artefact folder `path`; StaleArtefactError if it is missing,
+    malformed or of another schema (an artefact written by another version of fstdyn)."""
+    hint = "delete the folder to regenerate it"
     try:
-        manifest = json.loads((path / "manifest.json").read_text())
-    except (OSError, ValueError) as exc:
-        raise StaleArtefactError(f"artefact {path} has no readable manifest ({exc}); "
-                                 f"delete the folder to regenerate it") from None
+        text = (path / MANIFEST).read_text()
+    except OSError as exc:
+        raise StaleArtefactError(f"artefact {path} has no readable manifest ({exc}); {hint}") from None
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
+        raise StaleArtefactError(f"artefact {path} has a malformed manifest (not JSON: {exc}); "
+                                 f"{hint}") from None
+    schema = data.get("schema") if isinstance(data, dict) else None
+    if schema != SCHEMA_VERSION:
+        raise StaleArtefactError(f"artefact {path} has a manifest of schema {schema!r}, not "
+                                 f"{SCHEMA_VERSION} (another version of fstdyn wrote it); {hint}")
+    try:
+        return Manifest.from_data(data)
+    except ManifestError as exc:
+        raise StaleArtefactError(f"artefact {path} has a malformed manifest ({exc}); {hint}") from None
+
+
+def _check(path: Path, kind: str, spec: dict, key: str) -> Manifest:
+    """Read and verify a stored manifest; raise StaleArtefactError on any mismatch."""
+    manifest = read_manifest(path)
     expected = {**key_inputs(kind, spec), "key": key}
+    found = {**manifest.key_inputs(), "key": manifest.key}
     for name, value in expected.items():
-        if manifest.get(name) != value:
+        if found[name] != value:
             raise StaleArtefactError(
                 f"artefact {path} does not match: manifest field '{name}' differs from the "
                 f"requested model; delete the folder to regenerate it")
-    for name, digest in manifest.get("files", {}).items():
+    for name, digest in manifest.files.items():
         f = path / name
         if not f.is_file() or _sha256_file(f) != digest:
             raise StaleArtefactError(f"artefact {path}: file {name} is missing or was modified; "
@@ -181,15 +209,44 @@ def load(kind: str, spec: dict, generate: bool = True) -> Artefact:
         art = build(kind, spec)
         _write(art, kind, spec, key, time.perf_counter() - t0, path)
     manifest = _check(path, kind, spec, key)
-    functions = {n: _read_function(path / f"{n}{FUNCTION_SUFFIX}") for n in manifest["functions"]}
+    functions = {n: _read_function(path / f"{n}{FUNCTION_SUFFIX}") for n in manifest.functions}
     arrays = {}
     if (path / "constants.npz").exists():
         with np.load(path / "constants.npz") as npz:
             arrays = {n: npz[n] for n in npz.files}
         functions = {n: bind_constants(f, arrays) for n, f in functions.items()}
-    texts = {n: (path / n).read_text() for n in manifest["files"]
+    texts = {n: (path / n).read_text() for n in manifest.files
              if not n.endswith((FUNCTION_SUFFIX, ".npz", ".so"))}
-    return Artefact(functions=functions, manifest=manifest, texts=texts, arrays=arrays, path=path)
+    return Artefact(functions=functions, info=manifest.model or manifest.isolator, texts=texts,
+                    arrays=arrays, manifest=manifest, path=path)
+
+
+@dataclass(frozen=True)
+class StoredArtefact:
+    """One folder of the store: its manifest, or why it cannot be used."""
+    path: Path
+    manifest: Manifest | None
+    problem: str = ""          # "" when current; else stale (why) or outdated
+
+
+def list_artefacts() -> list[StoredArtefact]:
+    """Every artefact folder in the store, by name, each with its manifest or the
+    reason it is not usable now (unreadable manifest, another schema, outdated generator or
+    SymPy/CasADi versions). File hashes are not checked here (`load` does)."""
+    root = store_dir()
+    out = []
+    if not root.is_dir():
+        return out
+    now = {"generator": generator_hash(), **versions()}
+    for path in sorted(p for p in root.iterdir() if p.is_dir() and (p / MANIFEST).exists()):
+        try:
+            m = read_manifest(path)
+        except StaleArtefactError as exc:
+            out.append(StoredArtefact(path, None, f"stale: {exc}"))
+            continue
+        old = [n for n, v in now.items() if getattr(m, n) != v]
+        out.append(StoredArtefact(path, m, f"outdated ({', '.join(old)} changed)" if old else ""))
+    return out
 
 
 def _read_function(f: Path) -> ca.Function:

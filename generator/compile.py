@@ -17,6 +17,7 @@ from typing import Callable
 
 import casadi as ca
 
+from fstdyn.generated.manifest import CompiledLibrary, PatchRecord
 from fstdyn.generated.store import cpu_id
 
 CFLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros",
@@ -75,36 +76,31 @@ def c_source(functions: dict[str, ca.Function], name: str,
 def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
                     plain: dict[str, ca.Function] | None = None,
                     with_sparsity: tuple[str, ...] = (),
-                    patches: dict[str, Callable[[str], tuple[str, bool]]] | None = None) -> dict:
-    """Write <name>.c and compile <name>.so in `folder`; a record for the manifest.
+                    patches: dict[str, Callable[[str], tuple[str, bool]]] | None = None) -> CompiledLibrary:
+    """Write <name>.c and compile <name>.so in `folder`; the manifest's record of the library.
     `patches`: name -> function of the C source returning (new source, applied); the record
-    lists the ones applied (generator/newton.py's cache of the wheel sines).
+    lists each with whether it applied (generator/newton.py's cache of the wheel sines).
 
     Never raises for a missing or failing compiler: the record says why, and the runtime then
     uses the interpreted functions.
     """
-    rec = {"functions": sorted([*functions, *(plain or {})]), "library": None, "cflags": CFLAGS,
-           "cpu": cpu_id()}
+    symbols = tuple(sorted([*functions, *(plain or {})]))
+    rec = dict(functions=symbols, library=None, cflags=tuple(CFLAGS), cpu=cpu_id())
     gcc = shutil.which("gcc") or shutil.which("cc")
     if gcc is None:
-        rec["error"] = "no C compiler (gcc/cc) on PATH"
-        return rec
+        return CompiledLibrary(**rec, error="no C compiler (gcc/cc) on PATH")
     src, patched = c_source(functions, name, plain, with_sparsity)
-    rec["dense_kernel"] = "fstdyn" if patched else "casadi"
-    rec["patches"] = []
+    applied = [PatchRecord("dense_kernel", patched)]
     for pname, patch in (patches or {}).items():
-        src, applied = patch(src)
-        if applied:
-            rec["patches"].append(pname)
+        src, ok = patch(src)
+        applied.append(PatchRecord(pname, ok))
     c_path, so_path = folder / f"{name}.c", folder / f"{name}.so"
     c_path.write_text(src)
     t0 = time.perf_counter()
     proc = subprocess.run([gcc, *CFLAGS, str(c_path), "-o", str(so_path), "-lm"],
                           capture_output=True, text=True)
-    rec["compile_seconds"] = round(time.perf_counter() - t0, 2)
+    rec.update(compile_seconds=round(time.perf_counter() - t0, 2), patches=tuple(applied))
     c_path.unlink()                                       # the source is reproducible; keep it small
     if proc.returncode != 0:
-        rec["error"] = f"{Path(gcc).name} failed: {proc.stderr.strip()[-300:]}"
-        return rec
-    rec["library"] = so_path.name
-    return rec
+        return CompiledLibrary(**rec, error=f"{Path(gcc).name} failed: {proc.stderr.strip()[-300:]}")
+    return CompiledLibrary(**{**rec, "library": so_path.name})

@@ -1,21 +1,43 @@
 """Builders that turn a (kind, spec) into CasADi functions for the artefact store."""
 from __future__ import annotations
 
+from fstdyn.generated.manifest import (
+    IsolatorInfo,
+    Irregularity,
+    JacobianNnz,
+    Layout,
+    ModelInfo,
+    Named,
+    ParameterBlock,
+)
+from fstdyn.generated.spec import from_dict
 from fstdyn.generated.store import Artefact, bind_constants
 
 from . import assemble, equations, newton, qzs
 from .compile import compile_library
-from fstdyn.generated.spec import from_dict
 
 
 def build_isolator(spec: dict) -> Artefact:
     """The QZS law: F, K = dF/dx and dK/dx as functions of (x, Kv, alpha, L, l_hat)."""
     f = qzs.casadi_functions()
-    inputs = ["x", *qzs.PARAMETERS]
-    manifest = {"inputs": inputs, "units": {n: qzs.UNITS[n] for n in (*inputs, "F", "K")},
-                "outputs": {"F_qzs": "F", "K_qzs": "K", "dK_qzs": "dK/dx (N/m^2)"}}
-    return Artefact(functions={"F_qzs": f.F, "K_qzs": f.K, "dK_qzs": f.dK}, manifest=manifest,
+    inputs = ("x", *qzs.PARAMETERS)
+    info = IsolatorInfo(inputs=inputs, units={n: qzs.UNITS[n] for n in (*inputs, "F", "K")},
+                        outputs={"F_qzs": "F", "K_qzs": "K", "dK_qzs": "dK/dx (N/m^2)"})
+    return Artefact(functions={"F_qzs": f.F, "K_qzs": f.K, "dK_qzs": f.dK}, info=info,
                     texts={"equations.md": qzs.equations_markdown()})
+
+
+def model_layout(spec, graph: assemble.ModelGraph) -> Layout:
+    lay = graph.lay
+    return Layout(
+        n_rail_modes=lay.N, n_slabs=lay.S, modes_per_slab=lay.Ms, n_cars=lay.Nc,
+        n_wheels=lay.n_wheels, n_moving_loads=lay.Nl, n_dof=lay.n_dof, n_states=2 * lay.n_dof,
+        n_algebraic=lay.n_wheels, rail_length=spec.rail_length, slab_length=spec.slab.length,
+        fastener_spacing=spec.fastener_spacing, observed_slab=spec.observed_slab,
+        isolators_per_slab=len(spec.slab.isolator_positions),
+        isolator_positions=tuple(spec.slab.isolator_positions),
+        slab_points=tuple(spec.output.slab_points), wheel_offsets=tuple(spec.wheel_offsets()),
+        train_span=spec.train_span(), idas_quasi_static_from=newton.quasi_static_from(graph))
 
 
 def build_model(spec_dict: dict) -> Artefact:
@@ -23,34 +45,22 @@ def build_model(spec_dict: dict) -> Artefact:
     spec = from_dict(spec_dict)
     graph = assemble.ModelGraph(spec)
     functions = graph.functions()
-    lay = graph.lay
-    manifest = {
-        "layout": {"n_rail_modes": lay.N, "n_slabs": lay.S, "modes_per_slab": lay.Ms,
-                   "n_cars": lay.Nc, "n_wheels": lay.n_wheels, "n_moving_loads": lay.Nl,
-                   "n_dof": lay.n_dof, "n_states": 2 * lay.n_dof, "n_algebraic": lay.n_wheels,
-                   "rail_length": spec.rail_length, "slab_length": spec.slab.length,
-                   "fastener_spacing": spec.fastener_spacing, "observed_slab": spec.observed_slab,
-                   "isolators_per_slab": len(spec.slab.isolator_positions),
-                   "isolator_positions": list(spec.slab.isolator_positions),
-                   "slab_points": list(spec.output.slab_points),
-                   "wheel_offsets": spec.wheel_offsets(), "train_span": spec.train_span(),
-                   "idas_quasi_static_from": newton.quasi_static_from(graph)},
-        "states": [{"name": n, "unit": u} for n, u in assemble.state_names(spec)],
-        "algebraic": [{"name": f"p_{j}", "unit": "N"} for j in range(lay.n_wheels)],
-        "parameters": [{"name": n, "size": s, "unit": u, "meaning": m}
-                       for n, s, u, m in assemble.parameter_layout(spec)],
-        "irregularity": {"degree": 3, "x0": 0.0, "x1": spec.rail_length,
-                         "n_intervals": len(graph.knots) - 7, "n_coef": lay.n_coef},
-        "outputs": {"Z_r": "m, rail at the observed slab's output points",
-                    "Z_s": "m, slab at the output points", "A_s": "m/s^2, slab acceleration",
-                    "P_w": "N, wheel-rail forces", "dz": "m, contact compressions",
-                    "F_iso": "N, isolator forces under the observed slab",
-                    "F_iso_total": "N, their sum"},
-        "jacobian_nnz": {"ode_jac": functions["ode_jac"].sparsity_out(0).nnz(),
-                         "dae_jac_ode": functions["dae_jac"].sparsity_out(0).nnz(),
-                         "dae_jac_alg": functions["dae_jac"].sparsity_out(1).nnz()},
-    }
-    manifest["constants"] = list(assemble.CONSTANTS)
+    info = ModelInfo(
+        layout=model_layout(spec, graph),
+        states=tuple(Named(n, u) for n, u in assemble.state_names(spec)),
+        algebraic=tuple(Named(f"p_{j}", "N") for j in range(graph.lay.n_wheels)),
+        parameters=tuple(ParameterBlock(n, s, u, m) for n, s, u, m in assemble.parameter_layout(spec)),
+        irregularity=Irregularity(degree=3, knots=tuple(float(k) for k in graph.knots),
+                                  n_coef=graph.lay.n_coef),
+        outputs={"Z_r": "m, rail at the observed slab's output points",
+                 "Z_s": "m, slab at the output points", "A_s": "m/s^2, slab acceleration",
+                 "P_w": "N, wheel-rail forces", "dz": "m, contact compressions",
+                 "F_iso": "N, isolator forces under the observed slab",
+                 "F_iso_total": "N, their sum"},
+        jacobian_nnz=JacobianNnz(ode_jac=functions["ode_jac"].sparsity_out(0).nnz(),
+                                 dae_jac_ode=functions["dae_jac"].sparsity_out(0).nnz(),
+                                 dae_jac_alg=functions["dae_jac"].sparsity_out(1).nnz()),
+        constants=tuple(assemble.CONSTANTS))
     constants = graph.mats.constants()
 
     def compile_hook(folder):
@@ -61,7 +71,7 @@ def build_model(spec_dict: dict) -> Artefact:
                                with_sparsity=newton.WITH_SPARSITY,
                                patches={"wheel_sincos_cache": newton.cache_sincos})
 
-    return Artefact(functions=functions, manifest=manifest, arrays=constants,
+    return Artefact(functions=functions, info=info, arrays=constants,
                     texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)
 
 

@@ -16,7 +16,7 @@ import platform
 import resource
 import statistics
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import casadi as ca
@@ -87,8 +87,10 @@ def case_setup(spec: ModelSpec, case: str = "case4"):
 def bench_default(duration: float, repeats: int) -> dict:
     t0 = time.perf_counter()
     m, p, x0, t_static = case_setup(ModelSpec())
-    out = {"model": {"n_states": m.n_x, "rail_modes": m.layout["n_rail_modes"],
-                     "generation_s": m.manifest["generation_seconds"], "build": m.manifest.get("build")},
+    lib = m.manifest.library
+    out = {"model": {"n_states": m.n_x, "rail_modes": m.layout.n_rail_modes,
+                     "generation_s": m.manifest.generation_seconds,
+                     "build": asdict(lib) if lib is not None else None},
            "setup_s": {"load_and_static": time.perf_counter() - t0, "static": t_static},
            "duration_s": duration, "integrators": {}}
     ref_opt = integrate.Options(method="zhai", dt=1.25e-5, progress=False, chunk=duration)
@@ -123,7 +125,7 @@ def _row(n: int, duration: float, ref_divisor: int, names: tuple[str, ...], repe
     spec = replace(ModelSpec(), rail=replace(ModelSpec().rail, n_modes=n))
     m, p, x0, _ = case_setup(spec)
     dt = _stable_zhai_dt(m, p, x0, duration)
-    row = {"rail_modes": n, "half_wavelength_m": m.layout["rail_length"] / n, "zhai_dt": dt,
+    row = {"rail_modes": n, "half_wavelength_m": m.layout.rail_length / n, "zhai_dt": dt,
            "duration_s": duration, "reference": {"method": "zhai", "dt": dt / ref_divisor}}
     ref_opt = integrate.Options(method="zhai", dt=dt / ref_divisor, progress=False, chunk=duration)
     ref = _metrics(integrate.simulate(m, p, x0, 0.0, duration, ref_opt))

@@ -57,10 +57,10 @@ def test_oracle_residual_is_the_model(setup):
 
 
 def test_cached_wheel_sines_follow_time(setup):
-    """The library caches the wheels' sines per position (generator/newton.py, cache_sincos):
+    """The library caches the wheels' sines per position (generator/newton.py, WHEEL_SINCOS_CACHE):
     residuals at alternating times, and at a repeated time, are each the model's."""
     m, p, x, z, oracle = setup
-    assert "wheel_sincos_cache" in m.manifest["build"]["patches"]
+    assert ("wheel_sincos_cache", True) in [(r.name, r.applied) for r in m.manifest.library.patches]
     pe = np.concatenate([p, [T_C]])
     for tau in (TAU, 2 * TAU, TAU, TAU, 0.0):
         ode, _ = m.fast("dae")(T_C + tau, x, z, p)
@@ -107,14 +107,14 @@ def test_idas_takes_its_functions_from_the_library(setup):
     ode, alg = F.get_function("daeF")(TAU, x, z, pe, [])
     o = oracle(TAU, x, z, pe, [])
     assert np.array_equal(np.array(ode), np.array(o[0])) and np.array_equal(np.array(alg), np.array(o[1]))
-    lib = ctypes.CDLL(str(m.artefact.path / m.manifest["build"]["library"]))
+    lib = ctypes.CDLL(str(m.library_path))
     assert hasattr(lib, "jac_daeF_sparsity_out")     # else CasADi probes it: 1 s at 860 modes
 
 
 def test_newton_matrix_is_sparse(setup):
     m, p, x, z, oracle = setup
     nnz = oracle.jacobian().sparsity_out(1).nnz()              # jac_ode_x
-    exact = m.manifest["jacobian_nnz"]["dae_jac_ode"]
+    exact = m.manifest.model.jacobian_nnz.dae_jac_ode
     assert nnz < 0.2 * exact, (nnz, exact)
 
 
@@ -123,7 +123,7 @@ def test_abstol_is_physical(setup):
     m, p, *_ = setup
     opt = integrate.Options(method="idas", atol=2e-7, atol_v=3e-6)
     a = np.array(integrate.idas_abstol(m, p, opt))
-    c_r = np.sqrt(2 / (p[m.parameter_blocks["m_r"]][0] * m.layout["rail_length"]))
+    c_r = np.sqrt(2 / (p[m.parameter_blocks["m_r"]][0] * m.layout.rail_length))
     q, T = m.dof_slices["q"], m.dof_slices["T"]
     assert a[q] == pytest.approx(2e-7 / c_r)
     assert a[T] == pytest.approx(2e-7)
@@ -157,7 +157,7 @@ def aliased_model():
 
 def test_first_order_modes_layout_and_residual(aliased_model):
     m = aliased_model
-    assert m.layout["idas_quasi_static_from"] == 80
+    assert m.layout.idas_quasi_static_from == 80
     p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=one_car_spec(n_modes=100)))[0]
     rng = np.random.default_rng(5)
     x = statics.solve(m, p).x + 1e-6 * rng.standard_normal(m.n_x)

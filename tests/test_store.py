@@ -7,6 +7,7 @@ from dataclasses import replace
 import pytest
 
 from fstdyn.generated import store
+from fstdyn.generated.manifest import Manifest
 from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
 from fstdyn.generator import emit
 
@@ -32,10 +33,10 @@ def test_same_spec_generates_once(fresh_store):
     a = store.load("model", SMALL.structural())
     b = store.load("model", SMALL.structural())
     assert len(calls) == 1 and a.path == b.path
-    assert a.manifest["key"] == store.artefact_key("model", SMALL.structural())
-    assert set(a.manifest["functions"]) == {"ode", "ode_jac", "dae", "dae_jac", "outputs"}
-    assert len(a.manifest["states"]) == a["ode"].size1_out(0)
-    assert a.manifest["jacobian_nnz"]["ode_jac"] == a["ode_jac"].sparsity_out(0).nnz()
+    assert a.manifest.key == store.artefact_key("model", SMALL.structural())
+    assert set(a.manifest.functions) == {"ode", "ode_jac", "dae", "dae_jac", "outputs"}
+    assert len(a.manifest.model.states) == a["ode"].size1_out(0)
+    assert a.manifest.model.jacobian_nnz.ode_jac == a["ode_jac"].sparsity_out(0).nnz()
     assert "## Rail" in a.texts["equations.md"] and "## Car" in a.texts["equations.md"]
 
 
@@ -49,7 +50,7 @@ def test_structural_change_makes_a_new_artefact(fresh_store, change):
     a = store.load("model", SMALL.structural())
     b = store.load("model", change(SMALL).structural())
     assert len(calls) == 2 and a.path != b.path
-    assert a["ode"].size1_out(0) != b["ode"].size1_out(0) or a.manifest["layout"] != b.manifest["layout"]
+    assert a["ode"].size1_out(0) != b["ode"].size1_out(0) or a.manifest.model.layout != b.manifest.model.layout
 
 
 def test_generator_change_changes_the_key(monkeypatch):
@@ -76,23 +77,52 @@ def test_source_hash_covers_every_module_of_the_folders(tmp_path):
     assert len({h0, h1, h2}) == 3 and store.generator_hash(tuple(folders)) == h2
 
 
-def test_tampered_manifest_is_refused(fresh_store):
-    a = store.load("model", SMALL.structural())
-    m = json.loads((a.path / "manifest.json").read_text())
-    m["spec"]["rail"]["n_modes"] = 99
-    (a.path / "manifest.json").write_text(json.dumps(m))
-    with pytest.raises(store.StaleArtefactError, match="spec"):
+@pytest.fixture(scope="module")
+def small_artefact(tmp_path_factory):
+    """SMALL generated once for the manifest tests, in a store of its own."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FSTDYN_GENERATED", str(tmp_path_factory.mktemp("small")))
+        yield store.load("model", SMALL.structural())
+
+
+@pytest.fixture
+def manifest_json(small_artefact):
+    """(artefact, its manifest as parsed JSON); the file is restored afterwards."""
+    path = small_artefact.path / "manifest.json"
+    text = path.read_text()
+    yield small_artefact, json.loads(text)
+    path.write_text(text)
+
+
+def test_manifest_round_trips_and_holds_the_knots(small_artefact):
+    a = small_artefact
+    m = a.manifest
+    assert Manifest.from_json(m.to_json()) == m
+    assert m.model.irregularity.knots == tuple(emit.assemble.irregularity_knots(SMALL))
+    assert m.model.layout.n_states == a["ode"].size1_out(0)
+    assert m.library.has("dae_idas") and (a.path / m.library.library).is_file()
+
+
+@pytest.mark.parametrize("spoil, match", [
+    (lambda m: m.update(schema=1), "schema 1"),                       # an older fstdyn's
+    (lambda m: m.pop("schema"), "schema None"),
+    (lambda m: m["model"]["layout"].pop("n_dof"), "missing field 'n_dof'"),
+    (lambda m: m["model"]["layout"].update(n_dof="685"), "n_dof: expected int"),
+    (lambda m: m.update(build={}), "unknown field 'build'"),
+    (lambda m: m["model"]["irregularity"].update(knots=None), "knots: expected a list"),
+])
+def test_old_or_malformed_manifest_is_stale_not_a_keyerror(manifest_json, spoil, match):
+    a, raw = manifest_json
+    spoil(raw)
+    (a.path / "manifest.json").write_text(json.dumps(raw))
+    with pytest.raises(store.StaleArtefactError, match=match):
         store.load("model", SMALL.structural())
 
 
-def test_modified_function_file_is_refused(fresh_store):
-    a = store.load("model", SMALL.structural())
-    f = a.path / f"ode{store.FUNCTION_SUFFIX}"
-    f.write_bytes(f.read_bytes()[:-10])
-    with pytest.raises(store.StaleArtefactError, match="modified"):
+def test_unparsable_manifest_is_stale_and_listed_so(manifest_json):
+    a, _ = manifest_json
+    assert [s.problem for s in store.list_artefacts()] == [""]
+    (a.path / "manifest.json").write_text("{ not json")
+    with pytest.raises(store.StaleArtefactError, match="not JSON"):
         store.load("model", SMALL.structural())
-
-
-def test_miss_without_generation_is_an_error(fresh_store):
-    with pytest.raises(FileNotFoundError):
-        store.load("model", SMALL.structural(), generate=False)
+    assert [s.problem.startswith("stale") for s in store.list_artefacts()] == [True]

@@ -69,26 +69,26 @@ def parameters(model: Model, cfg: CaseConfig) -> tuple[np.ndarray, dict, tuple]:
 def wheel_positions(model: Model, p: np.ndarray, t: np.ndarray) -> np.ndarray:
     """x_w(t) (m), shape (len(t), n_wheels): x_front0 + a_j + v t."""
     b = model.parameter_blocks
-    a = np.asarray(model.layout["wheel_offsets"], float)
+    a = np.asarray(model.layout.wheel_offsets, float)
     return p[b["x_front0"]][0] + a[None, :] + p[b["v"]][0] * np.asarray(t, float)[:, None]
 
 
 def layout_meta(model: Model, cfg: CaseConfig, p: np.ndarray) -> dict:
     """What a reader of the results needs to place them: observation points, slab, wheels."""
     lay = model.layout
-    pts = [float(x) for x in lay["slab_points"]]
-    L = float(lay["slab_length"])
+    pts = [float(x) for x in lay.slab_points]
+    L = float(lay.slab_length)
     mid = pts.index(min(pts, key=lambda x: abs(x - L / 2)))
-    iso = [float(x) for x in lay["isolator_positions"]]
+    iso = [float(x) for x in lay.isolator_positions]
     k_iso = int(np.argmin(np.abs(np.asarray(iso) - L / 2)))
     b = model.parameter_blocks
     return {"slab_points_m": pts, "mid_index": mid, "isolator_positions_m": iso,
-            "isolator_index": k_iso, "observed_slab": int(lay["observed_slab"]),
-            "observed_slab_start_m": lay["observed_slab"] * L, "slab_length_m": L,
-            "rail_length_m": float(lay.get("rail_length", cfg.spec.rail_length)),
-            "wheel_offsets_m": [float(a) for a in lay["wheel_offsets"]],
+            "isolator_index": k_iso, "observed_slab": int(lay.observed_slab),
+            "observed_slab_start_m": lay.observed_slab * L, "slab_length_m": L,
+            "rail_length_m": float(lay.rail_length),
+            "wheel_offsets_m": [float(a) for a in lay.wheel_offsets],
             "x_front0_m": float(p[b["x_front0"]][0]), "speed_m_s": float(p[b["v"]][0]),
-            "n_wheels": len(lay["wheel_offsets"])}
+            "n_wheels": len(lay.wheel_offsets)}
 
 
 # ------------------------------------------------------------------------------ post-processing
@@ -209,7 +209,7 @@ def load_model(spec: ModelSpec, log=log_stderr) -> tuple[Model, float]:
     dt = time.perf_counter() - t0
     lay = model.layout
     log(f"[1/4] model: {'loaded' if existed else 'generated'} {path.name} "
-        f"({lay['n_rail_modes']} rail modes, {lay['n_slabs']} slabs, {lay['n_cars']} car(s), "
+        f"({lay.n_rail_modes} rail modes, {lay.n_slabs} slabs, {lay.n_cars} car(s), "
         f"{model.n_x} states) in {dt:.1f} s")
     return model, dt
 
@@ -271,8 +271,8 @@ def run_case(cfg: CaseConfig, model: Model | None = None, log=log_stderr) -> Cas
                                  "integration": res.wall, "post_processing": t_post,
                                  "per_simulated_second": res.wall / max(done, 1e-12)},
                     "model": {"artefact": name, "n_states": model.n_x,
-                              "n_rail_modes": lay["n_rail_modes"], "n_slabs": lay["n_slabs"],
-                              "n_cars": lay["n_cars"]},
+                              "n_rail_modes": lay.n_rail_modes, "n_slabs": lay.n_slabs,
+                              "n_cars": lay.n_cars},
                     "key": cfg.key()})
     arrays = {"x_w": wheel_positions(model, p, res.t), "irr_x": irr_x, "irr_eta": irr_eta}
     return CaseResult(config=cfg.to_dict(), t=res.t, outputs=res.outputs, summary=summary,

@@ -40,20 +40,25 @@ def run(args) -> int:
     t0 = time.perf_counter()
     art = store.load("model", spec.structural())
     dt = time.perf_counter() - t0
-    m, lay = art.manifest, art.manifest["layout"]
+    m, lay = art.manifest, art.manifest.model.layout
     print(f"model artefact: {art.path}  ({'found' if existed else 'generated'} in {dt:.1f} s)")
-    print(f"  generation time    {m['generation_seconds']:.1f} s")
+    print(f"  generation time    {m.generation_seconds:.1f} s")
     print(f"  size on disk       {_size(art.path) / 1e6:.1f} MB")
-    print(f"  states             {lay['n_states']} ({lay['n_rail_modes']} rail modes, "
-          f"{lay['n_slabs']} slabs × {lay['modes_per_slab']} modes, {lay['n_cars']} cars × 10 DOF) "
-          f"+ {lay['n_algebraic']} algebraic (contact forces)")
-    print(f"  parameters         {sum(b['size'] for b in m['parameters'])}")
-    nnz = m["jacobian_nnz"]
-    print(f"  Jacobian nnz       ode {nnz['ode_jac']}, dae {nnz['dae_jac_ode']} + {nnz['dae_jac_alg']}")
+    print(f"  states             {lay.n_states} ({lay.n_rail_modes} rail modes, "
+          f"{lay.n_slabs} slabs × {lay.modes_per_slab} modes, {lay.n_cars} cars × 10 DOF) "
+          f"+ {lay.n_algebraic} algebraic (contact forces)")
+    print(f"  parameters         {sum(b.size for b in m.model.parameters)}")
+    nnz = m.model.jacobian_nnz
+    print(f"  Jacobian nnz       ode {nnz.ode_jac}, dae {nnz.dae_jac_ode} + {nnz.dae_jac_alg}")
+    lib = m.library
+    if lib is not None:
+        patches = ", ".join(f"{p.name}{'' if p.applied else ' (NOT applied)'}" for p in lib.patches)
+        print(f"  compiled library   {lib.library or 'none: ' + (lib.error or '?')}"
+              + (f"; C patches: {patches}" if patches else ""))
     if args.bench:
         from fstdyn.runtime.core.model import Model
         model = Model(art)
-        p = model.parameters(x_front0=model.layout["rail_length"] / 2 + model.layout["train_span"] / 2)
+        p = model.parameters(x_front0=model.layout.rail_length / 2 + model.layout.train_span / 2)
         x = np.full(model.n_x, 1e-5)
         for name in ("ode", "ode_jac"):
             f = model[name]

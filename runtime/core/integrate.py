@@ -202,8 +202,8 @@ class IdasLayout:
     so their velocities v_H move from x to z = [v_H; contact forces]."""
 
     def __init__(self, model: Model):
-        nd, N = model.n_dof, model.layout["n_rail_modes"]
-        kc = model.layout.get("idas_quasi_static_from", N)
+        nd, N = model.n_dof, model.layout.n_rail_modes
+        kc = model.layout.idas_quasi_static_from
         self.h0, self.h1 = nd + kc, nd + N          # v_H is contiguous: rail modes kc..N-1
         self.H = np.arange(self.h0, self.h1)        # positions of v_H in the full state
 

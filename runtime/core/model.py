@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from fstdyn.generated import store
+from fstdyn.generated.manifest import Layout, Manifest
 
 try:
     import tomllib
@@ -50,16 +51,16 @@ class Model:
 
     # --- sizes and names --------------------------------------------------------------
     @property
-    def manifest(self) -> dict:
+    def manifest(self) -> Manifest:
         return self.artefact.manifest
 
     @property
-    def layout(self) -> dict:
-        return self.manifest["layout"]
+    def layout(self) -> Layout:
+        return self.manifest.model.layout
 
     @property
     def n_dof(self) -> int:
-        return self.layout["n_dof"]
+        return self.layout.n_dof
 
     @property
     def n_x(self) -> int:
@@ -67,7 +68,7 @@ class Model:
 
     @property
     def n_z(self) -> int:
-        return self.layout["n_algebraic"]
+        return self.layout.n_algebraic
 
     def __getitem__(self, name: str) -> ca.Function:
         return self.artefact.functions[name]
@@ -86,12 +87,11 @@ class Model:
         CasADi is told to take all its derivatives from that Jacobian (enable_forward False):
         it then builds the Newton matrix with one call instead of colouring through forward
         AD. The Jacobian is approximate, so this function is for the integrator only."""
-        rec = self.manifest.get("build") or {}
-        if not rec.get("library") or "jac_dae_idas" not in rec.get("functions", []) \
-                or rec.get("cpu") != store.cpu_id():
+        lib = self.manifest.library
+        if lib is None or not lib.has("jac_dae_idas") or lib.cpu != store.cpu_id():
             return None
         if "dae_idas" not in self._fast:
-            self._fast["dae_idas"] = ca.external("dae_idas", str(self.artefact.path / rec["library"]),
+            self._fast["dae_idas"] = ca.external("dae_idas", str(self.library_path),
                                                  {"enable_forward": False, "max_num_dir": 4096})
         return self._fast["dae_idas"]
 
@@ -101,10 +101,16 @@ class Model:
         oracle = self.idas_oracle()
         return None if oracle is None else oracle.jacobian()
 
+    @property
+    def library_path(self) -> Path | None:
+        """The compiled library of this artefact (None without one)."""
+        lib = self.manifest.library
+        return self.artefact.path / lib.library if lib is not None and lib.library else None
+
     def dof_scale(self, p: np.ndarray) -> np.ndarray:
         """Metres per unit of each displacement coordinate: c_r = sqrt(2 / (m_r l_r)) for the
         mass-normalised rail modes (Eq. 12), 1 for slab and car coordinates (m or rad)."""
-        c_r = np.sqrt(2.0 / (p[self.parameter_blocks["m_r"]][0] * self.layout["rail_length"]))
+        c_r = np.sqrt(2.0 / (p[self.parameter_blocks["m_r"]][0] * self.layout.rail_length))
         s = np.ones(self.n_dof)
         s[self.dof_slices["q"]] = c_r
         return s
@@ -114,17 +120,17 @@ class Model:
         return {}
 
     def _load_compiled(self, name: str) -> ca.Function:
-        rec = self.manifest.get("build") or {}
+        lib = self.manifest.library
         why = None
-        if not rec.get("library") or name not in rec.get("functions", []):
-            why = rec.get("error", "no compiled library in this artefact")
-        elif rec.get("cpu") != store.cpu_id():
-            why = f"compiled for another CPU ({rec.get('cpu')}, this is {store.cpu_id()})"
+        if lib is None or not lib.has(name):
+            why = (lib.error if lib is not None else None) or "no compiled library in this artefact"
+        elif lib.cpu != store.cpu_id():
+            why = f"compiled for another CPU ({lib.cpu}, this is {store.cpu_id()})"
         if why is None:
             try:
-                return ca.external(name, str(self.artefact.path / rec["library"]))
+                return ca.external(name, str(self.library_path))
             except RuntimeError as exc:
-                why = f"cannot load {rec['library']}: {str(exc).splitlines()[-1][:200]}"
+                why = f"cannot load {lib.library}: {str(exc).splitlines()[-1][:200]}"
         warnings.warn(f"using the interpreted {name} function ({why}); it is several times slower",
                       stacklevel=3)
         return self[name]
@@ -132,22 +138,22 @@ class Model:
     @cached_property
     def dof_slices(self) -> dict[str, slice]:
         """Index ranges of rail modes q, slab modes T and car coordinates u in the displacements."""
-        N = self.layout["n_rail_modes"]
-        nT = self.layout["n_slabs"] * self.layout["modes_per_slab"]
+        N = self.layout.n_rail_modes
+        nT = self.layout.n_slabs * self.layout.modes_per_slab
         return {"q": slice(0, N), "T": slice(N, N + nT), "u": slice(N + nT, self.n_dof)}
 
     # --- parameters ---------------------------------------------------------------------
     @cached_property
     def parameter_blocks(self) -> dict[str, slice]:
         out, i = {}, 0
-        for b in self.manifest["parameters"]:
-            out[b["name"]] = slice(i, i + b["size"])
-            i += b["size"]
+        for b in self.manifest.model.parameters:
+            out[b.name] = slice(i, i + b.size)
+            i += b.size
         return out
 
     @property
     def n_p(self) -> int:
-        return sum(b["size"] for b in self.manifest["parameters"])
+        return sum(b.size for b in self.manifest.model.parameters)
 
     def parameters(self, values: dict | None = None, **overrides) -> np.ndarray:
         """The p vector: track.toml defaults, then `values`, then keyword overrides (SI)."""
@@ -167,15 +173,13 @@ class Model:
         return p
 
     def knots(self) -> np.ndarray:
-        """The irregularity B-spline's clamped cubic knot vector (m)."""
-        irr = self.manifest["irregularity"]
-        inner = np.linspace(irr["x0"], irr["x1"], irr["n_intervals"] + 1)
-        return np.concatenate([[irr["x0"]] * 3, inner, [irr["x1"]] * 3])
+        """The irregularity B-spline's clamped cubic knot vector (m), as the generator built it."""
+        return np.array(self.manifest.model.irregularity.knots, float)
 
     def wheel_positions(self, p: np.ndarray, t: float) -> np.ndarray:
         """x_w(t) = x_front0 + a_j + v t (m)."""
         sl = self.parameter_blocks
-        return p[sl["x_front0"]][0] + np.asarray(self.layout["wheel_offsets"]) + p[sl["v"]][0] * t
+        return p[sl["x_front0"]][0] + np.asarray(self.layout.wheel_offsets) + p[sl["v"]][0] * t
 
     def static_wheel_load(self, values: dict | None = None) -> float:
         """P0 (N): the car's weight per rail shared by its four wheels."""

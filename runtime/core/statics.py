@@ -52,7 +52,7 @@ def _newton(residual, jacobian, d0: np.ndarray, max_iter: int = 40):
 def wheel_dofs(model: Model) -> np.ndarray:
     """Indices of the wheelset coordinates Zw in the displacement vector."""
     u0 = model.dof_slices["u"].start
-    return np.array([u0 + 10 * c + 6 + j for c in range(model.layout["n_cars"]) for j in range(4)], int)
+    return np.array([u0 + 10 * c + 6 + j for c in range(model.layout.n_cars) for j in range(4)], int)
 
 
 def _full(model: Model, d: np.ndarray) -> np.ndarray:
@@ -105,7 +105,7 @@ def _check_isolators(model: Model, p: np.ndarray, d: np.ndarray) -> None:
     k = np.array(K(z.reshape(1, -1), *args)).ravel() if z.size else z
     if np.any(k <= 0):
         i = int(np.argmin(k))
-        n_iso = model.layout["isolators_per_slab"]
+        n_iso = model.layout.isolators_per_slab
         raise StaticError(
             f"isolator {i % n_iso + 1} of slab {i // n_iso} has stiffness {k[i] / 1e6:.2f} kN/mm "
             f"≤ 0 at its static displacement {z[i] * 1e3:.3f} mm: a bistable (snap-through) "

@@ -224,16 +224,15 @@ class DynamicEvaluator:
         fwd1_<name>, loaded so that CasADi can build (never evaluate) the Jacobian objects an
         integrator creates at init."""
         if fn.is_a("External"):
-            rec = self.model.manifest["build"]
-            lib = str(self.model.artefact.path / rec["library"])
+            lib = str(self.model.library_path)
             return ca.external(f"fwd1_{name}", lib, {"enable_fd": True})
         return fn.forward(1)
 
     def _window(self) -> None:
         m, prob = self.model, self.prob
         lay = m.layout
-        pts = [float(x) for x in lay["slab_points"]]
-        Ls = float(lay["slab_length"])
+        pts = [float(x) for x in lay.slab_points]
+        Ls = float(lay.slab_length)
         self.point = (pts.index(min(pts, key=lambda x: abs(x - Ls / 2))) if prob.point is None
                       else int(prob.point))
         if not 0 <= self.point < len(pts):
@@ -241,7 +240,7 @@ class DynamicEvaluator:
                              f"the slab output points {pts}")
         if prob.window is None:
             xw = case_run.wheel_positions(m, self.p_base, self.t)
-            o = lay["observed_slab"] * Ls
+            o = lay.observed_slab * Ls
             win = metrics.analysis_window(self.t, xw[:, 0], xw[:, -1], o, o + Ls, Ls)
             i0, i1 = win.start, win.stop
             self.window_note = ("standard analysis window" + (" (cut at t = 0: the train starts "
@@ -285,7 +284,7 @@ class DynamicEvaluator:
 
     def _objective_function(self) -> ca.Function:
         prob, lay = self.prob, self.model.layout
-        n_pts, n_w, N = len(lay["slab_points"]), lay["n_wheels"], self.n_win
+        n_pts, n_w, N = len(lay.slab_points), lay.n_wheels, self.n_win
         C, S, c, self.bins_per_band = self.band_matrices()
         a = ca.MX.sym("a", 1, N)
         Zs = ca.MX.sym("Z_s", n_pts, N)
@@ -678,12 +677,12 @@ def solve_dynamic(prob: DynamicProblem, progress: Callable[[str], None] | None =
     evals = {"simulations": dict(ev.n_sim), "simulation_wall_s": dict(ev.sim_wall),
              "n_failures": len(failures)}
     mdl = {"artefact": ev.model.artefact.path.name if ev.model.artefact.path else None,
-           "n_states": ev.model.n_x, "n_rail_modes": ev.model.layout["n_rail_modes"],
-           "n_slabs": ev.model.layout["n_slabs"], "n_cars": ev.model.layout["n_cars"],
+           "n_states": ev.model.n_x, "n_rail_modes": ev.model.layout.n_rail_modes,
+           "n_slabs": ev.model.layout.n_slabs, "n_cars": ev.model.layout.n_cars,
            "compiled": ev.compiled}
     win = {"t_start_s": float(ev.t[ev.win][0]), "t_end_s": float(ev.t[ev.win][-1]),
            "samples": ev.n_win, "note": ev.window_note, "point_index": ev.point,
-           "point_m": float(ev.model.layout["slab_points"][ev.point]),
+           "point_m": float(ev.model.layout.slab_points[ev.point]),
            "bins_per_band": ev.bins_per_band}
     return DynamicResult(problem=prob, optimum=opt, start=start, ipopt=ipopt, history=history,
                          evaluations=evals, failures=failures, model=mdl, window=win)

@@ -78,9 +78,9 @@ def design_load(case: str = "case4", spec: ModelSpec | None = None, t0: float = 
     z = statics.isolator_displacements(model, st.x[:model.n_dof])
     F = np_force(z, **vals)
     i = int(np.argmax(F))
-    n_iso = model.layout["isolators_per_slab"]
+    n_iso = model.layout.isolators_per_slab
     rec = {"F_op_N": float(F[i]), "x_op_m": float(z[i]), "slab": i // n_iso,
-           "isolator": i % n_iso, "isolator_x_m": float(model.layout["isolator_positions"][i % n_iso]),
+           "isolator": i % n_iso, "isolator_x_m": float(model.layout.isolator_positions[i % n_iso]),
            "case": case, "t0_s": t0, "model": model.artefact.path.name,
            "n_rail_modes": spec.rail.n_modes, "n_slabs": spec.slab.n_slabs,
            "n_cars": spec.train.n_cars, "F_sorted_top5_N": np.sort(F)[-5:][::-1].tolist()}
