@@ -14,7 +14,14 @@ from fstdyn.generated.spec import from_dict
 from fstdyn.generated.store import Artefact, bind_constants
 
 from . import assemble, equations, newton, qzs
-from .compile import compile_library
+from .compile import DENSE_KERNEL, compile_library
+
+
+def model_patches(n_wheels: int) -> tuple:
+    """The patches a model's generated C is expected to take, in the order applied (each is
+    recorded in the manifest). Without wheels the wheel sines are unused and CasADi emits no
+    function to cache."""
+    return (DENSE_KERNEL, newton.WHEEL_SINCOS_CACHE) if n_wheels else (DENSE_KERNEL,)
 
 
 def build_isolator(spec: dict) -> Artefact:
@@ -69,7 +76,7 @@ def build_model(spec_dict: dict) -> Artefact:
         fast = {n: bind_constants(functions[n], constants, plain=True) for n in ("ode", "dae", "outputs")}
         return compile_library(fast, folder, plain=newton.idas_functions(graph),
                                with_sparsity=newton.WITH_SPARSITY,
-                               patches={"wheel_sincos_cache": newton.cache_sincos})
+                               patches=model_patches(graph.lay.n_wheels))
 
     return Artefact(functions=functions, info=info, arrays=constants,
                     texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)

@@ -23,7 +23,8 @@ library, so the compiled library carries `dae_idas` and `jac_dae_idas` (generato
 The runtime loads it with enable_forward=False: otherwise CasADi takes only the pattern of
 jac_dae_idas and recomputes the values by forward colouring, which on this pattern is wrong.
 The library also carries the two functions IDAS itself calls, daeF and jacF, which CasADi then
-takes as they are (_integrator_functions), and a cache of the wheels' sines (cache_sincos).
+takes as they are (_integrator_functions), and a cache of the wheels' sines (WHEEL_SINCOS_CACHE,
+a patch of the generated C).
 """
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ import casadi as ca
 from fstdyn.generated.store import bind_constants
 
 from .assemble import ModelGraph
+from .compile import CPatch
 
 DYN_IN = ("t", "x", "z", "p", "u")          # casadi.dyn_in()
 DYN_OUT = ("ode", "alg", "quad", "zero")    # casadi.dyn_out()
@@ -62,7 +64,7 @@ def wheel_sincos(graph: ModelGraph) -> ca.Function:
     """[sin(k pi x_ref / l_r); cos(k pi x_ref / l_r)], k = 1..N, of the first wheel's position
     x_ref (m): the 2N libm calls are 10 % of IDAS's time at 860 modes. They depend on time only,
     and IDAS evaluates the residual (and the Newton matrix) about twice per step at the same
-    time, so the compiled library caches the last value (SINCOS_CACHE_C)."""
+    time, so the compiled library caches the last value (WHEEL_SINCOS_CACHE)."""
     xr = ca.MX.sym("x_ref")
     kx = xr * ca.DM(graph.mats.kpi)
     return ca.Function(WHEEL_SINCOS, [xr], [ca.vertcat(ca.sin(kx), ca.cos(kx))], ["x_ref"], ["sc"])
@@ -168,14 +170,17 @@ static int {f}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casad
 """
 
 
-def cache_sincos(src: str) -> tuple[str, bool]:
-    """Patch the C source: rename the generated wheel_sincos body to <f>_uncached and put the
-    cache (SINCOS_CACHE_C) under its name; (source, applied)."""
-    head = re.search(r"/\* " + WHEEL_SINCOS + r":\(x_ref\)->\(sc\[(\d+)\]\) \*/\n"
-                     r"static int (casadi_f\d+)\(", src)
-    if head is None:
-        return src, False
-    n, f = head.group(1), head.group(2)
-    end = src.index("\n}\n", head.end()) + 3
-    body = src[head.start():end].replace(f"static int {f}(", f"static int {f}_uncached(", 1)
-    return src[:head.start()] + body + SINCOS_CACHE_C.format(n=n, f=f) + src[end:], True
+def _cached_sincos(m: re.Match) -> str:
+    """The generated wheel_sincos renamed <f>_uncached, followed by the cache under its name."""
+    n, f = m.group(1), m.group(2)
+    body = m.group(0).replace(f"static int {f}(", f"static int {f}_uncached(", 1)
+    return body + SINCOS_CACHE_C.format(n=n, f=f)
+
+
+WHEEL_SINCOS_CACHE = CPatch(
+    name="wheel_sincos_cache",
+    replaces=f"the generated {WHEEL_SINCOS} function",
+    why="reuses the wheels' 2N sines and cosines while IDAS iterates at one time",
+    pattern=re.compile(r"/\* " + WHEEL_SINCOS + r":\(x_ref\)->\(sc\[(\d+)\]\) \*/\n"
+                       r"static int (casadi_f\d+)\(.*?\n\}\n", re.S),
+    rewrite=_cached_sincos)

@@ -1,0 +1,46 @@
+"""The patches of the generated C (generator/compile.py): each named, applied by one function,
+recorded in the manifest, and a warning when one does not apply."""
+from __future__ import annotations
+
+import re
+import shutil
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from fstdyn.generated.manifest import PatchRecord
+from fstdyn.generator import emit
+from fstdyn.generator.compile import DENSE_KERNEL, CPatch, PatchWarning, apply_patches, compile_library
+
+ABSENT = CPatch(name="absent", replaces="a function CasADi never emits", why="tests the warning",
+                pattern=re.compile(r"static int no_such_function\("), rewrite=lambda m: "")
+
+
+def test_every_expected_patch_applied_on_a_generated_model(one_car_model):
+    lib = one_car_model.manifest.library
+    expected = emit.model_patches(one_car_model.layout.n_wheels)
+    assert len(expected) == 2
+    assert lib.patches == tuple(PatchRecord(p.name, True) for p in expected)
+
+
+def test_a_patch_whose_pattern_is_absent_warns_and_leaves_the_source():
+    src = "static int casadi_f0(const casadi_real** arg) { return 0; }\n"
+    with pytest.warns(PatchWarning, match=r"'absent' not applied: a function CasADi never emits"):
+        out, rec = apply_patches(src, (ABSENT,))
+    assert out == src and rec == (PatchRecord("absent", False),)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
+def test_the_library_records_applied_and_missed_patches(tmp_path):
+    """A real compile: the dense kernel applies to a dense product, the absent patch is recorded
+    as not applied, with the warning, and the library still works."""
+    A, x = ca.MX.sym("A", 6, 6), ca.MX.sym("x", 6)
+    f = ca.Function("f", [A, x], [ca.mtimes(A, x)])
+    with pytest.warns(PatchWarning, match="'absent'"):
+        rec = compile_library({"f": f}, tmp_path, patches=(DENSE_KERNEL, ABSENT))
+    assert rec.error is None and rec.patches == (PatchRecord("dense_kernel", True),
+                                                 PatchRecord("absent", False))
+    g = ca.external("f", str(tmp_path / rec.library))
+    a, v = np.arange(36.0).reshape(6, 6), np.arange(6.0)
+    assert np.allclose(np.array(g(a, v)).ravel(), a @ v, rtol=1e-14)
