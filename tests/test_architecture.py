@@ -10,6 +10,10 @@ runtime/ is layered, bottom to top (a module may import its own layer and those 
     api/                          5  the public Python API (`import fstdyn`)
     commands/, bench.py           6  argparse faces
     cli.py                        7  the `fstdyn` command
+
+core/model.py is the runtime's one door into the artefact store: no other runtime module
+imports fstdyn.generated.store (the spec and manifest records of fstdyn.generated may be used
+anywhere).
 """
 from __future__ import annotations
 
@@ -103,6 +107,46 @@ def test_the_layer_check_catches_a_wrong_import(tmp_path):
     assert any("study/stats.py" in v and "optimize" in v for v in found), found
 
 
+STORE = "fstdyn.generated.store"
+STORE_DOOR = "core/model.py"
+
+
+def store_importers(root: Path = RUNTIME) -> list[str]:
+    """Every import of the artefact store outside core/model.py (`import fstdyn.generated.store`,
+    `from fstdyn.generated import store`, `from fstdyn.generated.store import ...`)."""
+    bad = []
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        if rel == STORE_DOOR:
+            continue
+        for line, mod in _imports(path, root):
+            if mod == STORE or mod.startswith(STORE + "."):
+                bad.append(f"{rel}:{line}: imports {mod}")
+    return sorted(set(bad))
+
+
+def test_only_core_model_imports_the_artefact_store():
+    assert store_importers() == []
+
+
+def test_the_store_check_catches_a_wrong_import(tmp_path):
+    """A copy of runtime/ where core/statics.py and case/run.py reach the store must be caught,
+    in each spelling of the import."""
+    import shutil
+    copy = tmp_path / "runtime"
+    shutil.copytree(RUNTIME, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    for rel, line in (("core/statics.py", "from fstdyn.generated import store"),
+                      ("case/run.py", "    from fstdyn.generated.store import load"),
+                      ("study/tasks.py", "import fstdyn.generated.store as s")):
+        bad = copy / rel
+        indent = "def f():\n" if line.startswith(" ") else ""
+        bad.write_text(bad.read_text() + f"\n{indent}{line}\n")
+    found = store_importers(copy)
+    for rel in ("core/statics.py", "case/run.py", "study/tasks.py"):
+        assert any(v.startswith(rel) for v in found), (rel, found)
+    assert not any(v.startswith(STORE_DOOR) for v in found)
+
+
 def test_matplotlib_only_in_report_and_never_a_backend_at_import():
     for path in RUNTIME.rglob("*.py"):
         text = path.read_text()
@@ -146,8 +190,8 @@ def test_one_way_flow_generator_generated_runtime(folder):
 
 
 def test_runtime_never_imports_sympy_or_the_generator_when_the_model_exists():
-    from fstdyn.generated import store
-    store.load("isolator", {})                     # the artefact exists: no generation needed
+    from fstdyn.runtime.core.model import isolator_law
+    isolator_law()                                 # the artefact exists: no generation needed
     code = ("import sys; from fstdyn.runtime import cli; "
             "from fstdyn.runtime.core import isolator, groups; "
             "isolator.evaluate(groups.shipped().get('case4')); "

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec, RunSpec
 from fstdyn.runtime.core import groups, integrate, irregularity, metrics
+from fstdyn.runtime.core.model import artefact_key
 from fstdyn.runtime.core.sources import source_hash
 from fstdyn.runtime.errors import FstdynError
 
@@ -118,7 +118,7 @@ class CaseConfig:
             d["profile_sha256"] = _file_sha256(self.profile_csv)
         # what else decides the numbers: the generated model (structure + generator sources
         # + SymPy/CasADi versions), the runtime code and the results layout
-        d["model_key"] = store.artefact_key("model", self.spec.structural())[:16]
+        d["model_key"] = artefact_key("model", self.spec)[:16]
         d["code"] = code_hash()[:16]
         d["results_version"] = RESULTS_VERSION
         return d

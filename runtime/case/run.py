@@ -8,11 +8,10 @@ import time
 
 import numpy as np
 
-from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec, RunSpec, run_start, validate_run
 from fstdyn.runtime.case.config import UNITS, CaseConfig, CaseResult, RunError
 from fstdyn.runtime.core import integrate, irregularity, metrics, statics
-from fstdyn.runtime.core.model import Model, default_values, hertz_constant
+from fstdyn.runtime.core.model import Model, artefact_path, default_values, hertz_constant, is_stored
 from fstdyn.runtime.errors import InputError
 
 
@@ -201,8 +200,8 @@ def load_model(spec: ModelSpec, log=log_stderr) -> tuple[Model, float]:
     """Load (generating on a miss) the model of a spec, with a stage line; (model, seconds)."""
     log = log or (lambda msg: None)
     t0 = time.perf_counter()
-    path = store.artefact_path("model", spec.structural())
-    existed = path.exists()
+    path = artefact_path("model", spec)
+    existed = is_stored("model", spec)
     if not existed:
         log(f"[1/4] model: generating {path.name} (first use of this model spec) ...")
     model = Model.load(spec)

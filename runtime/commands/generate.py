@@ -1,4 +1,5 @@
-"""`fstdyn generate [SPEC.toml]`: write (or find) the generated model of a spec."""
+"""`fstdyn generate [SPEC.toml]`: write (or find) the generated model of a spec;
+`fstdyn generate --list`: the artefacts in the store."""
 from __future__ import annotations
 
 import time
@@ -7,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from fstdyn.generated import spec as model_spec
-from fstdyn.generated import store
+from fstdyn.runtime.core.model import Model, artefact_path, is_stored, store_location, stored_artefacts
 from fstdyn.runtime.errors import FileInputError
 
 
@@ -30,24 +31,48 @@ def register(sub) -> None:
                                    "(default: the default run's spec) and describe it.")
     p.add_argument("spec", nargs="?", help="model spec TOML file ([model] table); default: the default run")
     p.add_argument("--bench", action="store_true", help="also time one ODE and one Jacobian evaluation")
+    p.add_argument("--list", action="store_true",
+                   help="list the artefacts in the store (size in MB, and which are stale or "
+                        "outdated) instead of generating")
     p.set_defaults(func=run)
 
 
+def list_store() -> int:
+    """One line per artefact folder: name, size (MB), what it holds, and whether it is usable."""
+    arts = stored_artefacts()
+    print(f"artefact store: {store_location()}  ({len(arts)} artefact(s))")
+    for a in arts:
+        m = a.manifest
+        what = ""
+        if m is not None and m.model is not None:
+            lay = m.model.layout
+            what = (f"{lay.n_rail_modes} rail modes, {lay.n_slabs} slabs, {lay.n_cars} car(s), "
+                    f"{lay.n_states} states")
+        elif m is not None:
+            what = "isolator law"
+        when = m.generated_at if m is not None else "-"
+        print(f"  {a.path.name:24s} {_size(a.path) / 1e6:8.1f} MB  {when:20s}  {what}"
+              + (f"  [{a.problem}]" if a.problem else ""))
+    return 0
+
+
 def run(args) -> int:
+    if args.list:
+        return list_store()
     spec = load_spec(args.spec)
-    path = store.artefact_path("model", spec.structural())
-    existed = path.exists()
+    existed = is_stored("model", spec)
     t0 = time.perf_counter()
-    art = store.load("model", spec.structural())
+    model = Model.load(spec)
     dt = time.perf_counter() - t0
-    m, lay = art.manifest, art.manifest.model.layout
-    print(f"model artefact: {art.path}  ({'found' if existed else 'generated'} in {dt:.1f} s)")
+    m, lay = model.manifest, model.layout
+    path = artefact_path("model", spec)
+    print(f"model artefact: {path}  ({'found' if existed else 'generated'} in {dt:.1f} s)")
     print(f"  generation time    {m.generation_seconds:.1f} s")
-    print(f"  size on disk       {_size(art.path) / 1e6:.1f} MB")
+    print(f"  size on disk       {_size(path) / 1e6:.1f} MB")
     print(f"  states             {lay.n_states} ({lay.n_rail_modes} rail modes, "
           f"{lay.n_slabs} slabs × {lay.modes_per_slab} modes, {lay.n_cars} cars × 10 DOF) "
           f"+ {lay.n_algebraic} algebraic (contact forces)")
-    print(f"  parameters         {sum(b.size for b in m.model.parameters)}")
+    print(f"  parameters         {model.n_p}")
     nnz = m.model.jacobian_nnz
     print(f"  Jacobian nnz       ode {nnz.ode_jac}, dae {nnz.dae_jac_ode} + {nnz.dae_jac_alg}")
     lib = m.library
@@ -56,9 +81,7 @@ def run(args) -> int:
         print(f"  compiled library   {lib.library or 'none: ' + (lib.error or '?')}"
               + (f"; C patches: {patches}" if patches else ""))
     if args.bench:
-        from fstdyn.runtime.core.model import Model
-        model = Model(art)
-        p = model.parameters(x_front0=model.layout.rail_length / 2 + model.layout.train_span / 2)
+        p = model.parameters(x_front0=lay.rail_length / 2 + lay.train_span / 2)
         x = np.full(model.n_x, 1e-5)
         for name in ("ode", "ode_jac"):
             f = model[name]

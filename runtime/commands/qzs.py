@@ -7,7 +7,7 @@ f = sqrt(K/m)/(2 pi) of a supported mass, with its ratio to Table 4 case 1 (10 k
 spring). A group whose stiffness is not positive at x = 0 or somewhere on the range is
 reported as UNUSABLE with the reason (and, for a bistable one, its stable rests, F = 0).
 
-The isolator law comes from the generated artefact (`fstdyn.generated.store.load`), never from
+The isolator law comes from the generated artefact (core/model.py `isolator_law`), never from
 SymPy: F_qzs, K_qzs = dF/dx and dK_qzs of (x, Kv, alpha, L, l_hat) in SI.
 """
 from __future__ import annotations

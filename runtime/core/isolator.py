@@ -2,20 +2,19 @@
 a parameter group over the displacement range.
 
 F(x), K(x) = dF/dx and dK/dx of (x, Kv, alpha, L, l_hat) in SI come from the generated isolator
-artefact (`fstdyn.generated.store.load`), never from SymPy; `np_force`/`np_stiffness` are the
-closed form in NumPy used as an independent check.
+artefact, which the runtime gets only through core/model.py (`isolator_law`), never from SymPy;
+`np_force`/`np_stiffness` are the closed form in NumPy used as an independent check.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from fstdyn.generated import store
 from fstdyn.runtime.core.groups import KN_PER_MM, MM, REFERENCE_GROUP, Group, shipped
+from fstdyn.runtime.core.model import isolator_law
 from fstdyn.runtime.errors import InputError
 
 # Default supported mass: the half slab of DESIGN.md's track over its isolators.
@@ -34,11 +33,10 @@ PARAMETERS = ("Kv", "alpha", "L", "l_hat")
 SAMPLES = 2001               # odd: x = 0 and +-limit are samples
 
 
-@lru_cache(maxsize=1)
-def isolator():
-    """The generated isolator functions (F_qzs, K_qzs, dK_qzs)."""
-    art = store.load("isolator", {})
-    return art["F_qzs"], art["K_qzs"], art["dK_qzs"]
+def isolator_functions() -> tuple[ca.Function, ca.Function, ca.Function]:
+    """The generated (F_qzs, K_qzs, dK_qzs) of (x, Kv, alpha, L, l_hat), SX-based."""
+    law = isolator_law()
+    return law.F, law.K, law.dK
 
 
 def _eval(fn, x, g: Group) -> np.ndarray:
@@ -48,17 +46,17 @@ def _eval(fn, x, g: Group) -> np.ndarray:
 
 def force(g: Group, x) -> np.ndarray:
     """F(x) of Eq. 4 (N) at displacements x (m)."""
-    return _eval(isolator()[0], x, g)
+    return _eval(isolator_law().F, x, g)
 
 
 def stiffness(g: Group, x) -> np.ndarray:
     """K(x) = dF/dx (N/m) at displacements x (m)."""
-    return _eval(isolator()[1], x, g)
+    return _eval(isolator_law().K, x, g)
 
 
 def stiffness_slope(g: Group, x) -> np.ndarray:
     """dK/dx (N/m^2)."""
-    return _eval(isolator()[2], x, g)
+    return _eval(isolator_law().dK, x, g)
 
 
 def _scalar(fn, g: Group):
@@ -137,7 +135,7 @@ def evaluate(g: Group, limit: float = DEFAULT_LIMIT, mass: float = DEFAULT_MASS,
         raise InputError("limit", limit / MM, "limit > 0 mm")
     if not (math.isfinite(mass) and mass > 0):
         raise InputError("mass", mass, "mass > 0 kg")
-    F_fn, K_fn, dK_fn = isolator()
+    F_fn, K_fn, dK_fn = isolator_functions()
     xs = np.linspace(-limit, limit, samples | 1)
     xs[samples // 2] = 0.0
     Ks = stiffness(g, xs)
@@ -201,14 +199,7 @@ def _reason(ev: Evaluation) -> str:
             f"{ev.K_min / KN_PER_MM:.2f} kN/mm at x = {ev.x_K_min / MM:.2f} mm")
 
 
-# ============================================================================== isolator law
-@lru_cache(maxsize=1)
-def isolator_functions() -> tuple[ca.Function, ca.Function, ca.Function]:
-    """The generated (F_qzs, K_qzs, dK_qzs) of (x, Kv, alpha, L, l_hat), SX-based."""
-    art = store.load("isolator", {})
-    return art["F_qzs"], art["K_qzs"], art["dK_qzs"]
-
-
+# ============================================================================== closed form
 def np_force(x, Kv, alpha, L, l_hat) -> np.ndarray:
     """Eq. 4 in closed form, NumPy (independent of the generated graph):
     F = Kv x - alpha Kv (L - s) x / s, s = sqrt(x^2 + (l_hat L)^2)."""

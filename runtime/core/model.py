@@ -1,7 +1,10 @@
-"""A generated model at run time: loading by spec, the parameter vector, named slices.
+"""A generated model at run time, and the runtime's one door into the artefact store.
 
-The runtime never imports SymPy: it gets the CasADi functions from the artefact store, which
-generates them on a miss (fstdyn.generated.store.load).
+The runtime never imports SymPy: it gets the CasADi functions from the artefact store
+(fstdyn.generated.store), which generates them on a miss. This module is the only runtime
+module that imports the store: every loaded artefact (a model, the isolator law) comes from
+one process-wide cache, keyed by the store's folder, the kind and the structural spec, so each
+is read from disk once per process; others ask here for keys, paths and listings.
 """
 from __future__ import annotations
 
@@ -22,6 +25,10 @@ except ImportError:  # Python 3.10
     import tomli as tomllib
 
 DATA = Path(__file__).resolve().parent.parent / "data"
+
+#: The artefact errors a caller may catch (re-exported: callers never import the store).
+StaleArtefactError = store.StaleArtefactError
+StoredArtefact = store.StoredArtefact
 
 
 def hertz_constant(wheel_radius: float) -> float:
@@ -45,9 +52,9 @@ class Model:
 
     @classmethod
     def load(cls, spec, generate: bool = True) -> "Model":
-        """Load the model of a ModelSpec (or its structural dict), generating it on a miss."""
-        d = spec if isinstance(spec, dict) else spec.structural()
-        return cls(store.load("model", d, generate=generate))
+        """The model of a ModelSpec (or its structural dict), from the process-wide cache, loaded
+        from the store on first use (generated there on a miss unless generate=False)."""
+        return loaded("model", spec, generate)
 
     # --- sizes and names --------------------------------------------------------------
     @property
@@ -193,3 +200,90 @@ class Model:
         out.update({k + "_dot": v[s] for k, s in self.dof_slices.items()})
         return out
 
+
+
+# ============================================================================ the one door
+@dataclass(frozen=True)
+class IsolatorLaw:
+    """The generated QZS law (generator/qzs.py): F (N), K = dF/dx (N/m) and dK/dx (N/m^2) as
+    CasADi functions of (x (m), Kv (N/m), alpha (-), L (m), l_hat (-)), SX-based."""
+    artefact: store.Artefact
+
+    @property
+    def F(self) -> ca.Function:
+        return self.artefact["F_qzs"]
+
+    @property
+    def K(self) -> ca.Function:
+        return self.artefact["K_qzs"]
+
+    @property
+    def dK(self) -> ca.Function:
+        return self.artefact["dK_qzs"]
+
+
+#: What each kind of artefact is at run time.
+RUNTIME_KINDS = {"model": Model, "isolator": IsolatorLaw}
+
+#: Every artefact loaded in this process: (store folder, kind, canonical spec) -> Model or
+#: IsolatorLaw. Study workers keep their model here between runs.
+_LOADED: dict[tuple[str, str, str], object] = {}
+
+
+def structural(spec) -> dict:
+    """The structural dict of a ModelSpec (a dict is returned as it is)."""
+    return spec if isinstance(spec, dict) else spec.structural()
+
+
+def _cache_key(kind: str, spec) -> tuple[str, str, str]:
+    return str(store.store_dir()), kind, store.canonical_json(structural(spec))
+
+
+def loaded(kind: str, spec, generate: bool = True):
+    """The runtime object of an artefact (Model or IsolatorLaw), loaded once per process.
+
+    A miss in the store generates the artefact unless generate=False (then FileNotFoundError)."""
+    k = _cache_key(kind, spec)
+    if k not in _LOADED:
+        _LOADED[k] = RUNTIME_KINDS[kind](store.load(kind, structural(spec), generate=generate))
+    return _LOADED[k]
+
+
+def is_loaded(kind: str, spec) -> bool:
+    """True if this process has the artefact in its cache (using it costs nothing)."""
+    return _cache_key(kind, spec) in _LOADED
+
+
+def forget_loaded() -> None:
+    """Empty the process-wide cache (benchmarks that time a cold load)."""
+    _LOADED.clear()
+
+
+def isolator_law() -> IsolatorLaw:
+    """The generated isolator law, the runtime's only source of it."""
+    return loaded("isolator", {})
+
+
+def artefact_key(kind: str, spec) -> str:
+    """The artefact's key (SHA-256 hex): what a cache of results derived from it is keyed by."""
+    return store.artefact_key(kind, structural(spec))
+
+
+def artefact_path(kind: str, spec) -> Path:
+    """Where the artefact of (kind, spec) lives (or will) in the store."""
+    return store.artefact_path(kind, structural(spec))
+
+
+def is_stored(kind: str, spec) -> bool:
+    """True if the store holds the artefact (loading it then generates nothing)."""
+    return artefact_path(kind, spec).exists()
+
+
+def store_location() -> Path:
+    """The store's folder (handed to worker processes so that they share it)."""
+    return store.store_dir()
+
+
+def stored_artefacts() -> list[StoredArtefact]:
+    """Every artefact folder in the store with its manifest or why it is stale or outdated."""
+    return store.list_artefacts()

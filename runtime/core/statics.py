@@ -13,8 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fstdyn.generated import store
-from fstdyn.runtime.core.model import Model
+from fstdyn.runtime.core.model import Model, isolator_law
 
 
 class StaticError(RuntimeError):
@@ -98,7 +97,7 @@ def _check_isolators(model: Model, p: np.ndarray, d: np.ndarray) -> None:
     The rail can hold such a slab in place, but the isolator itself is bistable (snap-through):
     Table 1 case 4 (l_hat = 0.3) has K(0) < 0 and stable rests near ±1.45 mm.
     """
-    K = store.load("isolator", {})["K_qzs"]
+    K = isolator_law().K
     b = model.parameter_blocks
     args = [p[b[n]][0] for n in ("Kv", "alpha", "L", "l_hat")]
     z = isolator_displacements(model, d)

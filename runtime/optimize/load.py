@@ -12,12 +12,12 @@ from typing import Callable
 import numpy as np
 
 from fstdyn.generated import spec as generated_spec
-from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import statics
 from fstdyn.runtime.core.isolator import np_force
+from fstdyn.runtime.core.model import artefact_key
 from fstdyn.runtime.core.sources import source_hash
 from fstdyn.runtime.optimize.design import OptimizeError, group_values
 
@@ -49,7 +49,7 @@ def design_load(case: str = "case4", spec: ModelSpec | None = None, t0: float = 
     """
     spec = spec or ModelSpec()
     vals = group_values(case)
-    key_src = {"model": store.artefact_key("model", spec.structural()), "iso": vals,
+    key_src = {"model": artefact_key("model", spec), "iso": vals,
                "t0": t0, "code": _runtime_hash(), "v": 1}
     key = hashlib.sha256(json.dumps(key_src, sort_keys=True).encode()).hexdigest()[:16]
     path = _cache_dir() / f"design_load-{key}.json"

@@ -14,10 +14,11 @@ from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case.run import log_stderr
 from fstdyn.runtime.core import metrics
+from fstdyn.runtime.core.model import forget_loaded
 from fstdyn.runtime.study.ensemble import ensemble_tasks, seed_list
 from fstdyn.runtime.study.execution import DaskBackend, SerialBackend, run_study
 from fstdyn.runtime.study.tables import time_split
-from fstdyn.runtime.study.tasks import WORKER_MODELS, prepare_models
+from fstdyn.runtime.study.tasks import prepare_models
 
 
 # ================================================================================ benchmark
@@ -40,7 +41,7 @@ def bench(n_runs: int = 8, workers: int = 2, method: str = "zhai", out: Path | N
               "runs": n_runs, "workers": workers, "cpu_count": os.cpu_count(),
               "model_prepare_s": t_gen}
     with tempfile.TemporaryDirectory() as tmp:
-        WORKER_MODELS.clear()                       # the serial run pays its model load once, too
+        forget_loaded()                             # the serial run pays its model load once, too
         t0 = time.perf_counter()
         res = run_study(tasks, Path(tmp) / "serial", SerialBackend(), log=None)
         wall = time.perf_counter() - t0

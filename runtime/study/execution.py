@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fstdyn.generated import store
 from fstdyn.runtime.case.run import log_stderr
+from fstdyn.runtime.core.model import store_location
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.study.tasks import (
     RunTask,
@@ -113,7 +113,7 @@ class DaskBackend:
                                  f"Dask scheduler (cannot connect: {exc})") from None
         else:
             # workers see the same artefact store; one BLAS thread each (one task per core)
-            env = {"FSTDYN_GENERATED": str(store.store_dir()), "OMP_NUM_THREADS": "1",
+            env = {"FSTDYN_GENERATED": str(store_location()), "OMP_NUM_THREADS": "1",
                    "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
             self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
                                         processes=True, dashboard_address=None,

@@ -15,14 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.case.run import log_stderr
 from fstdyn.runtime.core import metrics
-from fstdyn.runtime.core.model import Model
+from fstdyn.runtime.core.model import Model, is_loaded, is_stored
 
 RECORD_VERSION = 1
 
@@ -54,33 +53,22 @@ class RunTask:
         return f"{case_files.safe_name(self.cfg.case)}_seed{self.cfg.seed}_{self.key}.json"
 
 
-#: Models loaded in this process (a worker keeps one per model spec), by artefact key.
-WORKER_MODELS: dict[str, Model] = {}
-
-
 def worker_model(spec: ModelSpec) -> tuple[Model, float]:
-    """The model of `spec`, loaded from the artefact store once per process (never generated
+    """The model of `spec`, loaded once per process (core/model.py's cache; never generated
     here: a missing artefact is an error of the run); (model, seconds spent loading now)."""
-    key = store.artefact_key("model", spec.structural())
-    if key in WORKER_MODELS:
-        return WORKER_MODELS[key], 0.0
+    if is_loaded("model", spec):
+        return Model.load(spec), 0.0
     t0 = time.perf_counter()
     model = Model.load(spec, generate=False)
-    WORKER_MODELS[key] = model
     return model, time.perf_counter() - t0
 
 
 def prepare_models(specs, log=log_stderr) -> None:
-    """Generate (client side, once) every model the tasks need that the store lacks."""
-    seen = set()
+    """Generate (client side, once) every model the tasks need that the store lacks; the
+    client keeps each one it generates loaded."""
     for spec in specs:
-        k = store.artefact_key("model", spec.structural())
-        if k in seen:
-            continue
-        seen.add(k)
-        if not store.artefact_path("model", spec.structural()).exists():
-            model, dt = case_run.load_model(spec, log)
-            WORKER_MODELS[k] = model
+        if not is_stored("model", spec):
+            case_run.load_model(spec, log)
 
 
 def _band_list(values) -> list:
