@@ -2,8 +2,13 @@
 a parameter group over the displacement range.
 
 F(x), K(x) = dF/dx and dK/dx of (x, Kv, alpha, L, l_hat) in SI come from the generated isolator
-artefact, which the runtime gets only through core/model.py (`isolator_law`), never from SymPy;
-`np_force`/`np_stiffness` are the closed form in NumPy used as an independent check.
+artefact, which the runtime gets only through core/model.py (`isolator_law`), never from SymPy.
+Every result (evaluations, design loads, figures, the optimisers' NLPs) uses that one law.
+
+`np_force`/`np_stiffness` are Eqs. 4-5 in closed form in NumPy, written independently of the
+SymPy derivation: they serve only as a check of the generated law (optimize/static.py's
+evaluate_static re-checks every optimum with them and reports the largest difference; the
+tests), so that an error in the derivation or its emission cannot hide behind itself.
 """
 from __future__ import annotations
 
@@ -39,23 +44,28 @@ def isolator_functions() -> tuple[ca.Function, ca.Function, ca.Function]:
     return law.F, law.K, law.dK
 
 
-def _eval(fn, x, g: Group) -> np.ndarray:
+def law_parameters(g) -> tuple[float, float, float, float]:
+    """(Kv, alpha, L, l_hat) in SI of a Group or of a mapping with those keys."""
+    return tuple(g.params) if isinstance(g, Group) else tuple(float(g[n]) for n in PARAMETERS)
+
+
+def _eval(fn, x, g) -> np.ndarray:
     x = np.atleast_1d(np.asarray(x, dtype=float))
-    return np.asarray(fn(x[None, :], *g.params), dtype=float).ravel()
+    return np.asarray(fn(x[None, :], *law_parameters(g)), dtype=float).ravel()
 
 
-def force(g: Group, x) -> np.ndarray:
-    """F(x) of Eq. 4 (N) at displacements x (m)."""
+def force(g, x) -> np.ndarray:
+    """F(x) of Eq. 4 (N) at displacements x (m); g a Group or {Kv, alpha, L, l_hat} (SI)."""
     return _eval(isolator_law().F, x, g)
 
 
-def stiffness(g: Group, x) -> np.ndarray:
-    """K(x) = dF/dx (N/m) at displacements x (m)."""
+def stiffness(g, x) -> np.ndarray:
+    """K(x) = dF/dx (N/m) at displacements x (m); g a Group or {Kv, alpha, L, l_hat} (SI)."""
     return _eval(isolator_law().K, x, g)
 
 
-def stiffness_slope(g: Group, x) -> np.ndarray:
-    """dK/dx (N/m^2)."""
+def stiffness_slope(g, x) -> np.ndarray:
+    """dK/dx (N/m^2) at displacements x (m); g a Group or {Kv, alpha, L, l_hat} (SI)."""
     return _eval(isolator_law().dK, x, g)
 
 
@@ -199,7 +209,7 @@ def _reason(ev: Evaluation) -> str:
             f"{ev.K_min / KN_PER_MM:.2f} kN/mm at x = {ev.x_K_min / MM:.2f} mm")
 
 
-# ============================================================================== closed form
+# ============================================================== closed form: the independent check
 def np_force(x, Kv, alpha, L, l_hat) -> np.ndarray:
     """Eq. 4 in closed form, NumPy (independent of the generated graph):
     F = Kv x - alpha Kv (L - s) x / s, s = sqrt(x^2 + (l_hat L)^2)."""
@@ -216,15 +226,15 @@ def np_stiffness(x, Kv, alpha, L, l_hat) -> np.ndarray:
     return Kv + alpha * Kv * (1.0 - L * l * l / s ** 3)
 
 
-def generated_eval(fn: ca.Function, x, v: dict) -> np.ndarray:
-    x = np.atleast_1d(np.asarray(x, float))
-    return np.asarray(fn(x[None, :], *(v[n] for n in PARAMETERS)), float).ravel()
-
-
-def operating_point(v: dict, F_op: float, x_max: float = 0.2) -> float | None:
-    """x > 0 with F(x) = F_op (m), by bracketing and bisection on the closed-form law; None if F
-    does not reach F_op for 0 < x <= x_max (or is not increasing at the root)."""
-    f = lambda x: float(np_force(x, **v)) - F_op
+def operating_point(v: dict, F_op: float, x_max: float = 0.2, closed_form: bool = False) -> float | None:
+    """x > 0 with F(x) = F_op (m), by bracketing and bisection; None if F does not reach F_op
+    for 0 < x <= x_max. F is the generated law, or with closed_form=True the NumPy closed form
+    (the independent re-check of optimize/static.py)."""
+    if closed_form:
+        f = lambda x: float(np_force(x, **v)) - F_op
+    else:
+        F, args = isolator_law().F, law_parameters(v)
+        f = lambda x: float(F(x, *args)) - F_op
     a, b = 0.0, 1e-4
     fa = f(a)
     while f(b) < 0:

@@ -1,5 +1,9 @@
 """The design load of the isolator optimisation: the largest static isolator force under the
 train, from the coupled model's static solve (cached on disk).
+
+The isolator forces come from the generated isolator law (core/isolator.py `force`), derived
+from the same SymPy expression as the model's isolators that gave the displacements: a result
+is never computed with the NumPy closed form, which is kept as an independent check only.
 """
 from __future__ import annotations
 
@@ -16,7 +20,7 @@ from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import statics
-from fstdyn.runtime.core.isolator import np_force
+from fstdyn.runtime.core.isolator import force
 from fstdyn.runtime.core.model import artefact_key
 from fstdyn.runtime.core.sources import source_hash
 from fstdyn.runtime.optimize.design import OptimizeError, group_values
@@ -76,7 +80,7 @@ def design_load(case: str = "case4", spec: ModelSpec | None = None, t0: float = 
     except statics.StaticError as exc:
         raise OptimizeError(f"design load: {exc}") from None
     z = statics.isolator_displacements(model, st.x[:model.n_dof])
-    F = np_force(z, **vals)
+    F = force(vals, z)
     i = int(np.argmax(F))
     n_iso = model.layout.isolators_per_slab
     rec = {"F_op_N": float(F[i]), "x_op_m": float(z[i]), "slab": i // n_iso,

@@ -28,11 +28,12 @@ from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.core import metrics
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.isolator import (
-    generated_eval,
+    force,
     isolator_functions,
     np_force,
     np_stiffness,
     operating_point,
+    stiffness,
 )
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.optimize.design import (
@@ -139,14 +140,13 @@ def evaluate_static(values: dict, prob: StaticProblem, F_op: float, name: str = 
     [-max(limit, x_op), max(limit, x_op)], L <= L_max, bounds. `rtol`: relative tolerance of the
     checks (Ipopt's constraint tolerance is far below it)."""
     v = {n: float(values[n]) for n in VARIABLES}
-    x_op = operating_point(v, F_op)
+    x_op = operating_point(v, F_op, closed_form=True)
     x_hi = max(prob.limit, x_op or 0.0)
     xs = np.linspace(-x_hi, x_hi, prob.check_points | 1)
     K = np_stiffness(xs, **v)
     Fd = np_force(xs, **v)
-    Fg, Kg, _ = isolator_functions()
-    gen = max(float(np.max(np.abs(generated_eval(Fg, xs, v) - Fd)) / max(np.max(np.abs(Fd)), 1e-300)),
-              float(np.max(np.abs(generated_eval(Kg, xs, v) - K)) / max(np.max(np.abs(K)), 1e-300)))
+    gen = max(float(np.max(np.abs(force(v, xs) - Fd)) / max(np.max(np.abs(Fd)), 1e-300)),
+              float(np.max(np.abs(stiffness(v, xs) - K)) / max(np.max(np.abs(K)), 1e-300)))
     i = int(np.argmin(K))
     K_min_dense = float(K[i])
     F_lim = float(np_force(prob.limit, **v))

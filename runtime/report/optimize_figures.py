@@ -15,7 +15,7 @@ from fstdyn.runtime.core.groups import (
     KN_PER_MM,
     MM,
 )
-from fstdyn.runtime.core.isolator import np_force, np_stiffness
+from fstdyn.runtime.core.isolator import force, stiffness
 from fstdyn.runtime.optimize.design import fmt_design
 from fstdyn.runtime.report.figures import (
     band_axis,
@@ -33,16 +33,16 @@ def stiffness_figure(designs: Mapping[str, dict], limit: float, stem, x_op: Mapp
     xs = np.linspace(-x_hi, x_hi, 1201)
     fig, (axK, axF) = plt.subplots(1, 2, figsize=(12, 5.8), constrained_layout=True)
     for name, v in designs.items():
-        K = np_stiffness(xs, **v) / KN_PER_MM
-        F = np_force(xs, **v) / 1e3
+        K = stiffness(v, xs) / KN_PER_MM
+        F = force(v, xs) / 1e3
         lw = 2.4 if name == "optimum" else 1.4
         line, = axK.plot(xs / MM, K, lw=lw, label=f"{name}: {fmt_design(v)}")
         axF.plot(xs / MM, F, lw=lw, color=line.get_color(), label=f"{name}")
         xo = x_op.get(name)
         if xo is not None:
-            axK.plot([xo / MM], [np_stiffness(xo, **v) / KN_PER_MM], "o", color=line.get_color(),
+            axK.plot([xo / MM], [stiffness(v, xo)[0] / KN_PER_MM], "o", color=line.get_color(),
                      ms=7, mfc="white")
-            axF.plot([xo / MM], [np_force(xo, **v) / 1e3], "o", color=line.get_color(), ms=7,
+            axF.plot([xo / MM], [force(v, xo)[0] / 1e3], "o", color=line.get_color(), ms=7,
                      mfc="white")
     for ax in (axK, axF):
         for s in (-1, 1):
