@@ -15,6 +15,9 @@ fastener matrix Phi = sin(k pi x_i / l_r) and the slab shapes at the fasteners S
 terms need only G0 = Phi^T Phi (diagonal for equally spaced fasteners), A = Phi^T S_f (dense,
 rail × slab modes) and H = S_f^T S_f (block diagonal) — exact, and far cheaper than forming
 fastener forces one by one.
+
+Every shape, position, frequency and modal stiffness is evaluated by generator/beams.py (the
+functions tests/test_beams.py checks against SymPy and mpmath); nothing here recomputes them.
 """
 from __future__ import annotations
 
@@ -127,7 +130,6 @@ class TrackMatrices:
     A: np.ndarray            # Phi^T S_f (N × nT, dense)
     H: np.ndarray            # S_f^T S_f (nT × nT, block diagonal)
     Sg: np.ndarray           # slab shapes at the isolators (S n_iso × nT, block diagonal)
-    bend4: np.ndarray        # (beta_n L_s)^4 per slab mode, 0 for the rigid modes
 
     @property
     def AT(self) -> np.ndarray:
@@ -149,22 +151,18 @@ def _mv_t(MT, v):
 
 def track_matrices(spec: ModelSpec) -> TrackMatrices:
     lay, sl = layout(spec), spec.slab
-    k = np.arange(1, lay.N + 1)
-    kpi = k * np.pi / spec.rail_length
     d = spec.fastener_spacing
-    xf_local = (np.arange(sl.fasteners_per_slab) + 0.5) * d
-    xf = (np.arange(lay.S)[:, None] * sl.length + xf_local[None, :]).ravel()
-    Phi = np.sin(np.outer(xf, kpi))
+    Phi = beams.rail_sines(lay.N, spec.rail_length, beams.fastener_positions(spec.n_fasteners, d))
     G0 = Phi.T @ Phi
     G0[np.abs(G0) < 1e-12 * np.abs(G0).max()] = 0.0          # exact zeros of the discrete orthogonality
-    Sf_block = beams.slab_shapes(sl.n_bending, sl.length, xf_local)
+    Sf_block = beams.slab_shapes(sl.n_bending, sl.length,
+                                 beams.fastener_positions(sl.fasteners_per_slab, d))
     Sf = np.kron(np.eye(lay.S), Sf_block)
     Sg_block = beams.slab_shapes(sl.n_bending, sl.length, np.asarray(sl.isolator_positions))
-    z = np.asarray(beams.free_free_roots(sl.n_bending))
     H = Sf.T @ Sf
     H[np.abs(H) < 1e-14 * np.abs(H).max()] = 0.0
-    return TrackMatrices(kpi=kpi, G0=G0, A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block),
-                         bend4=np.concatenate([[0.0, 0.0], z**4]))
+    return TrackMatrices(kpi=beams.rail_wavenumbers(lay.N, spec.rail_length), G0=G0,
+                         A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block))
 
 
 def _symbol_like(name: str, a: np.ndarray) -> ca.MX:
@@ -222,12 +220,13 @@ class ModelGraph:
         self.c_r = ca.sqrt(2.0 / (P["m_r"] * spec.rail_length))
         self.I_s = P["w_s"] * P["t_s"] ** 3 / 12
         self.M_s = P["rho_s"] * P["w_s"] * P["t_s"] * sl.length
-        self.omega2_r = P["E_r"] * P["I_r"] / P["m_r"] * ca.DM(mats.kpi ** 4)
-        bend4 = np.tile(mats.bend4, lay.S)
-        self.K_n = P["E_s"] * self.I_s / sl.length ** 3 * ca.DM(bend4)
+        self.omega2_r = beams.rail_omega2(lay.N, P["E_r"], P["I_r"], P["m_r"], spec.rail_length)
+        self.K_n = ca.repmat(beams.slab_modal_stiffness(sl.n_bending, P["E_s"], self.I_s, sl.length),
+                             lay.S, 1)
         # sqrt(K_n M_s) for modal damping, with the square root of the rigid modes' zero taken
         # numerically: a symbolic sqrt(0) has an infinite derivative and poisons AD with NaN.
-        self.sqrt_KM_s = ca.sqrt(P["E_s"] * self.I_s / sl.length ** 3 * self.M_s) * ca.DM(np.sqrt(bend4))
+        unit_K = np.tile(beams.slab_modal_stiffness(sl.n_bending, 1.0, 1.0, sl.length), lay.S)
+        self.sqrt_KM_s = ca.sqrt(P["E_s"] * self.I_s * self.M_s) * ca.DM(np.sqrt(unit_K))
         a = np.asarray(spec.wheel_offsets()) if lay.Nc else np.zeros(0)
         self.x_w = P["x_front0"] + ca.DM(a) + P["v"] * self.t
         self.x_load = P["x_load0"] + P["v"] * self.t
@@ -323,7 +322,7 @@ class ModelGraph:
         acc = self.accelerations(self.contact_force())
         Tdd = acc[lay.N:lay.N + lay.nT]
         x_pts = o * sl.length + pts
-        Y_pts = ca.DM(np.sin(np.outer(x_pts, self.mats.kpi)))
+        Y_pts = ca.DM(beams.rail_sines(lay.N, spec.rail_length, x_pts))
         n_iso = len(sl.isolator_positions)
         F_iso = self.isolator_force()[o * n_iso:(o + 1) * n_iso]
         return {"Z_r": self.c_r * ca.mtimes(Y_pts, self.q),

@@ -73,16 +73,29 @@ def rail_modal_terms() -> dict[str, sp.Expr]:
     }
 
 
+def rail_sines(n_modes: int, l_r: float, x) -> np.ndarray:
+    """sin(k pi x / l_r) for k = 1..n_modes at rail positions x (m); shape (len(x), n_modes), (-).
+
+    The shape of Eq. 12 without its normalisation (the model keeps c_r = sqrt(2 / (m_r l_r))
+    apart, as m_r is a runtime parameter)."""
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    k = np.arange(1, n_modes + 1)
+    # Reduce k x / l_r to [0, 2) before multiplying by pi: keeps the phase accurate at high k.
+    phase = np.mod(np.outer(x / l_r, k), 2.0)
+    return np.sin(np.pi * phase)
+
+
 def rail_shapes(n_modes: int, l_r: float, m_r: float, x) -> np.ndarray:
     """Y_k(x) for k = 1..n_modes at rail positions x (m); shape (len(x), n_modes), 1/sqrt(kg).
 
     m_r enters only as the factor 1/sqrt(m_r): for a symbolic m_r, call with m_r = 1 and scale.
     """
-    x = np.atleast_1d(np.asarray(x, dtype=float))
-    k = np.arange(1, n_modes + 1)
-    # Reduce k x / l_r to [0, 2) before multiplying by pi: keeps the phase accurate at high k.
-    phase = np.mod(np.outer(x / l_r, k), 2.0)
-    return np.sqrt(2.0 / (m_r * l_r)) * np.sin(np.pi * phase)
+    return np.sqrt(2.0 / (m_r * l_r)) * rail_sines(n_modes, l_r, x)
+
+
+def rail_wavenumbers(n_modes: int, l_r: float) -> np.ndarray:
+    """k pi / l_r for k = 1..n_modes (1/m): Y_k(x) ~ sin(k pi x / l_r)."""
+    return np.arange(1, n_modes + 1, dtype=float) * np.pi / l_r
 
 
 def rail_omega2(n_modes: int, E_r, I_r, m_r, l_r: float):
@@ -90,8 +103,7 @@ def rail_omega2(n_modes: int, E_r, I_r, m_r, l_r: float):
 
     E_r, I_r, m_r may be CasADi symbols (then a CasADi column is returned).
     """
-    k = np.arange(1, n_modes + 1, dtype=float)
-    return _times((k * np.pi / l_r)**4, E_r * I_r / m_r)
+    return _times(rail_wavenumbers(n_modes, l_r)**4, E_r * I_r / m_r)
 
 
 def _times(coef: np.ndarray, factor):

@@ -229,3 +229,27 @@ def test_rail_modes_discretely_orthogonal_at_fasteners():
     # DST-II: k < n_f gives n_f/2 times 2/(m l); k = n_f samples sin = +-1, twice as much.
     np.testing.assert_allclose(np.diag(G)[:-1], diag, rtol=1e-12)
     assert G[-1, -1] == pytest.approx(2 * diag, rel=1e-12)
+
+
+def test_rail_shapes_are_the_normalised_sines():
+    x = np.array([0.0, 0.3, 17.1, 257.7])
+    assert np.array_equal(beams.rail_shapes(430, 258.0, M_R, x),
+                          np.sqrt(2.0 / (M_R * 258.0)) * beams.rail_sines(430, 258.0, x))
+    kpi = beams.rail_wavenumbers(430, 258.0)
+    np.testing.assert_allclose(beams.rail_sines(430, 258.0, x), np.sin(np.outer(x, kpi)),
+                               rtol=0, atol=1e-12)
+
+
+def test_the_model_is_built_from_these_functions():
+    """The assembled track matrices are exactly products of the shapes tested above (no copy
+    of them in generator/assemble.py)."""
+    from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec
+    from fstdyn.generator import assemble
+    spec = ModelSpec(rail=RailSpec(n_modes=40), slab=SlabSpec(n_slabs=4))
+    m, sl, d = assemble.track_matrices(spec), spec.slab, spec.fastener_spacing
+    Phi = beams.rail_sines(40, spec.rail_length, beams.fastener_positions(spec.n_fasteners, d))
+    Sf = np.kron(np.eye(4), beams.slab_shapes(sl.n_bending, sl.length,
+                                              beams.fastener_positions(sl.fasteners_per_slab, d)))
+    Sg = np.kron(np.eye(4), beams.slab_shapes(sl.n_bending, sl.length, sl.isolator_positions))
+    assert np.array_equal(m.A, Phi.T @ Sf) and np.array_equal(m.Sg, Sg)
+    assert np.array_equal(m.kpi, beams.rail_wavenumbers(40, spec.rail_length))
