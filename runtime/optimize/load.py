@@ -1,5 +1,9 @@
 """The design load of the isolator optimisation: the largest static isolator force under the
 train, from the coupled model's static solve (cached on disk).
+
+The isolator forces come from the generated isolator law (core/isolator.py `force`), derived
+from the same SymPy expression as the model's isolators that gave the displacements: a result
+is never computed with the NumPy closed form, which is kept as an independent check only.
 """
 from __future__ import annotations
 
@@ -12,12 +16,12 @@ from typing import Callable
 import numpy as np
 
 from fstdyn.generated import spec as generated_spec
-from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import statics
-from fstdyn.runtime.core.isolator import np_force
+from fstdyn.runtime.core.isolator import force
+from fstdyn.runtime.core.model import artefact_key
 from fstdyn.runtime.core.sources import source_hash
 from fstdyn.runtime.optimize.design import OptimizeError, group_values
 
@@ -52,7 +56,7 @@ def design_load(case: str = "case4", spec: ModelSpec | None = None, t0: float = 
     """
     spec = spec or ModelSpec()
     vals = group_values(case)
-    key_src = {"model": store.artefact_key("model", spec.structural()), "iso": vals,
+    key_src = {"model": artefact_key("model", spec), "iso": vals,
                "t0": t0, "code": _runtime_hash(), "v": 1}
     key = hashlib.sha256(json.dumps(key_src, sort_keys=True).encode()).hexdigest()[:16]
     path = _cache_dir() / f"design_load-{key}.json"
@@ -79,11 +83,11 @@ def design_load(case: str = "case4", spec: ModelSpec | None = None, t0: float = 
     except statics.StaticError as exc:
         raise OptimizeError(f"design load: {exc}") from None
     z = statics.isolator_displacements(model, st.x[:model.n_dof])
-    F = np_force(z, **vals)
+    F = force(vals, z)
     i = int(np.argmax(F))
-    n_iso = model.layout["isolators_per_slab"]
+    n_iso = model.layout.isolators_per_slab
     rec = {"F_op_N": float(F[i]), "x_op_m": float(z[i]), "slab": i // n_iso,
-           "isolator": i % n_iso, "isolator_x_m": float(model.layout["isolator_positions"][i % n_iso]),
+           "isolator": i % n_iso, "isolator_x_m": float(model.layout.isolator_positions[i % n_iso]),
            "case": case, "t0_s": t0, "model": model.artefact.path.name,
            "n_rail_modes": spec.rail.n_modes, "n_slabs": spec.slab.n_slabs,
            "n_cars": spec.train.n_cars, "F_sorted_top5_N": np.sort(F)[-5:][::-1].tolist()}
