@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-# Summary entries that describe the run rather than its physics.
-EXCLUDED = {"timing", "timings", "timing_s", "code", "commit", "fstdyn", "created", "elapsed_s", "wall_s", "key", "config_key", "code_hash",
+# Summary entries that describe the run rather than its physics (the static solve's Newton
+# residual is round-off, about 4e-11 m/s^2, not a result).
+EXCLUDED = {"residual_m_s2", "timing", "timings", "timing_s", "code", "commit", "fstdyn", "created", "elapsed_s", "wall_s", "key", "config_key", "code_hash",
             "provenance", "created", "artefact", "model_key", "versions", "path", "stats",
             "integrator_stats", "spec_hash", "manifest"}
 

@@ -12,10 +12,10 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from fstdyn.generated import store
 from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime import provenance
 from fstdyn.runtime.core import metrics
+from fstdyn.runtime.core import model as core_model
 from fstdyn.runtime.optimize.dynamic import DynamicProblem
 from fstdyn.runtime.optimize.static import StaticProblem
 
@@ -51,7 +51,7 @@ def configuration(kind: str, name: str, prob: StaticProblem | DynamicProblem,
            "file_sha256": _file_sha256(spec_file) if spec_file else None,
            "problem": problem_record(prob)}
     if isinstance(prob, DynamicProblem):
-        rec["model_key"] = store.artefact_key("model", prob.spec.structural())[:16]
+        rec["model_key"] = core_model.artefact_key("model", prob.spec)[:16]
         rec["run"] = {"duration_s": prob.run.duration, "speed_kmh": prob.run.speed * 3.6}
         rec["integrator"] = {"method": "cvodes", "sensitivities": "forward", "rtol": prob.rtol,
                              "atol": prob.atol, "dt_out": prob.dt_out}

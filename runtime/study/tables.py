@@ -9,12 +9,18 @@ from pathlib import Path
 
 import numpy as np
 
-from fstdyn.generated import store
 from fstdyn.generated import spec as model_spec
 from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.core import metrics
-from fstdyn.runtime.study.tasks import BAND_KEYS, CHANGE_KEYS, REPORT_BANDS, SCALARS, RunTask
+from fstdyn.runtime.core import model as core_model
+from fstdyn.runtime.study.tasks import (
+    BAND_KEYS,
+    CHANGE_KEYS,
+    REPORT_BANDS,
+    SCALARS,
+    RunTask,
+)
 
 #: Columns that say which configuration a row ran: the run's configuration key (its record in
 #: runs/ and its entry in provenance.json), the model spec (a summary and the generated
@@ -84,7 +90,7 @@ def spec_summary(spec: ModelSpec | dict) -> str:
 def config_cells(cfg: case_config.CaseConfig, key: str | None = None) -> dict:
     """The CONFIG_COLUMNS of a run's row (user units: s, km/h); `key`: cfg.key() if known."""
     return {"key": key or cfg.key(), "model": spec_summary(cfg.spec),
-            "model_key": store.artefact_key("model", cfg.spec.structural())[:16],
+            "model_key": core_model.artefact_key("model", cfg.spec)[:16],
             "duration_s": cfg.run.duration, "speed_kmh": cfg.run.speed * 3.6,
             "method": cfg.integrator.method}
 
