@@ -25,11 +25,17 @@ ROOT = Path(__file__).resolve().parent.parent
 def _store_copy(package_root: Path):
     """generated/store.py imported from a copy below `package_root`/fstdyn/generated/ (the
     layout of an installed wheel, or of a source tree if `package_root` looks like one)."""
-    target = package_root / "fstdyn" / "generated" / "store.py"
-    target.parent.mkdir(parents=True)
-    shutil.copy(ROOT / "generated" / "store.py", target)
-    name = f"store_copy_{abs(hash(str(target)))}"
-    spec = importlib.util.spec_from_file_location(name, target)
+    folder = package_root / "fstdyn" / "generated"
+    folder.mkdir(parents=True)
+    for f in ("__init__.py", "store.py", "manifest.py"):
+        shutil.copy(ROOT / "generated" / f, folder / f)
+    package = f"generated_copy_{abs(hash(str(folder)))}"
+    spec = importlib.util.spec_from_file_location(package, folder / "__init__.py",
+                                                  submodule_search_locations=[str(folder)])
+    sys.modules[package] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sys.modules[package])
+    name = f"{package}.store"
+    spec = importlib.util.spec_from_file_location(name, folder / "store.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module                   # dataclasses look their module up there
     spec.loader.exec_module(module)

@@ -22,7 +22,8 @@ else:                                              # pragma: no cover
     import tomli as tomllib
 
 from fstdyn.runtime.case.config import CaseResult
-from fstdyn.runtime.core import metrics
+from fstdyn.runtime.core import groups, metrics
+from fstdyn.runtime.core.isolator import PARAMETERS
 from fstdyn.runtime.report import figures as plots
 
 PAPER_BASELINE = "case1"
@@ -36,10 +37,17 @@ def paper() -> dict:
 
 
 def paper_case(res: CaseResult) -> dict | None:
-    """The paper's values for a result of a shipped Table 4 case (not a user file named so)."""
-    if res.config.get("isolator") is not None:
+    """The paper's values for a result of a Table 4 case: the name and the isolator of a
+    shipped case (a user file or a changed isolator under that name gets none)."""
+    name = res.config.get("case", "")
+    printed = paper()["cases"].get(name)
+    if printed is None:
         return None
-    return paper()["cases"].get(res.config.get("case", ""))
+    iso = res.config.get("isolator_values") or {}
+    shipped = dict(zip(PARAMETERS, groups.shipped().get(name).params))
+    same = bool(iso) and all(math.isclose(float(iso.get(k, math.nan)), v, rel_tol=1e-12, abs_tol=0.0)
+                             for k, v in shipped.items())
+    return printed if same else None
 
 
 def _num(v) -> float:
