@@ -1,4 +1,4 @@
-"""Design optimisation (issue 5): the static isolator NLP against closed-form optima and Table 4,
+"""Design optimisation: the static isolator NLP against closed-form optima and Table 4,
 independent re-evaluation, the dynamic NLP's sensitivities against finite differences of whole
 simulations, and the `fstdyn optimize` command."""
 from __future__ import annotations

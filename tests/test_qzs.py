@@ -148,7 +148,7 @@ def test_bistable_case4_is_unusable_with_rests_from_F_equal_zero():
     assert kN_mm(e.K0) == pytest.approx(Kv * (1 + a * (1 - L / l)), rel=1e-12)
     rests = sorted(x / MM for x in e.stable_rests)
     assert rests == pytest.approx([-x_rest, x_rest], rel=1e-10)
-    assert round(x_rest, 2) == 1.45                             # DESIGN.md's "about ±1.45 mm"
+    assert round(x_rest, 2) == 1.45                             # docs/model.md: "about ±1.45 mm"
     assert any(x == 0.0 and k < 0 for x, k in e.equilibria)     # x = 0 is the unstable one
     assert "±1.45 mm" in e.reason and "negative stiffness" in e.reason
 

@@ -165,7 +165,7 @@ def sweep(path: str | Path | Sweep, out: str | Path = "results", workers: int = 
     Parameters
     ----------
     path : str, Path or Sweep
-        The sweep file (format: README, "Sweep files"), or a sweep already read with
+        The sweep file (format: docs/user-guide.md, "Sweep files"), or a sweep already read with
         :func:`fstdyn.runtime.study.sweep.read_sweep` (which can apply command-line
         overrides).
     out : str or Path
@@ -229,7 +229,7 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
     Parameters
     ----------
     path : str or Path
-        The optimisation spec (TOML; format: README, "Design optimisation").
+        The optimisation spec (TOML; format: docs/user-guide.md, "Optimisation files").
     out : str or Path
         Results folder; the optimisation goes to ``out/<name>`` (name: the file's ``name``,
         else its stem).

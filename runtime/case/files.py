@@ -62,7 +62,7 @@ from fstdyn.runtime.core.isolator import PARAMETERS
 from fstdyn.runtime.core.model import default_values
 from fstdyn.runtime.errors import FileInputError, InputError
 
-#: Finest output step: accelerations are stored at >= 2 kHz (DESIGN.md).
+#: Finest output step: accelerations are stored at >= 2 kHz for the bands up to 200 Hz.
 MAX_DT_OUT = 5e-4
 
 _TOP = ("name", "isolator", "model", "run", "irregularity", "integrator", "parameters")

@@ -21,7 +21,7 @@ def register(sub) -> None:
         description="Optimise the isolator design: the static NLP (stiffness at the loaded "
                     "operating point under the bearing-capacity and snap-through constraints) "
                     "or the dynamic NLP (slab vibration in the 8-12.5 Hz bands of the coupled "
-                    "simulation under the safety limits). See the module docstring / README for "
+                    "simulation under the safety limits). See docs/user-guide.md ('fstdyn optimize') for "
                     "the spec format.")
     p.add_argument("spec", metavar="SPEC.toml", help="optimisation spec (kind, design, ...)")
     p.add_argument("--out", default="results", metavar="DIR",

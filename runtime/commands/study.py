@@ -10,7 +10,7 @@ changes against the baseline of the same seed), timing.csv, summary.csv / .json 
 std, 95 % interval per metric and case, seeds needed for a stated precision), provenance.json
 and the figures ensemble_spectra, ensemble_changes.
 
-sweep: a grid or Latin hypercube over isolator and run parameters (format: the README and
+sweep: a grid or Latin hypercube over isolator and run parameters (format: docs/user-guide.md, "Sweep files", and
 :func:`fstdyn.runtime.study.sweep.read_sweep`) into DIR/sweep_<name>/: runs/, sweep.csv (one row
 per run: inputs, key, configuration and metrics), points.csv (per point: means and 95 %
 half-widths), timing.csv, sweep.json, provenance.json and the figure design_map.

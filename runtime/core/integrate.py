@@ -31,7 +31,7 @@ CVODES_DEFAULTS = {"nonlinear_solver_iteration": "functional"}
 # rows and columns age, and the iteration's contraction grows by about 0.024 per ms (make bench,
 # "newton_matrix_age"): most steps take two residuals, whichever the approximation (the exact
 # matrix gave 1.92 per step at 860 modes). Forcing earlier refactorisations was measured and not
-# kept (README, "Why most steps take two residuals").
+# kept (docs/integrators.md, "Why most steps take two residuals").
 # No IDACalcIC: z0 (v_H and the contact forces of x0) is consistent by construction, and x0's
 # derivative only seeds the first predictor (the corrector does not use it). From mid-run
 # states of the 860-mode model the IC's Newton stopped with IDA_LINESEARCH_FAIL (the matrix

@@ -22,7 +22,7 @@ from fstdyn.runtime.core.groups import KN_PER_MM, MM, REFERENCE_GROUP, Group, sh
 from fstdyn.runtime.core.model import isolator_law
 from fstdyn.runtime.errors import InputError
 
-# Default supported mass: the half slab of DESIGN.md's track over its isolators.
+# Default supported mass: the half slab of the default track (docs/model.md) over its isolators.
 HALF_SLAB_WIDTH = 1.6        # m (half of Table 3's 3.2 m: one rail's share)
 SLAB_THICKNESS = 0.5         # m
 SLAB_LENGTH = 6.0            # m

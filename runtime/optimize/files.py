@@ -1,4 +1,4 @@
-"""`fstdyn optimize SPEC.toml`: isolator / track design optimisation with Ipopt (issue 5).
+"""`fstdyn optimize SPEC.toml`: isolator / track design optimisation with Ipopt.
 
 The spec is a TOML file; units are in the key names and converted to SI here, once. Every
 table is optional; unknown keys are errors (one line, exit status 2).

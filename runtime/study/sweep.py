@@ -89,7 +89,7 @@ def _sweep_names() -> tuple:
 
 
 def read_sweep(path, args=None) -> Sweep:
-    """Read and validate a sweep file (format: README, `fstdyn sweep`); command-line flags
+    """Read and validate a sweep file (format: docs/user-guide.md, "Sweep files"); command-line flags
     (--method, --spec, --duration, ...) apply on top of its tables."""
     p = Path(path)
     if not p.is_file():
