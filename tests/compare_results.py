@@ -118,7 +118,11 @@ def main(argv=None) -> int:
         ok = identical if args.rtol == 0 else worst <= args.rtol
         verdict = "bit-identical" if identical else f"max rel diff {worst:.2e}"
         print(f"{name}: {verdict} ({'ok' if ok else 'FAIL'})")
-        for n in notes[:20]:
+        def rel_of(note: str) -> float:
+            return float(note.rsplit("rel ", 1)[1].rstrip(")")) if "rel " in note else 0.0
+        arrays = [n for n in notes if n.startswith("array")]
+        summary = sorted((n for n in notes if n.startswith("summary")), key=rel_of, reverse=True)
+        for n in arrays + summary[:3] + [n for n in notes if "only in" in n][:5]:
             print(f"    {n}")
         bad += not ok
     return 1 if bad else 0
