@@ -113,20 +113,38 @@ class Model:
     def _fast(self) -> dict:
         return {}
 
-    def _load_compiled(self, name: str) -> ca.Function:
+    def compiled_functions(self) -> list[str]:
+        """Names of the functions in the artefact's compiled library ([] without one); the
+        library also holds fwd1_<name>, the forward derivative, of those that are also
+        interpreted functions of the artefact (ode, dae, outputs)."""
         rec = self.manifest.get("build") or {}
-        why = None
-        if not rec.get("library") or name not in rec.get("functions", []):
-            why = rec.get("error", "no compiled library in this artefact")
-        elif rec.get("cpu") != store.cpu_id():
-            why = f"compiled for another CPU ({rec.get('cpu')}, this is {store.cpu_id()})"
-        if why is None:
-            try:
-                return ca.external(name, str(self.artefact.path / rec["library"]))
-            except RuntimeError as exc:
-                why = f"cannot load {rec['library']}: {str(exc).splitlines()[-1][:200]}"
-        warnings.warn(f"using the interpreted {name} function ({why}); it is several times slower",
-                      stacklevel=3)
+        return list(rec.get("functions", [])) if rec.get("library") else []
+
+    def compiled(self, name: str) -> ca.Function:
+        """The function `name` (one of compiled_functions(), or fwd1_ of one) from the compiled
+        library, never the interpreted fallback; LookupError saying why it is unavailable.
+        For checks of the compiled code against the interpreted functions; the integrators
+        use fast(), which falls back."""
+        rec = self.manifest.get("build") or {}
+        base = name[len("fwd1_"):] if name.startswith("fwd1_") else name
+        if base not in self.compiled_functions():
+            raise LookupError(f"no compiled {name}: "
+                              f"{rec.get('error', 'not in the compiled library of this artefact')}")
+        if rec.get("cpu") != store.cpu_id():
+            raise LookupError(f"no compiled {name}: compiled for another CPU "
+                              f"({rec.get('cpu')}, this is {store.cpu_id()})")
+        try:
+            return ca.external(name, str(self.artefact.path / rec["library"]))
+        except RuntimeError as exc:
+            raise LookupError(f"cannot load {name} from {rec['library']}: "
+                              f"{str(exc).splitlines()[-1][:200]}") from None
+
+    def _load_compiled(self, name: str) -> ca.Function:
+        try:
+            return self.compiled(name)
+        except LookupError as exc:
+            warnings.warn(f"using the interpreted {name} function ({exc}); it is several times slower",
+                          stacklevel=3)
         return self[name]
 
     @cached_property

@@ -1,0 +1,130 @@
+"""The compiled library (generator/compile.py) computes what the interpreted CasADi functions do.
+
+The C code is compiled with -fassociative-math and a replaced dense kernel, and the IDAS oracle
+has a patched cache of the wheels' sines: each may reorder sums, none may change a result by
+more than round-off. Every function of the library is evaluated at random but plausible points
+(a case's parameters with the isolator and speed varied, states near the static equilibrium,
+one with a wheel out of contact) against its interpreted counterpart; each output must agree
+within REL of its largest absolute value.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from conftest import one_car_spec
+
+from fstdyn.runtime.case import config as case_config
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.core import statics
+
+REL = 1e-12
+N_POINTS = 3
+T_MAX = 0.3                     # s: the car stays on the 48 m rail of one_car_spec
+IDAS = ("dae_idas", "jac_dae_idas", "daeF", "jacF")   # built by generator/newton.py only
+
+
+def _points(m, seed):
+    """N_POINTS of (t, x, z, p): t in s, x the states, z contact forces (N), p in SI."""
+    rng = np.random.default_rng(seed)
+    cfg = case_config.CaseConfig(case="case4", spec=one_car_spec(), seed=int(rng.integers(1, 99)))
+    p0 = case_run.parameters(m, cfg)[0]
+    b = m.parameter_blocks
+    iw = statics.wheel_dofs(m)[0]
+    out = []
+    for k in range(N_POINTS):
+        p = p0.copy()
+        p[b["Kv"]] = rng.uniform(8e6, 16e6)           # N/m: the isolators of Table 4
+        p[b["alpha"]] = rng.uniform(0.0, 0.9)
+        p[b["l_hat"]] = rng.uniform(0.5, 0.8)
+        p[b["v"]] = rng.uniform(15.0, 30.0)           # m/s
+        t = rng.uniform(0.0, T_MAX)
+        x = statics.solve(m, p, t0=t).x
+        scale = np.concatenate([np.full(m.n_dof, 1e-5), np.full(m.n_dof, 1e-3)])   # m (or rad), m/s
+        x = x + scale * rng.standard_normal(m.n_x)
+        if k == N_POINTS - 1:
+            x[iw] -= 1e-3                              # wheel 1 lifted 1 mm: out of contact
+        # contact forces from an unloaded wheel to twice the static load, independent of x:
+        # near-consistent ones would make alg = z - P_w(x) a small difference of large
+        # values, whose round-off is P_w's (1e-13 of it), not the compiled code's
+        z = m.static_wheel_load() * rng.uniform(0.0, 2.0, m.n_z)
+        out.append((t, x, z, p))
+    return out
+
+
+def _args(f: ca.Function, t, x, z, p, rng):
+    """Arguments for f by input name: the point's t, x, z, p, random values for the rest
+    (forward seeds, a derivative's nominal outputs); for the IDAS oracle, time in the chunk
+    and p extended by the chunk start."""
+    t_c = 0.5 * t
+    named = {"t": t, "x": x, "z": z, "p": p}
+    if f.numel_in(f.index_in("p")) == p.size + 1:       # the IDAS oracle: [p; t_c]
+        n_x = f.numel_in(f.index_in("x"))
+        named = {"t": t - t_c, "x": x[:n_x], "z": z, "p": np.concatenate([p, [t_c]])}
+    args = []
+    for i, name in enumerate(f.name_in()):
+        if name in named:
+            args.append(named[name])
+        else:
+            args.append(rng.standard_normal(f.sparsity_in(i).nnz()))
+    return [ca.DM(f.sparsity_in(i), np.asarray(a, float).ravel()) if f.sparsity_in(i).nnz() else
+            ca.DM(f.sparsity_in(i)) for i, a in enumerate(args)]
+
+
+def _agree(compiled: ca.Function, interpreted: ca.Function, points, seed):
+    """Largest |compiled - interpreted| / max |interpreted| over the outputs and points."""
+    assert compiled.class_name() == "External" != interpreted.class_name()
+    assert compiled.name_in() == interpreted.name_in()
+    assert compiled.name_out() == interpreted.name_out()
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for pt in points:
+        args = _args(interpreted, *pt, rng)
+        a, b = compiled.call(args), interpreted.call(args)
+        for name, ya, yb in zip(interpreted.name_out(), a, b):
+            assert ya.sparsity() == yb.sparsity() or ya.nnz() == yb.nnz() == 0, name
+            ya, yb = np.array(ca.densify(ya)), np.array(ca.densify(yb))
+            scale = np.max(np.abs(yb), initial=0.0)
+            err = np.max(np.abs(ya - yb), initial=0.0)
+            assert np.all(np.isfinite(ya)) and np.all(np.isfinite(yb)), name
+            assert err <= REL * scale, (compiled.name(), name, err, scale)
+            worst = max(worst, err / scale if scale else 0.0)
+    return worst
+
+
+@pytest.fixture(scope="module")
+def points(one_car_model):
+    return _points(one_car_model, seed=7)
+
+
+def test_the_library_holds_the_expected_functions(one_car_model):
+    """Each function of the library has a check below: the artefact's own (with its forward
+    derivative) or the IDAS oracle's, rebuilt by the generator."""
+    names = one_car_model.compiled_functions()
+    assert names, one_car_model.manifest.get("build")
+    assert set(names) == {n for n in names if n in one_car_model.artefact.functions} | set(IDAS)
+
+
+@pytest.mark.parametrize("name", ["ode", "dae", "outputs"])
+def test_compiled_equals_interpreted(one_car_model, points, name):
+    m = one_car_model
+    _agree(m.compiled(name), m[name], points, seed=1)
+    _agree(m.compiled(f"fwd1_{name}"), m[name].forward(1), points, seed=2)
+
+
+def test_compiled_idas_functions_equal_the_generators(one_car_model, points):
+    """The IDAS oracle, its Newton-matrix Jacobian and the integrator's daeF and jacF exist only
+    compiled; their interpreted counterparts come from the generator (1 s in a session that
+    generated the model, whose symbolic work the generator caches; 9 s otherwise)."""
+    from fstdyn.generated.spec import from_dict
+    from fstdyn.generator import assemble, newton
+    graph = assemble.ModelGraph(from_dict(one_car_model.manifest["spec"]))
+    interpreted = newton.idas_functions(graph)
+    assert set(interpreted) == set(IDAS)
+    for k, name in enumerate(IDAS):
+        _agree(one_car_model.compiled(name), interpreted[name], points, seed=10 + k)
+
+
+def test_compiled_refuses_what_the_library_lacks(one_car_model):
+    with pytest.raises(LookupError, match="ode_jac"):
+        one_car_model.compiled("ode_jac")          # interpreted only: never compiled
