@@ -28,6 +28,7 @@ def _metrics(spec, run, opt):
             "val": metrics.val_db(metrics.band_rms(r.outputs["A_s"][:, 6], fs, bands))}
 
 
+@pytest.mark.slow
 def test_metrics_converge_in_modes_and_tolerance():
     spec, run = reduced_run()
     opt = integrate.Options(method="cvodes", progress=False, chunk=DURATION)

@@ -74,6 +74,7 @@ def _model_static(n_modes, n_bending, P, x_P):
     return spec, Z_r, Z_s
 
 
+@pytest.mark.slow
 def test_static_deflection_matches_direct_stiffness_and_converges():
     """Point load at mid-slab: Ritz model vs exact beam statics, as modes are added."""
     P, x_P = 100e3, 15.0                      # N, m: the middle of the observed (middle) slab

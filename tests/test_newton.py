@@ -155,6 +155,7 @@ def aliased_model():
     return Model.load(one_car_spec(n_modes=100))
 
 
+@pytest.mark.slow
 def test_first_order_modes_layout_and_residual(aliased_model):
     m = aliased_model
     assert m.layout["idas_quasi_static_from"] == 80
@@ -176,6 +177,7 @@ def test_first_order_modes_layout_and_residual(aliased_model):
     assert np.allclose(np.array(o[1]).ravel(), np.concatenate([ode[lay.H], alg]), rtol=1e-9, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_first_order_modes_agree_with_the_full_model(aliased_model):
     """Dropping the inertia of modes above 1.5 kHz moves the reported metrics by less than the
     agreement bounds (Zhai on the full model as the reference)."""

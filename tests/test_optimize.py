@@ -127,6 +127,7 @@ def test_snap_through_guard_and_installation_limit():
     assert o.values["L"] <= 8 * MM * (1 + 1e-9)
 
 
+@pytest.mark.slow
 def test_design_load_from_the_coupled_static_solve():
     rec = optimize_load.design_load("case4", tiny_spec())
     assert rec["F_op_N"] > 10e3 and not rec["cached"]
@@ -147,6 +148,7 @@ def tiny_evaluator():
         return optimize_dynamic.DynamicEvaluator(prob)
 
 
+@pytest.mark.slow
 def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evaluator):
     chk = optimize_dynamic.sensitivity_check(tiny_evaluator, h=1e-4)
     assert chk["max_relative_error"] < 1e-4, chk["relative_error"]

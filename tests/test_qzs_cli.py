@@ -152,6 +152,7 @@ def test_console_script_exit_status_and_no_traceback(tmp_path):
                                   "allowed 0 < --l-hat < 1 (open interval)")
 
 
+@pytest.mark.slow
 def test_default_run_writes_table_csv_markdown_and_figures(capsys, tmp_path):
     out_dir = tmp_path / "qzs"
     rc, out, err = run_cli(["qzs", "--out", str(out_dir)], capsys)

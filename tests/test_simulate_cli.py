@@ -122,6 +122,7 @@ def test_reuse_force_and_same_seed_identical(simulated, work):
     assert s7["max_wheel_force_kN"] != s0["max_wheel_force_kN"]
 
 
+@pytest.mark.slow
 def test_compare_table_figures_and_band_changes(simulated, work):
     rc, out, err = run(["compare", "case1", "case4", *opts(work)])
     assert rc == 0, err

@@ -39,6 +39,7 @@ def test_same_spec_generates_once(fresh_store):
     assert "## Rail" in a.texts["equations.md"] and "## Car" in a.texts["equations.md"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("change", [
     lambda s: replace(s, rail=replace(s.rail, n_modes=13)),
     lambda s: replace(s, slab=replace(s.slab, n_bending=2)),
@@ -71,6 +72,7 @@ def test_tampered_manifest_is_refused(fresh_store):
         store.load("model", SMALL.structural())
 
 
+@pytest.mark.slow
 def test_modified_function_file_is_refused(fresh_store):
     a = store.load("model", SMALL.structural())
     f = a.path / f"ode{store.FUNCTION_SUFFIX}"

@@ -117,6 +117,7 @@ def ensemble(work):
     return out
 
 
+@pytest.mark.slow
 def test_ensemble_files_and_paired_changes(ensemble):
     folder, text = ensemble[0]
     for f in ("runs.csv", "timing.csv", "summary.csv", "summary.json", "summary.md",
@@ -146,6 +147,7 @@ def test_ensemble_files_and_paired_changes(ensemble):
     assert "needs" in text and "seeds" in text
 
 
+@pytest.mark.slow
 def test_same_seeds_give_identical_statistics(ensemble):
     (a, _), (b, _) = ensemble
     assert (a / "runs.csv").read_bytes() == (b / "runs.csv").read_bytes()
@@ -153,6 +155,7 @@ def test_same_seeds_give_identical_statistics(ensemble):
     assert sa["stats"] == sb["stats"] and sa["bands"] == sb["bands"]
 
 
+@pytest.mark.slow
 def test_local_cluster_gives_the_serial_table(work, ensemble, monkeypatch):
     rc, _, err = run_cli(monkeypatch, ["ensemble", "case1", "case4", "--seeds", 2, "--seed0",
                                        SEEDS[0], "--workers", 2, "--no-plots",
@@ -244,6 +247,7 @@ method = "zhai"
 """ + SPEC
 
 
+@pytest.mark.slow
 def test_sweep_grid_table_and_design_map(work, monkeypatch):
     (work / "sweep.toml").write_text(SWEEP)
     rc, out, err = run_cli(monkeypatch, ["sweep", work / "sweep.toml", "--serial", "--quiet",
