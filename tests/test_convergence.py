@@ -28,6 +28,8 @@ def _metrics(spec, run, opt):
             "val": metrics.val_db(metrics.band_rms(r.outputs["A_s"][:, 6], fs, bands))}
 
 
+# twice the rail modes: more than the fasteners, on purpose
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* exceeds:UserWarning")
 @pytest.mark.slow
 def test_metrics_converge_in_modes_and_tolerance():
     spec, run = reduced_run()

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+import pytest
 from conftest import load_spec
 
 from fstdyn.runtime.core import statics
@@ -25,6 +26,8 @@ def fryba_midspan(P, v, EI, mu, l, t, n_terms=400):
     return w0 * np.sum(terms * np.sin(k * np.pi / 2), axis=0)
 
 
+# 20 modes: enough for Frýba's series; the spec warns that the fasteners (off here) need 50
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 def test_moving_load_on_simply_supported_rail_matches_fryba():
     """Fasteners off: the rail is a simply supported beam crossed by a constant load."""
     spec = load_spec(n_modes=20)          # Frýba's series converges as 1/k^4 at mid-span

@@ -74,6 +74,9 @@ def _model_static(n_modes, n_bending, P, x_P):
     return spec, Z_r, Z_s
 
 
+# the convergence study goes from too few rail modes to more than the fasteners
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* exceeds:UserWarning")
 @pytest.mark.slow
 def test_static_deflection_matches_direct_stiffness_and_converges():
     """Point load at mid-slab: Ritz model vs exact beam statics, as modes are added."""

@@ -155,6 +155,8 @@ def aliased_model():
     return Model.load(one_car_spec(n_modes=100))
 
 
+# modes above the fasteners: what these two tests are about
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* exceeds:UserWarning")
 @pytest.mark.slow
 def test_first_order_modes_layout_and_residual(aliased_model):
     m = aliased_model
@@ -177,6 +179,7 @@ def test_first_order_modes_layout_and_residual(aliased_model):
     assert np.allclose(np.array(o[1]).ravel(), np.concatenate([ode[lay.H], alg]), rtol=1e-9, atol=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* exceeds:UserWarning")
 @pytest.mark.slow
 def test_first_order_modes_agree_with_the_full_model(aliased_model):
     """Dropping the inertia of modes above 1.5 kHz moves the reported metrics by less than the

@@ -4,7 +4,6 @@ simulations, and the `fstdyn optimize` command."""
 from __future__ import annotations
 
 import json
-import warnings
 
 import numpy as np
 import pytest
@@ -127,6 +126,8 @@ def test_snap_through_guard_and_installation_limit():
     assert o.values["L"] <= 8 * MM * (1 + 1e-9)
 
 
+# tiny_spec: 40 rail modes, too few for the fasteners, small on purpose
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 @pytest.mark.slow
 def test_design_load_from_the_coupled_static_solve():
     rec = optimize_load.design_load("case4", tiny_spec())
@@ -143,11 +144,10 @@ def tiny_evaluator():
     d = optimize_design.default_design("case4", free=("Kv", "alpha", "l_hat"))
     prob = optimize_dynamic.DynamicProblem(design=d, spec=tiny_spec(), run=RunSpec(duration=0.3, margin=3.0),
                                    window=(0.0, 0.3), bands=(10.0, 12.5), rtol=1e-10, atol=1e-13)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return optimize_dynamic.DynamicEvaluator(prob)
+    return optimize_dynamic.DynamicEvaluator(prob)
 
 
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 @pytest.mark.slow
 def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evaluator):
     chk = optimize_dynamic.sensitivity_check(tiny_evaluator, h=1e-4)
@@ -156,6 +156,7 @@ def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evalu
     assert np.all(np.abs(A).max(axis=1) > 0)          # every function depends on the design
 
 
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 def test_smoothed_values_bound_the_true_ones(tiny_evaluator):
     ev = tiny_evaluator
     w = ev.prob.design.scaled(optimize_design.group_values("case4"))

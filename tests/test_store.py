@@ -12,6 +12,8 @@ from fstdyn.generator import emit
 
 SMALL = ModelSpec(rail=RailSpec(n_modes=12), slab=SlabSpec(n_slabs=3, n_bending=1),
                   train=TrainSpec(n_cars=0, n_moving_loads=1))
+# SMALL has too few rail modes for its fasteners, on purpose: it is generated many times
+pytestmark = pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 
 
 @pytest.fixture
