@@ -53,18 +53,23 @@ def _points(m, seed):
 
 
 def _args(f: ca.Function, t, x, z, p, rng):
-    """Arguments for f by input name: the point's t, x, z, p, random values for the rest
-    (forward seeds, a derivative's nominal outputs); for the IDAS oracle, time in the chunk
-    and p extended by the chunk start."""
+    """Arguments for f by input name: the point's t, x, z, p; forward seeds fwd_<v> as random
+    relative changes of v, entry by entry (so that no input's units dominate the directional
+    derivative; zero entries get none);
+    random values for a derivative's nominal outputs (out_<y>). For the IDAS oracle, time in
+    the chunk and p extended by the chunk start; its x and z are the model's as long as no
+    rail mode is first-order (one_car_spec: as many modes as fasteners)."""
     t_c = 0.5 * t
     named = {"t": t, "x": x, "z": z, "p": p}
     if f.numel_in(f.index_in("p")) == p.size + 1:       # the IDAS oracle: [p; t_c]
-        n_x = f.numel_in(f.index_in("x"))
-        named = {"t": t - t_c, "x": x[:n_x], "z": z, "p": np.concatenate([p, [t_c]])}
+        named = {"t": t - t_c, "x": x, "z": z, "p": np.concatenate([p, [t_c]])}
     args = []
     for i, name in enumerate(f.name_in()):
         if name in named:
             args.append(named[name])
+        elif name.startswith("fwd_") and name[4:] in named:
+            v = np.abs(np.atleast_1d(named[name[4:]]))
+            args.append(rng.standard_normal(v.size) * v)
         else:
             args.append(rng.standard_normal(f.sparsity_in(i).nnz()))
     return [ca.DM(f.sparsity_in(i), np.asarray(a, float).ravel()) if f.sparsity_in(i).nnz() else
