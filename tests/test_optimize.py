@@ -157,6 +157,7 @@ def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evalu
 
 
 @pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+@pytest.mark.slow
 def test_smoothed_values_bound_the_true_ones(tiny_evaluator):
     ev = tiny_evaluator
     w = ev.prob.design.scaled(optimize_design.group_values("case4"))

@@ -171,6 +171,7 @@ def test_local_cluster_gives_the_serial_table(work, ensemble, monkeypatch):
     assert sorted(loads) == sorted(workers)
 
 
+@pytest.mark.slow
 def test_interrupted_study_resumes_without_redoing_runs(work, monkeypatch):
     tasks = study_ensemble.ensemble_tasks({"case1": base_cfg()}, [21, 22, 23, 24])
     calls = []
