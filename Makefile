@@ -23,6 +23,8 @@ setup: $(STAMP)
 run: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/fstdyn compare case1 case4 --out $(OUT)
 
+# make test: the fast tier, every piece of the model and the tool once (tests marked slow left
+# out, see pyproject.toml); make test-all: everything. Warnings are errors in both.
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q -m "not slow"
 
