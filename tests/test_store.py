@@ -40,6 +40,7 @@ def test_same_spec_generates_once(fresh_store):
     assert "## Rail" in a.texts["equations.md"] and "## Car" in a.texts["equations.md"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("change", [
     lambda s: replace(s, rail=replace(s.rail, n_modes=13)),
     lambda s: replace(s, slab=replace(s.slab, n_bending=2)),

@@ -126,20 +126,38 @@ class Model:
     def _fast(self) -> dict:
         return {}
 
-    def _load_compiled(self, name: str) -> ca.Function:
+    def compiled_functions(self) -> list[str]:
+        """Names of the functions in the artefact's compiled library ([] without one); the
+        library also holds fwd1_<name>, the forward derivative, of those that are also
+        interpreted functions of the artefact (ode, dae, outputs)."""
         lib = self.manifest.library
-        why = None
-        if lib is None or not lib.has(name):
-            why = (lib.error if lib is not None else None) or "no compiled library in this artefact"
-        elif lib.cpu != store.cpu_id():
-            why = f"compiled for another CPU ({lib.cpu}, this is {store.cpu_id()})"
-        if why is None:
-            try:
-                return ca.external(name, str(self.library_path))
-            except RuntimeError as exc:
-                why = f"cannot load {lib.library}: {str(exc).splitlines()[-1][:200]}"
-        warnings.warn(f"using the interpreted {name} function ({why}); it is several times slower",
-                      stacklevel=3)
+        return list(lib.functions) if lib is not None and lib.library is not None else []
+
+    def compiled(self, name: str) -> ca.Function:
+        """The function `name` (one of compiled_functions(), or fwd1_ of one) from the compiled
+        library, never the interpreted fallback; LookupError saying why it is unavailable.
+        For checks of the compiled code against the interpreted functions; the integrators
+        use fast(), which falls back."""
+        lib = self.manifest.library
+        base = name[len("fwd1_"):] if name.startswith("fwd1_") else name
+        if base not in self.compiled_functions():
+            why = (lib.error if lib is not None else None) or "not in the compiled library of this artefact"
+            raise LookupError(f"no compiled {name}: {why}")
+        if lib.cpu != store.cpu_id():
+            raise LookupError(f"no compiled {name}: compiled for another CPU ({lib.cpu}, this is "
+                              f"{store.cpu_id()})")
+        try:
+            return ca.external(name, str(self.library_path))
+        except RuntimeError as exc:
+            raise LookupError(f"cannot load {name} from {lib.library}: "
+                              f"{str(exc).splitlines()[-1][:200]}") from None
+
+    def _load_compiled(self, name: str) -> ca.Function:
+        try:
+            return self.compiled(name)
+        except LookupError as exc:
+            warnings.warn(f"using the interpreted {name} function ({exc}); it is several times slower",
+                          stacklevel=3)
         return self[name]
 
     @cached_property
