@@ -123,7 +123,7 @@ def test_compiled_idas_functions_equal_the_generators(one_car_model, points):
     generated the model, whose symbolic work the generator caches; 9 s otherwise)."""
     from fstdyn.generated.spec import from_dict
     from fstdyn.generator import assemble, newton
-    graph = assemble.ModelGraph(from_dict(one_car_model.manifest["spec"]))
+    graph = assemble.ModelGraph(from_dict(one_car_model.manifest.spec))
     interpreted = newton.idas_functions(graph)
     assert set(interpreted) == set(IDAS)
     for k, name in enumerate(IDAS):

@@ -84,7 +84,7 @@ def tiny_store(tmp_path_factory):
 
 @pytest.mark.parametrize("damage, words", [
     ("function", "ode.casadi.gz is missing or was modified"),
-    ("manifest", "no readable manifest"),
+    ("manifest", "malformed manifest"),
     ("stale", "does not match"),
 ])
 def test_a_stale_or_damaged_artefact_is_one_line_naming_the_folder(damage, words, tiny_store,

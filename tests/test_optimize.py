@@ -218,6 +218,8 @@ def test_optimize_api_returns_the_result_and_its_files(tmp_path):
         studies.optimize(spec, out=tmp_path, max_iter=0)
 
 
+# the tiny model is coarse on purpose (seconds per simulation)
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 def test_optimize_command_dynamic_records_model_run_and_integrator(fstdyn, tmp_path, capsys):
     """One Ipopt iteration of the tiny shipped problem (the tiny model): not converged, so
     exit status 1, and its result.json names the model spec, run and integrator."""

@@ -11,6 +11,9 @@ from fstdyn.generated.manifest import Manifest
 from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
 from fstdyn.generator import emit
 
+# SMALL is a deliberately coarse model (12 rail modes) so that generating it takes seconds
+pytestmark = pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+
 SMALL = ModelSpec(rail=RailSpec(n_modes=12), slab=SlabSpec(n_slabs=3, n_bending=1),
                   train=TrainSpec(n_cars=0, n_moving_loads=1))
 
