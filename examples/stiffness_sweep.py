@@ -22,14 +22,14 @@ import fstdyn
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--out", default="results/examples", help="results folder")
-parser.add_argument("--reduced", action="store_true", help="the reduced model, three points")
+parser.add_argument("--reduced", action="store_true", help="the reduced model, two points")
 args = parser.parse_args()
 out = Path(args.out)
 
 base = fstdyn.Case.table4("case4")
 if args.reduced:
     base = base.reduced().with_integrator(method="zhai")
-Kv_values = [10.0, 15.0, 20.0] if args.reduced else list(np.linspace(10.0, 20.0, 6))
+Kv_values = [10.0, 20.0] if args.reduced else list(np.linspace(10.0, 20.0, 6))
 
 # %% Run the points (saved results with the same key are reused)
 rows = []

@@ -218,7 +218,9 @@ def test_optimize_api_returns_the_result_and_its_files(tmp_path):
         studies.optimize(spec, out=tmp_path, max_iter=0)
 
 
-# the tiny model is coarse on purpose (seconds per simulation)
+# the tiny model is coarse on purpose (seconds per simulation); the static command's test
+# checks the same provenance fields in the fast tier
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 def test_optimize_command_dynamic_records_model_run_and_integrator(fstdyn, tmp_path, capsys):
     """One Ipopt iteration of the tiny shipped problem (the tiny model): not converged, so
