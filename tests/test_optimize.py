@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import warnings
 
 import numpy as np
 import pytest
@@ -131,6 +130,9 @@ def test_snap_through_guard_and_installation_limit():
     assert o.values["L"] <= 8 * MM * (1 + 1e-9)
 
 
+# tiny_spec: 40 rail modes, too few for the fasteners, small on purpose
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+@pytest.mark.slow
 def test_design_load_from_the_coupled_static_solve():
     rec = optimize_load.design_load("case4", tiny_spec())
     assert rec["F_op_N"] > 10e3 and not rec["cached"]
@@ -146,11 +148,11 @@ def tiny_evaluator():
     d = optimize_design.default_design("case4", free=("Kv", "alpha", "l_hat"))
     prob = optimize_dynamic.DynamicProblem(design=d, spec=tiny_spec(), run=RunSpec(duration=0.3, margin=3.0),
                                    window=(0.0, 0.3), bands=(10.0, 12.5), rtol=1e-10, atol=1e-13)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return optimize_dynamic.DynamicEvaluator(prob)
+    return optimize_dynamic.DynamicEvaluator(prob)
 
 
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+@pytest.mark.slow
 def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evaluator):
     chk = optimize_dynamic.sensitivity_check(tiny_evaluator, h=1e-4)
     assert chk["max_relative_error"] < 1e-4, chk["relative_error"]
@@ -158,6 +160,8 @@ def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evalu
     assert np.all(np.abs(A).max(axis=1) > 0)          # every function depends on the design
 
 
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+@pytest.mark.slow
 def test_smoothed_values_bound_the_true_ones(tiny_evaluator):
     ev = tiny_evaluator
     w = ev.prob.design.scaled(optimize_design.group_values("case4"))
@@ -214,6 +218,10 @@ def test_optimize_api_returns_the_result_and_its_files(tmp_path):
         studies.optimize(spec, out=tmp_path, max_iter=0)
 
 
+# the tiny model is coarse on purpose (seconds per simulation); the static command's test
+# checks the same provenance fields in the fast tier
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 def test_optimize_command_dynamic_records_model_run_and_integrator(fstdyn, tmp_path, capsys):
     """One Ipopt iteration of the tiny shipped problem (the tiny model): not converged, so
     exit status 1, and its result.json names the model spec, run and integrator."""

@@ -143,6 +143,7 @@ def test_another_seed_into_the_same_out_keeps_both_results(work, tmp_path):
     assert rows and all(r["key"] == second.name for r in rows)
 
 
+@pytest.mark.slow
 def test_compare_table_figures_and_band_changes(simulated, work):
     rc, out, err = run(["compare", "case1", "case4", *opts(work)])
     assert rc == 0, err

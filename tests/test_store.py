@@ -11,6 +11,9 @@ from fstdyn.generated.manifest import Manifest
 from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
 from fstdyn.generator import emit
 
+# SMALL is a deliberately coarse model (12 rail modes) so that generating it takes seconds
+pytestmark = pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+
 SMALL = ModelSpec(rail=RailSpec(n_modes=12), slab=SlabSpec(n_slabs=3, n_bending=1),
                   train=TrainSpec(n_cars=0, n_moving_loads=1))
 
@@ -40,6 +43,7 @@ def test_same_spec_generates_once(fresh_store):
     assert "## Rail" in a.texts["equations.md"] and "## Car" in a.texts["equations.md"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("change", [
     lambda s: replace(s, rail=replace(s.rail, n_modes=13)),
     lambda s: replace(s, slab=replace(s.slab, n_bending=2)),

@@ -123,6 +123,7 @@ def ensemble(work):
     return out
 
 
+@pytest.mark.slow
 def test_ensemble_files_and_paired_changes(ensemble):
     folder, text = ensemble[0]
     for f in ("runs.csv", "timing.csv", "summary.csv", "summary.json", "summary.md",
@@ -177,6 +178,7 @@ def _check_config_columns(rows):
         assert len(r["key"]) == 16
 
 
+@pytest.mark.slow
 def test_ensemble_outputs_record_provenance(ensemble):
     folder, _ = ensemble[0]
     rows = read_rows(folder / "runs.csv")
@@ -205,6 +207,7 @@ def test_ensemble_outputs_record_provenance(ensemble):
     assert "1.75 s at 80 km/h; integrator zhai" in md and "130 rail modes" in md
 
 
+@pytest.mark.slow
 def test_api_ensemble_of_cases_is_the_commands_ensemble(work, ensemble, monkeypatch):
     """Case objects give the runs the command made from names and flags: all found on disk."""
     folder = ensemble[0][0]
@@ -224,6 +227,7 @@ def test_api_ensemble_of_cases_is_the_commands_ensemble(work, ensemble, monkeypa
                          out=work / "a", serial=True)
 
 
+@pytest.mark.slow
 def test_same_seeds_give_identical_statistics(ensemble):
     (a, _), (b, _) = ensemble
     assert (a / "runs.csv").read_bytes() == (b / "runs.csv").read_bytes()
@@ -231,6 +235,7 @@ def test_same_seeds_give_identical_statistics(ensemble):
     assert sa["stats"] == sb["stats"] and sa["bands"] == sb["bands"]
 
 
+@pytest.mark.slow
 def test_local_cluster_gives_the_serial_table(work, ensemble, monkeypatch):
     rc, _, err = run_cli(monkeypatch, ["ensemble", "case1", "case4", "--seeds", 2, "--seed0",
                                        SEEDS[0], "--workers", 2, "--no-plots",
@@ -246,6 +251,7 @@ def test_local_cluster_gives_the_serial_table(work, ensemble, monkeypatch):
     assert sorted(loads) == sorted(workers)
 
 
+@pytest.mark.slow
 def test_interrupted_study_resumes_without_redoing_runs(work, monkeypatch):
     tasks = study_ensemble.ensemble_tasks({"case1": base_cfg()}, [21, 22, 23, 24])
     calls = []
@@ -322,6 +328,7 @@ method = "zhai"
 """ + SPEC
 
 
+@pytest.mark.slow
 def test_sweep_grid_table_and_design_map(work, monkeypatch):
     (work / "sweep.toml").write_text(SWEEP)
     rc, out, err = run_cli(monkeypatch, ["sweep", work / "sweep.toml", "--serial", "--quiet",
