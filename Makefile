@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
+XSTAMP := $(VENV)/.xarray-stamp
 OUT    ?= results
 # One BLAS thread: the dense solves here are small, and a threaded OpenBLAS on a shared
 # 2-core machine made them up to 10× slower.
@@ -12,9 +13,13 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
+
+# The optional xarray/NetCDF export and its tests (make test-all)
+$(XSTAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e ".[test,xarray]"
+	touch $(XSTAMP)
 
 setup: $(STAMP)
 
@@ -24,12 +29,14 @@ run: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/fstdyn compare case1 case4 --out $(OUT)
 
 # make test: the fast tier, every piece of the model and the tool once (tests marked slow left
-# out, see pyproject.toml); make test-all: everything. Warnings are errors in both.
+# out, see pyproject.toml); make test-all: everything, with the optional xarray export. Warnings
+# are errors in both. Two processes, one per core; tests/conftest.py keeps the tests that share
+# a generated model in one process, so that each model is generated once.
 test: $(STAMP)
-	MPLBACKEND=Agg $(PY) -m pytest -q -m "not slow"
+	MPLBACKEND=Agg $(PY) -m pytest -q -m "not slow" -n 2 --dist loadgroup
 
-test-all: $(STAMP)
-	MPLBACKEND=Agg $(PY) -m pytest -q
+test-all: $(XSTAMP)
+	MPLBACKEND=Agg $(PY) -m pytest -q -n 2 --dist loadgroup
 
 # The JSON report, then docs/performance.md rendered from it (the page is never edited by hand).
 bench: $(STAMP)

@@ -30,7 +30,8 @@ if args.reduced:
     cases = [c.reduced().with_integrator(method="zhai") for c in cases]
 
 # %% Simulate (or reuse) both and compare
-comparison = fstdyn.compare(cases, out=args.out, log=print)
+# (the paper-style figures take a few seconds more; the quick look draws only its own)
+comparison = fstdyn.compare(cases, out=args.out, log=print, figures=not args.reduced)
 print(case_report.comparison_text(comparison))
 print(f"files and figures: {comparison['folder']}")
 

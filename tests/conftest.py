@@ -8,6 +8,20 @@ import pytest
 from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
 
 
+# Test files whose tests run on the same generated model share an xdist group (one process, one
+# generation of that model); every other file is a group of its own (`make test` runs pytest
+# with -n 2 --dist loadgroup).
+SHARED_MODEL = {"test_api.py": "reduced-model", "test_examples.py": "reduced-model",
+                "test_simulate_cli.py": "reduced-model"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            name = item.path.name
+            item.add_marker(pytest.mark.xdist_group(SHARED_MODEL.get(name, name)))
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _artefact_store(tmp_path_factory):
     """Generate into a fresh folder: tests never reuse artefacts from the working tree."""

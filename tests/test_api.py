@@ -158,6 +158,7 @@ def test_simulate_with_out_reuses_by_key(reduced4, tmp_path):
 
 def test_xarray_and_netcdf(result4, tmp_path):
     xr = pytest.importorskip("xarray")
+    pytest.importorskip("scipy")                     # the NetCDF writer xarray uses here
     ds = result4.to_xarray()
     assert ds["Z_s"].attrs["units"] == "m" and ds["t"].attrs["units"] == "s"
     assert ds.attrs["key"] == result4.key and "fstdyn" in json.loads(ds.attrs["provenance"])
