@@ -1,8 +1,8 @@
 """The model spec: the structural choices that define one generated model (the artefact key's input).
 
 Only structure lives here (mode counts, layout, geometry, contact law, output points); every
-physical value is a runtime parameter of the generated graph (DESIGN.md, "Structural vs
-parametric"). Lengths in m. Defaults reproduce DESIGN.md's default run: 43 slabs of 6 m
+physical value is a runtime parameter of the generated graph (docs/model.md). Lengths in m.
+Defaults reproduce the default run (docs/model.md, "The default run"): 43 slabs of 6 m
 (258 m of rail), 10 fasteners per slab at 0.6 m, 430 rail modes, 5 isolators per slab, four
 type A cars.
 """

@@ -4,7 +4,7 @@ One car body (bounce ``Zc``, pitch ``beta_c``), two bogies (``Zt1, beta_t1``, ``
 and four wheelsets (``Zw1 .. Zw4``), per rail (half car: all masses, inertias and suspension
 values are half of the whole car's).
 
-Conventions (see DESIGN.md, "Conventions"):
+Conventions (docs/model.md, "Coordinates and signs"):
 
 * SI units: m, rad, kg, kg m^2, N/m, N s/m, N, s.
 * Vertical displacements ``Z`` are positive **downward**, measured from the unloaded state of the

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import casadi as ca
@@ -37,7 +37,13 @@ def hertz_constant(wheel_radius: float) -> float:
 
 
 def default_values() -> dict[str, float]:
-    """The default physical parameters (SI) of runtime/data/track.toml, flattened."""
+    """The default physical parameters (SI) of runtime/data/track.toml, flattened (a new dict
+    each call; the file is read once per process)."""
+    return dict(_track_values())
+
+
+@lru_cache(maxsize=1)
+def _track_values() -> dict[str, float]:
     with open(DATA / "track.toml", "rb") as f:
         d = tomllib.load(f)
     vals = {k: float(v) for section in d.values() for k, v in section.items()}
