@@ -26,3 +26,12 @@ def add_run_flags(p) -> None:
                    help="simulated time, s (default 6.5)")
     p.add_argument("--speed", type=float, default=None, metavar="km/h",
                    help="train speed, km/h (default 80)")
+
+
+def add_output_flags(p, out_help: str = "results folder (default: results)",
+                     plots_help: str = "tables and data files only",
+                     quiet_help: str = "no stage lines or progress bar") -> None:
+    """--out DIR, --no-plots and --quiet, as every command that writes results has them."""
+    p.add_argument("--out", default="results", metavar="DIR", help=out_help)
+    p.add_argument("--no-plots", action="store_true", help=plots_help)
+    p.add_argument("--quiet", action="store_true", help=quiet_help)

@@ -32,15 +32,13 @@ DATA_FILES = ("summary.json", "timeseries.npz", "bands.csv", "summary.csv", "max
 
 
 def _common(p) -> None:
-    p.add_argument("--out", default="results", metavar="DIR",
-                   help="results folder (default: results); a case goes to DIR/<case>/<key>/")
+    commands_options.add_output_flags(
+        p, out_help="results folder (default: results); a case goes to DIR/<case>/<key>/")
     commands_options.add_run_flags(p)
     p.add_argument("--seed", type=int, default=None, help="irregularity seed (integer >= 0)")
     p.add_argument("--profile", default=None, metavar="CSV",
                    help="measured irregularity profile (x_m, eta_mm) instead of an FRA sample")
-    p.add_argument("--no-plots", action="store_true", help="tables and data files only")
     p.add_argument("--force", action="store_true", help="simulate even if a saved result matches")
-    p.add_argument("--quiet", action="store_true", help="no stage lines or progress bar")
 
 
 def register(sub) -> None:

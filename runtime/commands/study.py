@@ -47,9 +47,7 @@ def _study_options(p) -> None:
                    help="simulate at most K new runs now (the rest on the next call)")
     p.add_argument("--retry-failed", action="store_true", dest="retry_failed",
                    help="simulate again the runs recorded as failed")
-    p.add_argument("--out", default="results", metavar="DIR", help="results folder")
-    p.add_argument("--no-plots", action="store_true", help="tables only")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    commands_options.add_output_flags(p, plots_help="tables only", quiet_help="no progress lines")
 
 
 def register(sub) -> None:
