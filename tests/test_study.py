@@ -117,7 +117,7 @@ def ensemble(work):
             rc, so, err = run_cli(mp, ["ensemble", "case1", "case4", "--seeds", 2, "--seed0",
                                        SEEDS[0], "--serial", *opts(work, work / name)])
             assert rc == 0, err
-            out.append((work / name / "ensemble_case1_case4", so))
+            out.append((work / name / "ensemble_case1_case4" / "latest", so))
     finally:
         mp.undo()
     return out
@@ -219,7 +219,7 @@ def test_api_ensemble_of_cases_is_the_commands_ensemble(work, ensemble, monkeypa
     cases = [Case.table4(c).reduced().with_integrator(method="zhai") for c in ("case4", "case1")]
     res = studies.ensemble(cases, seeds=2, seed0=SEEDS[0], baseline=cases[1], out=work / "a",
                            serial=True, plots=False, progress=False)
-    assert res.folder == folder and res.cases == ["case1", "case4"] and res.complete
+    assert res.folder.resolve() == folder.resolve() and res.cases == ["case1", "case4"] and res.complete
     assert res.runs == 4 and {"runs.csv", "provenance.json", "summary.json"} <= set(res.files)
     assert (folder / "runs.csv").read_bytes() == table
     with pytest.raises(InputError, match="the same irregularity"):
@@ -241,7 +241,7 @@ def test_local_cluster_gives_the_serial_table(work, ensemble, monkeypatch):
                                        SEEDS[0], "--workers", 2, "--no-plots",
                                        *opts(work, work / "dask")])
     assert rc == 0, err
-    folder = work / "dask" / "ensemble_case1_case4"
+    folder = work / "dask" / "ensemble_case1_case4" / "latest"
     assert (folder / "runs.csv").read_bytes() == (ensemble[0][0] / "runs.csv").read_bytes()
     timing = read_rows(folder / "timing.csv")
     workers = {r["worker"] for r in timing}
@@ -334,7 +334,7 @@ def test_sweep_grid_table_and_design_map(work, monkeypatch):
     rc, out, err = run_cli(monkeypatch, ["sweep", work / "sweep.toml", "--serial", "--quiet",
                                          "--out", work / "sw"])
     assert rc == 0, err
-    folder = work / "sw" / "sweep_map"
+    folder = work / "sw" / "sweep_map" / "latest"
     rows = read_rows(folder / "sweep.csv")
     assert len(rows) == 5 and [r["point"] for r in rows] == ["0", "1", "2", "3", "baseline"]
     pts = {(float(r["Kv_kN_per_mm"]), float(r["alpha"])): r for r in rows[:4]}

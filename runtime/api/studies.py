@@ -13,12 +13,15 @@ Studies run on a local Dask cluster of `workers` processes by default, on an exi
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 from .cases import Case
 from fstdyn.runtime.case import files as case_files
+from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case.config import CaseConfig
 from fstdyn.runtime.case.run import log_stderr
 from fstdyn.runtime.core import integrate, irregularity
@@ -144,15 +147,33 @@ def ensemble(cases, seeds: int = 12, seed0: int = irregularity.DEFAULT_SEED, bas
         cases = [cases]
     configs, base = study_ensemble.ensemble_configs(
         [_config(c) for c in cases], None if baseline is None else _config(baseline))
-    folder = Path(out) / ("ensemble_" + "_".join(configs))
+    seed_list = study_ensemble.seed_list(seeds, seed0)
+    folder = study_folder(out, "ensemble_" + "_".join(configs),
+                          {"cases": {n: c.key() for n, c in configs.items()}, "baseline": base,
+                           "seeds": seed_list})
     res = study_ensemble.run_ensemble(
-        configs, base, study_ensemble.seed_list(seeds, seed0), folder, backend,
+        configs, base, seed_list, folder, backend,
         max_runs=max_runs, retry_failed=retry_failed, precision_db=precision_dB,
         precision_pct=precision_pct, log=log_stderr if progress else None)
+    mark_latest(folder)
     if plots and res.runs > res.missing:
         from fstdyn.runtime.report import study_figures     # matplotlib only when drawing
         res.files += [p.name for p in study_figures.ensemble_figures(res, folder)]
     return res
+
+
+def study_folder(out: str | Path, name: str, identity) -> Path:
+    """Where a study or optimisation is written: ``out/<name>/<key>/``, the key a hash of
+    what defines it (JSON-ready `identity`), so another configuration never replaces it;
+    ``out/<name>/latest`` links to the last one (made by :func:`mark_latest`)."""
+    key = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return case_results.tagged_folder(Path(out), name, key)
+
+
+def mark_latest(folder: Path) -> None:
+    """Point ``<folder>/../latest`` at a study folder once something is written there."""
+    if folder.is_dir():
+        case_results.point_latest(folder)
 
 
 # ------------------------------------------------------------------------------ sweep
@@ -169,7 +190,7 @@ def sweep(path: str | Path | Sweep, out: str | Path = "results", workers: int = 
         :func:`fstdyn.runtime.study.sweep.read_sweep` (which can apply command-line
         overrides).
     out : str or Path
-        Results folder; the sweep goes to ``out/sweep_<name>``.
+        Results folder; the sweep goes to ``out/sweep_<name>/<key>/`` (see :func:`study_folder`).
     workers, serial, scheduler, max_runs, retry_failed, progress
         As for :func:`ensemble`.
     plots : bool
@@ -191,10 +212,14 @@ def sweep(path: str | Path | Sweep, out: str | Path = "results", workers: int = 
     """
     backend = _backend(workers, serial, scheduler, max_runs)
     sw = path if isinstance(path, Sweep) else study_sweep.read_sweep(path)
-    folder = Path(out) / f"sweep_{sw.name}"
+    points, bases = study_sweep.sweep_tasks(sw)
+    folder = study_folder(out, f"sweep_{sw.name}",
+                          {"points": [t.key for t in points], "baselines": [t.key for t in bases],
+                           "plot": sw.plot})
     result = study_sweep.run_sweep(sw, folder, backend, max_runs=max_runs,
                                    retry_failed=retry_failed,
                                    log=log_stderr if progress else None)
+    mark_latest(folder)
     if plots and any(p["n_ok"] for p in result["points"]):
         from fstdyn.runtime.report import study_figures     # matplotlib only when drawing
         paths = study_figures.design_map(result, sw.plot,
@@ -231,7 +256,7 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
     path : str or Path
         The optimisation spec (TOML; format: docs/user-guide.md, "Optimisation files").
     out : str or Path
-        Results folder; the optimisation goes to ``out/<name>`` (name: the file's ``name``,
+        Results folder; the optimisation goes to ``out/<name>/<key>/`` (name: the file's ``name``,
         else its stem).
     plots : bool
         Draw the stiffness (and for dynamic, history and spectra) figures, PNG and PDF.
@@ -257,9 +282,9 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
     >>> res.optimum.values_user                                           # doctest: +SKIP
     """
     kind, name, prob, extras = _load(path, max_iter)
-    folder = Path(out) / name
     iterations = _err if progress else None
     config = optimize_results.configuration(kind, name, prob, extras)
+    folder = study_folder(out, name, {k: v for k, v in config.items() if k != "file"})
     if kind == "static":
         res = optimize_static.solve_static(prob, progress=iterations, log=_err)
         text = report_optimize.static_report(res)
@@ -277,6 +302,7 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
     if plots:
         paths += _optimum_figures(kind, name, prob, res, folder)
     res.folder, res.files = folder, [p.name for p in paths]
+    mark_latest(folder)
     return res
 
 
@@ -328,8 +354,10 @@ def gradient_check(path: str | Path, out: str | Path = "results") -> dict:
     prob = replace(prob, rtol=min(prob.rtol, 1e-10), atol=min(prob.atol, 1e-13))
     ev = optimize_dynamic.DynamicEvaluator(prob, log=_err)
     chk = optimize_dynamic.sensitivity_check(ev)
-    folder = Path(out) / name
-    written = optimize_results.write_gradient_check(
-        folder, chk, optimize_results.configuration(kind, name, prob, extras))
+    config = optimize_results.configuration(kind, name, prob, extras)
+    folder = study_folder(out, name + "_gradient_check",
+                          {k: v for k, v in config.items() if k != "file"})
+    written = optimize_results.write_gradient_check(folder, chk, config)
+    mark_latest(folder)
     return {**chk, "rtol": prob.rtol, "atol": prob.atol, "folder": folder,
             "files": [written.name]}

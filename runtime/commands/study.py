@@ -4,14 +4,14 @@ Both are argparse faces of the Python API (:mod:`fstdyn.studies`: ``ensemble``,
 ``sweep``): this module reads the arguments, calls the API, prints and returns the status.
 
 ensemble: N irregularity seeds (seed0, seed0 + 1, ...) per case, the same seeds for every
-case, into DIR/ensemble_<cases>/: runs/ (one JSON record per run, written as it finishes),
+case, into DIR/ensemble_<cases>/<key>/: runs/ (one JSON record per run, written as it finishes),
 runs.csv (one row per run: case, seed, status, the run's key and configuration, metrics,
 changes against the baseline of the same seed), timing.csv, summary.csv / .json / .md (mean,
 std, 95 % interval per metric and case, seeds needed for a stated precision), provenance.json
 and the figures ensemble_spectra, ensemble_changes.
 
 sweep: a grid or Latin hypercube over isolator and run parameters (format: docs/user-guide.md, "Sweep files", and
-:func:`fstdyn.runtime.study.sweep.read_sweep`) into DIR/sweep_<name>/: runs/, sweep.csv (one row
+:func:`fstdyn.runtime.study.sweep.read_sweep`) into DIR/sweep_<name>/<key>/: runs/, sweep.csv (one row
 per run: inputs, key, configuration and metrics), points.csv (per point: means and 95 %
 half-widths), timing.csv, sweep.json, provenance.json and the figure design_map.
 

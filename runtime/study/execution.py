@@ -116,7 +116,9 @@ class DaskBackend:
             env = {"FSTDYN_GENERATED": str(store_location()), "OMP_NUM_THREADS": "1",
                    "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
             self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
-                                        processes=True, dashboard_address=None,
+                                        # any free port: the scheduler's HTTP server starts
+                                        # even without a dashboard, and a fixed one may be taken
+                                        processes=True, dashboard_address=":0",
                                         silence_logs=logging.ERROR, env=env)
             self.client = Client(self.cluster)
         return self
