@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 import fstdyn
 from fstdyn.runtime.report import case as case_report
 
-parser = argparse.ArgumentParser(description=__doc__)
+parser = argparse.ArgumentParser(description="Table 4 case 1 (steel spring) against case 4 (QZS isolator), with the figures.")
 parser.add_argument("--out", default="results/examples", help="results folder")
 parser.add_argument("--reduced", action="store_true", help="the reduced model (quick look)")
 args = parser.parse_args()

@@ -20,7 +20,7 @@ import numpy as np
 
 import fstdyn
 
-parser = argparse.ArgumentParser(description=__doc__)
+parser = argparse.ArgumentParser(description="The QZS isolator's static design space over Kv and alpha (paper Section 2.2).")
 parser.add_argument("--out", default="results/examples", help="folder for the figure")
 parser.add_argument("--reduced", action="store_true", help="a coarser grid (for the tests)")
 args = parser.parse_args()

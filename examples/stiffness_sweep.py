@@ -20,7 +20,7 @@ import numpy as np
 
 import fstdyn
 
-parser = argparse.ArgumentParser(description=__doc__)
+parser = argparse.ArgumentParser(description="A small sweep over Kv, QZS isolator against steel spring.")
 parser.add_argument("--out", default="results/examples", help="results folder")
 parser.add_argument("--reduced", action="store_true", help="the reduced model, two points")
 args = parser.parse_args()

@@ -46,12 +46,13 @@ class _Parser(argparse.ArgumentParser):
 def version_line() -> str:
     """What `fstdyn --version` prints: the version, the git commit when fstdyn runs from a
     checkout, and the versions that can change a result, e.g. ``fstdyn 0.2.0 (commit abc123,
-    Python 3.11.7, CasADi 3.7.2, SymPy 1.14.0, NumPy 2.4.6)``."""
+    Python 3.11.7, CasADi 3.7.2, SymPy 1.14.0, NumPy 2.4.6, Matplotlib 3.10.0)``."""
     v = provenance.versions()
     commit = provenance.git_commit()
     parts = ([f"commit {commit[:12]}{'+dirty' if commit.endswith('+dirty') else ''}"]
              if commit else []) + [f"Python {v['python']}", f"CasADi {v['casadi']}",
-                                   f"SymPy {v['sympy']}", f"NumPy {v['numpy']}"]
+                                   f"SymPy {v['sympy']}", f"NumPy {v['numpy']}",
+                                   f"Matplotlib {v['matplotlib']}"]
     return f"fstdyn {provenance.version()} ({', '.join(parts)})"
 
 

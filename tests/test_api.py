@@ -65,6 +65,8 @@ def test_case_from_table4_keywords_and_changes():
     assert stiff.config.isolator_values()["Kv"] == pytest.approx(18e6)      # SI inside
     assert stiff.isolator["alpha"] == 0.8 and c4.isolator["Kv_kN_per_mm"] == 15.0  # immutable
     assert stiff.key != c4.key
+    assert stiff.name == "case4-custom" and c4.with_isolator(alpha=0.5, name="mine").name == "mine"
+    assert stiff.with_isolator(alpha=0.5).name == "case4-custom"          # renamed once
     mine = fstdyn.Case("mine", Kv_kN_per_mm=12.0, alpha=0.5, L_mm=10.0, l_hat=0.6)
     assert mine.name == "mine" and mine.config.isolator_values()["alpha"] == 0.5
     r = c4.reduced()

@@ -182,11 +182,17 @@ class Case:
         return self._with(name=case_files.safe_name(str(name)))
 
     def with_isolator(self, *, Kv_kN_per_mm: float | None = None, alpha: float | None = None,
-                      L_mm: float | None = None, l_hat: float | None = None) -> "Case":
+                      L_mm: float | None = None, l_hat: float | None = None,
+                      name: str | None = None) -> "Case":
         """The case with some isolator parameters changed (user units: kN/mm, -, mm, -).
 
-        >>> Case.table4("case4").with_isolator(alpha=0.0).isolator["alpha"]
-        0.0
+        A shipped case with another isolator is no longer that case: unless `name` is given it
+        is renamed ``<name>-custom`` (``case4-custom``), so that its results never sit in, or
+        are labelled as, the shipped case's.
+
+        >>> c = Case.table4("case4").with_isolator(alpha=0.0)
+        >>> c.isolator["alpha"], c.name
+        (0.0, 'case4-custom')
         """
         now = self.isolator
         new = {"Kv_kN_per_mm": Kv_kN_per_mm, "alpha": alpha, "L_mm": L_mm, "l_hat": l_hat}
@@ -194,7 +200,10 @@ class Case:
         g = groups.make_group(self.name, vals["Kv_kN_per_mm"], vals["alpha"], vals["L_mm"],
                               vals["l_hat"], source="Python API")
         Kv, a, L, lh = g.params
-        return self._with(isolator={"Kv": Kv, "alpha": a, "L": L, "l_hat": lh}, group=None)
+        if name is None:
+            name = f"{self.name}-custom" if self._settings.group == self.name else self.name
+        return self._with(isolator={"Kv": Kv, "alpha": a, "L": L, "l_hat": lh}, group=None,
+                          name=case_files.safe_name(str(name)))
 
     def with_model(self, *, n_modes: int | None = None, n_slabs: int | None = None,
                    n_bending: int | None = None, n_cars: int | None = None,
