@@ -87,7 +87,8 @@ def simulate(case: Case | str, *, method: str | None = None, out: str | Path | N
 
 def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
             out: str | Path | None = None, force: bool = False, figures: bool = True,
-            log: Log | None = None, on_result: Callable[[Result, bool], None] | None = None) -> dict:
+            progress: bool = False, log: Log | None = None,
+            on_result: Callable[[Result, bool], None] | None = None) -> dict:
     """Simulate (or reuse) several cases on the same model, run and irregularity, and compare
     them with a baseline: maxima, wheel-load reduction, resonance band, band-level changes
     ΔVAL (dB) and supporting-force changes (%) at 8, 10 and 12.5 Hz, safety checks, each beside
@@ -102,7 +103,7 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
     out : str or Path, optional
         Save each case under ``out/<case>/<key>/`` and the comparison (text, CSV, Markdown,
         JSON and, with `figures`, the figures) under ``out/compare_<names>/<key>/``.
-    force, log : as for :func:`simulate`.
+    force, progress, log : as for :func:`simulate`.
     on_result : callable, optional
         Called with (result, reused) as each case is obtained.
 
@@ -145,8 +146,7 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
                 log(f"{name}: simulating ({case.isolator_text()})")
             if model is None:
                 model, _ = case_run.load_model(case.config.spec, log)
-            found = simulate(case, out=out, force=True, log=log, model=model,
-                             progress=bool(case.config.integrator.progress))
+            found = simulate(case, out=out, force=True, log=log, model=model, progress=progress)
             reused = False
         else:
             reused = True

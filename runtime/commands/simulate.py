@@ -147,7 +147,8 @@ def run_compare(args) -> int:
     _notes(notes)
     log = _logger(args)
     comp = running.compare(cases, baseline=baseline, out=args.out, force=args.force,
-                           figures=not args.no_plots, log=log, on_result=_announce(args))
+                           figures=not args.no_plots, progress=_progress(args), log=log,
+                           on_result=_announce(args))
     folder = comp["folder"]
     print()
     print(case_report.comparison_text(comp))
