@@ -11,8 +11,10 @@ from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
 # Test files whose tests run on the same generated model share an xdist group (one process, one
 # generation of that model); every other file is a group of its own (`make test` runs pytest
 # with -n 2 --dist loadgroup).
-SHARED_MODEL = {"test_api.py": "reduced-model", "test_examples.py": "reduced-model",
-                "test_simulate_cli.py": "reduced-model"}
+SHARED_MODEL = {**dict.fromkeys(("test_api.py", "test_examples.py", "test_simulate_cli.py",
+                                  "test_integrators.py", "test_study.py"), "reduced-model"),
+                **dict.fromkeys(("test_compile.py", "test_compiled.py", "test_model_dynamics.py",
+                                  "test_model_statics.py", "test_newton.py"), "one-car-model")}
 
 
 def pytest_collection_modifyitems(config, items):
