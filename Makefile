@@ -11,16 +11,14 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup run test test-all bench clean
 
-# --no-compile: Python compiles the modules it imports on first use; compiling every module of
-# every dependency at install time (SymPy alone has thousands) doubled the set-up time.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --no-compile -e ".[test]"
+	$(PY) -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
 # The optional xarray/NetCDF export and its tests (make test-all)
 $(XSTAMP): $(STAMP)
-	$(PY) -m pip install --quiet --no-compile -e ".[test,xarray]"
+	$(PY) -m pip install --quiet -e ".[test,xarray]"
 	touch $(XSTAMP)
 
 setup: $(STAMP)
