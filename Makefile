@@ -13,12 +13,12 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[test]"
 	touch $(STAMP)
 
 # The optional xarray/NetCDF export and its tests (make test-all)
 $(XSTAMP): $(STAMP)
-	$(PY) -m pip install --quiet -e ".[test,xarray]"
+	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[test,xarray]"
 	touch $(XSTAMP)
 
 setup: $(STAMP)
