@@ -118,8 +118,8 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
     >>> c = fstdyn.compare([fstdyn.Case.table4(n).reduced() for n in ("case1", "case4")])  # doctest: +SKIP
     """
     chosen = [Case.resolve(c) for c in cases]
-    if baseline is not None:
-        base = Case.resolve(baseline)
+    base = Case.resolve(baseline) if baseline is not None else None
+    if base is not None:
         if base.name not in [c.name for c in chosen]:
             chosen.insert(0, base)
     by_name: dict[str, Case] = {}
@@ -132,7 +132,7 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
         by_name[c.name] = c
     if len(by_name) < 2:
         raise InputError("CASE", " ".join(by_name), "at least two distinct cases to compare")
-    ref_name = (Case.resolve(baseline).name if baseline is not None
+    ref_name = (base.name if base is not None
                 else "case1" if "case1" in by_name else next(iter(by_name)))
     check_comparable(by_name, ref_name)
     order = [ref_name] + [n for n in by_name if n != ref_name]
