@@ -152,11 +152,12 @@ def _mv_t(MT, v):
 def track_matrices(spec: ModelSpec) -> TrackMatrices:
     lay, sl = layout(spec), spec.slab
     d = spec.fastener_spacing
-    Phi = beams.rail_sines(lay.N, spec.rail_length, beams.fastener_positions(spec.n_fasteners, d))
+    xf_local = beams.fastener_positions(sl.fasteners_per_slab, d)
+    Phi = beams.rail_sines(lay.N, spec.rail_length,
+                           beams.track_fastener_positions(lay.S, sl.length, xf_local))
     G0 = Phi.T @ Phi
     G0[np.abs(G0) < 1e-12 * np.abs(G0).max()] = 0.0          # exact zeros of the discrete orthogonality
-    Sf_block = beams.slab_shapes(sl.n_bending, sl.length,
-                                 beams.fastener_positions(sl.fasteners_per_slab, d))
+    Sf_block = beams.slab_shapes(sl.n_bending, sl.length, xf_local)
     Sf = np.kron(np.eye(lay.S), Sf_block)
     Sg_block = beams.slab_shapes(sl.n_bending, sl.length, np.asarray(sl.isolator_positions))
     H = Sf.T @ Sf
@@ -225,8 +226,8 @@ class ModelGraph:
                              lay.S, 1)
         # sqrt(K_n M_s) for modal damping, with the square root of the rigid modes' zero taken
         # numerically: a symbolic sqrt(0) has an infinite derivative and poisons AD with NaN.
-        unit_K = np.tile(beams.slab_modal_stiffness(sl.n_bending, 1.0, 1.0, sl.length), lay.S)
-        self.sqrt_KM_s = ca.sqrt(P["E_s"] * self.I_s * self.M_s) * ca.DM(np.sqrt(unit_K))
+        bend4 = np.tile(beams.slab_bend4(sl.n_bending), lay.S)
+        self.sqrt_KM_s = ca.sqrt(P["E_s"] * self.I_s / sl.length ** 3 * self.M_s) * ca.DM(np.sqrt(bend4))
         a = np.asarray(spec.wheel_offsets()) if lay.Nc else np.zeros(0)
         self.x_w = P["x_front0"] + ca.DM(a) + P["v"] * self.t
         self.x_load = P["x_load0"] + P["v"] * self.t

@@ -79,10 +79,7 @@ def rail_sines(n_modes: int, l_r: float, x) -> np.ndarray:
     The shape of Eq. 12 without its normalisation (the model keeps c_r = sqrt(2 / (m_r l_r))
     apart, as m_r is a runtime parameter)."""
     x = np.atleast_1d(np.asarray(x, dtype=float))
-    k = np.arange(1, n_modes + 1)
-    # Reduce k x / l_r to [0, 2) before multiplying by pi: keeps the phase accurate at high k.
-    phase = np.mod(np.outer(x / l_r, k), 2.0)
-    return np.sin(np.pi * phase)
+    return np.sin(np.outer(x, rail_wavenumbers(n_modes, l_r)))
 
 
 def rail_shapes(n_modes: int, l_r: float, m_r: float, x) -> np.ndarray:
@@ -120,6 +117,13 @@ def fastener_positions(n_fasteners: int, d_f: float, x0: float = 0.0) -> np.ndar
     fasteners (DST-II), which makes the rail–fastener block of the model diagonal.
     """
     return x0 + (np.arange(n_fasteners) + 0.5) * d_f
+
+
+def track_fastener_positions(n_slabs: int, L_s: float, local) -> np.ndarray:
+    """Rail positions of every fastener (m): slab s's local positions `local` (m from its left
+    end) shifted by s L_s, slab after slab; shape (n_slabs len(local),)."""
+    local = np.asarray(local, dtype=float)
+    return (np.arange(n_slabs)[:, None] * L_s + local[None, :]).ravel()
 
 
 # ------------------------------------------------------------------ slab, Eqs. 15–16
@@ -233,9 +237,12 @@ def slab_modal_stiffness(n_bending: int, E_s, I_s, L_s: float):
 
     Length 2 + n_bending; zero for bounce and pitch. E_s, I_s may be CasADi symbols.
     """
-    z = _bending_constants(n_bending)[0]
-    coef = np.concatenate([np.zeros(2), z**4 / L_s**3])   # beta^4 L_s = z^4 / L_s^3
-    return _times(coef, E_s * I_s)
+    return _times(slab_bend4(n_bending), E_s * I_s / L_s**3)   # beta^4 L_s = (beta L_s)^4 / L_s^3
+
+
+def slab_bend4(n_bending: int) -> np.ndarray:
+    """(beta_n L_s)^4 per slab mode (-): 0 for bounce and pitch, then the free-free roots^4."""
+    return np.concatenate([np.zeros(2), _bending_constants(n_bending)[0]**4])
 
 
 def slab_omega2(n_bending: int, E_s, I_s, M_s, L_s: float):

@@ -46,7 +46,8 @@ def _case_dirs(root: Path) -> dict[str, Path]:
         if not (d / "timeseries.npz").exists():
             continue
         rel = d.relative_to(root).parts
-        found[rel[0]] = d                     # <case>/ or <case>/<key>/: the case name leads
+        # <case>/ or <case>/<key>/: the case name leads; DIR may be one case folder itself
+        found[rel[0] if rel else "."] = d
     return found
 
 

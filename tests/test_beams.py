@@ -208,7 +208,10 @@ def test_rail_shapes_vs_sympy():
     with mp.workdps(30):
         ref = np.array([[float(Y(k, mp.mpf(q), mp.mpf(258), mp.mpf(M_R))) for k in range(1, 431)]
                         for q in x])
-    np.testing.assert_allclose(num, ref, rtol=0, atol=1e-13 * np.sqrt(2 / (M_R * 258.0)))
+    # The phase k pi x / l_r reaches 430 pi: its double rounding (about 1.5e-13 rad there) bounds
+    # the error of the sine, so the bound is 4 ulp of that phase, not of the amplitude.
+    phase_ulp = np.spacing(430 * np.pi)
+    np.testing.assert_allclose(num, ref, rtol=0, atol=4 * phase_ulp * np.sqrt(2 / (M_R * 258.0)))
 
 
 def test_fastener_positions():
@@ -247,7 +250,8 @@ def test_the_model_is_built_from_these_functions():
     from fstdyn.generator import assemble
     spec = ModelSpec(rail=RailSpec(n_modes=40), slab=SlabSpec(n_slabs=4))
     m, sl, d = assemble.track_matrices(spec), spec.slab, spec.fastener_spacing
-    Phi = beams.rail_sines(40, spec.rail_length, beams.fastener_positions(spec.n_fasteners, d))
+    xf_local = beams.fastener_positions(sl.fasteners_per_slab, d)
+    Phi = beams.rail_sines(40, spec.rail_length, beams.track_fastener_positions(4, sl.length, xf_local))
     Sf = np.kron(np.eye(4), beams.slab_shapes(sl.n_bending, sl.length,
                                               beams.fastener_positions(sl.fasteners_per_slab, d)))
     Sg = np.kron(np.eye(4), beams.slab_shapes(sl.n_bending, sl.length, sl.isolator_positions))
