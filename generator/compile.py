@@ -10,6 +10,14 @@ memory that may alias its inputs; the replacement accumulates in a register, whi
 vectorise the rail–slab products. The sums are reassociated (-fassociative-math): results
 differ from the interpreted functions at round-off level (≈ 1e-12 relative), which the tests
 check. generator/newton.py adds WHEEL_SINCOS_CACHE.
+
+Jacobian sparsity: CasADi asks an external function for the pattern of each Jacobian block
+through the symbol jac_<name>_sparsity_out, and assumes a block dense when the library has none.
+Only the functions named in `with_sparsity` carry it (`sparsity_c`): the ode (CVODES and the
+dynamic design ask for its t, x and p blocks when they build an integrator) and daeF (IDAS asks
+for its x and z blocks). The patterns are the ones CasADi would write, stored by runs of
+consecutive rows and expanded on first use: CasADi's own tables (cg.add(f, True)) spell out
+every nonzero, 6 million for dxdot/dp of the default model, which made the library 96 % tables.
 """
 from __future__ import annotations
 
@@ -23,6 +31,7 @@ from pathlib import Path
 from typing import Callable
 
 import casadi as ca
+import numpy as np
 
 from fstdyn.generated.manifest import CompiledLibrary, PatchRecord
 from fstdyn.generated.store import cpu_id
@@ -105,15 +114,96 @@ def c_source(functions: dict[str, ca.Function], name: str,
              plain: dict[str, ca.Function] | None = None,
              with_sparsity: tuple[str, ...] = ()) -> str:
     """C code of the functions and their forward derivatives, plus `plain` functions without
-    derivatives (e.g. jac_dae_idas, which CasADi finds by name), those named in `with_sparsity`
-    with their Jacobian sparsity; unpatched."""
+    derivatives (e.g. jac_dae_idas, which CasADi finds by name); those named in `with_sparsity`
+    (of either) with their Jacobian sparsity (`sparsity_c`); unpatched."""
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    every = {**functions, **(plain or {})}
     for f in functions.values():
-        cg.add(f, True)              # with its Jacobian sparsity: saves a dense colouring at start
+        cg.add(f, False)
         cg.add(f.forward(1))          # fwd1_<name>: exact Jacobian–vector products
-    for n, f in (plain or {}).items():
-        cg.add(f, n in with_sparsity)
-    return cg.dump()
+    for f in (plain or {}).values():
+        cg.add(f, False)
+    return cg.dump() + "".join(sparsity_c(every[n]) for n in with_sparsity)
+
+
+def jacobian_blocks(f: ca.Function) -> list[ca.Sparsity]:
+    """The (non-compact) pattern of every Jacobian block of f, output-major (the order of
+    jac_<name>_sparsity_out). Computed without CasADi's hierarchical sparsity: on the default
+    model's dxdot/dp that took 14 s, plain forward/reverse sweeps 1.4 s, for the same pattern."""
+    hierarchical = ca.GlobalOptions.getHierarchicalSparsity()
+    ca.GlobalOptions.setHierarchicalSparsity(False)
+    try:
+        return [f.jac_sparsity(o, i, False) for o in range(f.n_out()) for i in range(f.n_in())]
+    finally:
+        ca.GlobalOptions.setHierarchicalSparsity(hierarchical)
+
+
+def row_runs(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
+    """A pattern by runs of consecutive rows: (first run of each column, ncol + 1 entries;
+    (first row, length) of each run)."""
+    colind, row = np.array(sp.colind(), np.int64), np.array(sp.row(), np.int64)
+    new = np.ones(row.size, bool)
+    new[1:] = np.diff(row) != 1
+    new[colind[:-1][colind[:-1] < colind[1:]]] = True     # a run never crosses a column
+    starts = np.flatnonzero(new)
+    lengths = np.diff(np.append(starts, row.size))
+    col_runs = np.searchsorted(starts, colind)             # runs before each column's first entry
+    return col_runs, np.column_stack([row[starts], lengths]).ravel()
+
+
+_SPARSITY_C = """
+/* fstdyn: the Jacobian sparsity of {name}, block by block, expanded on first use from runs of
+   consecutive rows (CasADi's compressed form: nrow, ncol, colind[ncol+1], row[nnz]) */
+static const casadi_int fstdyn_jsp_{name}_head[{n_blocks}][4] = {{{heads}}};  /* nrow, ncol, nnz, offset */
+static const casadi_int fstdyn_jsp_{name}_data[{n_data}] = {{{data}}};
+static const casadi_int* fstdyn_jsp_{name}_done[{n_blocks}];
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_{name}_sparsity_out(casadi_int i) {{
+  const casadi_int *h, *col_runs, *runs;
+  casadi_int *sp, c, r, k, n;
+  const casadi_int* done;
+  if (i < 0 || i >= {n_blocks}) return 0;
+  done = __atomic_load_n(&fstdyn_jsp_{name}_done[i], __ATOMIC_ACQUIRE);
+  if (done) return done;
+  h = fstdyn_jsp_{name}_head[i];
+  col_runs = fstdyn_jsp_{name}_data + h[3];
+  runs = col_runs + h[1] + 1;
+  sp = (casadi_int*)malloc((3 + h[1] + h[2]) * sizeof(casadi_int));
+  if (!sp) return 0;
+  sp[0] = h[0];
+  sp[1] = h[1];
+  for (c = 0, n = 0; c < h[1]; ++c) {{
+    sp[2 + c] = n;
+    for (r = col_runs[c]; r < col_runs[c + 1]; ++r)
+      for (k = 0; k < runs[2 * r + 1]; ++k) sp[3 + h[1] + n++] = runs[2 * r] + k;
+  }}
+  sp[2 + h[1]] = n;
+  done = 0;           /* another thread may have expanded it meanwhile: keep the first */
+  if (!__atomic_compare_exchange_n(&fstdyn_jsp_{name}_done[i], &done, sp, 0, __ATOMIC_ACQ_REL,
+                                   __ATOMIC_ACQUIRE)) {{
+    free(sp);
+    return done;
+  }}
+  return sp;
+}}
+"""
+
+
+def sparsity_c(f: ca.Function) -> str:
+    """C of jac_<name>_sparsity_out for f: every block's pattern exactly as CasADi computes it
+    (an external function's Jacobian sparsity must answer every block it is asked; a missing
+    one is taken as dense), stored as runs of consecutive rows."""
+    heads, data = [], []
+    offset = 0
+    for sp in jacobian_blocks(f):
+        col_runs, runs = row_runs(sp)
+        heads.append(f"{{{sp.size1()}, {sp.size2()}, {sp.nnz()}, {offset}}}")
+        data.append(np.concatenate([col_runs, runs]))
+        offset += data[-1].size
+    flat = np.concatenate(data)
+    return "\n#include <stdlib.h>\n" + _SPARSITY_C.format(
+        name=f.name(), n_blocks=len(heads), heads=", ".join(heads), n_data=max(flat.size, 1),
+        data=",".join(map(str, flat.tolist())) or "0")
 
 
 def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",

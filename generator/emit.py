@@ -17,6 +17,13 @@ from . import assemble, equations, newton, qzs
 from .compile import DENSE_KERNEL, compile_library
 
 
+#: The compiled functions that carry their Jacobian sparsity (generator/compile.py): the ode,
+#: whose t, x and p blocks CVODES and the dynamic design ask for when they build an integrator
+#: (without them CasADi takes each block as dense: 17.7 million entries for dxdot/dp), and the
+#: IDAS functions of generator/newton.py. dae and outputs are asked for none.
+WITH_SPARSITY = ("ode", *newton.WITH_SPARSITY)
+
+
 def model_patches(n_wheels: int) -> tuple:
     """The patches a model's generated C is expected to take, in the order applied (each is
     recorded in the manifest). Without wheels the wheel sines are unused and CasADi emits no
@@ -75,7 +82,7 @@ def build_model(spec_dict: dict) -> Artefact:
         and the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py)."""
         fast = {n: bind_constants(functions[n], constants, plain=True) for n in ("ode", "dae", "outputs")}
         return compile_library(fast, folder, plain=newton.idas_functions(graph),
-                               with_sparsity=newton.WITH_SPARSITY,
+                               with_sparsity=WITH_SPARSITY,
                                patches=model_patches(graph.lay.n_wheels))
 
     return Artefact(functions=functions, info=info, arrays=constants,

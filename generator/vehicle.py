@@ -133,13 +133,22 @@ def _energies(q, qd, p, s):
     return T, V_el, V_g, D, W_p
 
 
+def _plain(expr, variables):
+    """expr with `variables` (dynamic symbols or their derivatives) replaced by plain symbols,
+    and those symbols: SymPy differentiates by a plain symbol about 20 times faster than by a
+    Derivative object, and the energies are quadratic, so the matrices hold none of them."""
+    plain = sp.symbols(f"v0:{len(variables)}", real=True)
+    return expr.xreplace(dict(zip(variables, plain))), plain
+
+
 def _hessian(expr, variables):
-    return sp.ImmutableMatrix(len(variables), len(variables),
-                              lambda i, j: sp.diff(expr, variables[i], variables[j]))
+    e, v = _plain(expr, variables)
+    return sp.ImmutableMatrix(len(v), len(v), lambda i, j: sp.diff(e, v[i], v[j]))
 
 
 def _gradient(expr, variables):
-    return sp.ImmutableMatrix([sp.diff(expr, v) for v in variables])
+    e, v = _plain(expr, variables)
+    return sp.ImmutableMatrix([sp.diff(e, x) for x in v])
 
 
 @lru_cache(maxsize=None)
@@ -155,7 +164,8 @@ def derive_car() -> Car:
     p = tuple(sp.symbols("p1:5", real=True))
     s = _parameters()
     T, V_el, V_g, D, W_p = _energies(q, qd, p, s)
-    B = sp.ImmutableMatrix(10, 4, lambda i, j: -sp.diff(W_p, q[i], p[j]))
+    W, zq = _plain(W_p, q)
+    B = sp.ImmutableMatrix(10, 4, lambda i, j: -sp.diff(W, zq[i], p[j]))
     return Car(t=t, q=q, qd=qd, p=p, params=s, T=T, V_el=V_el, V_g=V_g, D=D, W_p=W_p,
                M=_hessian(T, qd), C=_hessian(D, qd), K=_hessian(V_el, q),
                f_g=-_gradient(V_g, q), B=B)

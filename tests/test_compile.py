@@ -44,3 +44,22 @@ def test_the_library_records_applied_and_missed_patches(tmp_path):
     g = ca.external("f", str(tmp_path / rec.library))
     a, v = np.arange(36.0).reshape(6, 6), np.arange(6.0)
     assert np.allclose(np.array(g(a, v)).ravel(), a @ v, rtol=1e-14)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
+def test_jacobian_sparsity_by_runs_is_casadis_pattern(tmp_path):
+    """The library's run-length Jacobian patterns (with_sparsity) expand to the blocks CasADi
+    computes, including an empty, a dense and a scattered block; a function not named carries
+    none (CasADi then takes its blocks as dense)."""
+    x, p = ca.MX.sym("x", 7), ca.MX.sym("p", 5)
+    y = ca.vertcat(x[0] * p[4], ca.sin(x[2:6]), x[6] * x[1], ca.sum1(p) * x[3])
+    f = ca.Function("f", [x, p, ca.MX.sym("e", 2)], [y, ca.sum1(x) * p], ["x", "p", "e"], ["y", "s"])
+    g = ca.Function("g", [x], [2 * x])
+    rec = compile_library({"f": f, "g": g}, tmp_path, with_sparsity=("f",), patches=())
+    lib = tmp_path / rec.library
+    ext = ca.external("f", str(lib))
+    for o in range(f.n_out()):
+        for i in range(f.n_in()):
+            assert ext.jac_sparsity(o, i, False) == f.jac_sparsity(o, i, False), (o, i)
+    assert ext.jac_sparsity(0, 2).nnz() == 0 and ext.jac_sparsity(1, 0).is_dense()
+    assert ca.external("g", str(lib)).jac_sparsity(0, 0).is_dense()

@@ -133,3 +133,13 @@ def test_compiled_idas_functions_equal_the_generators(one_car_model, points):
 def test_compiled_refuses_what_the_library_lacks(one_car_model):
     with pytest.raises(LookupError, match="ode_jac"):
         one_car_model.compiled("ode_jac")          # interpreted only: never compiled
+
+
+def test_the_ode_carries_its_exact_jacobian_sparsity(one_car_model):
+    """CVODES asks the compiled ode for its Jacobian blocks (t, x, p): the library's patterns
+    are the interpreted function's, not CasADi's dense guess."""
+    m = one_car_model
+    ext, ode = m.compiled("ode"), m["ode"]
+    for i in range(ode.n_in()):
+        assert ext.jac_sparsity(0, i, False) == ode.jac_sparsity(0, i, False), ode.name_in(i)
+    assert not ext.jac_sparsity(0, 2).is_dense()
