@@ -52,7 +52,10 @@ class Artefact:
     info: ModelInfo | IsolatorInfo | None = None          # the kind's part of the manifest
     texts: dict[str, str] = field(default_factory=dict)
     arrays: dict[str, "np.ndarray"] = field(default_factory=dict)
-    build_hook: "Callable[[Path], CompiledLibrary] | None" = None   # compiled code, on write
+    # compiled code, on write: called with the folder before the other files are written, it
+    # returns the library's record, or a function returning it once the build has finished
+    # (the compiler then runs while the functions are serialised)
+    build_hook: "Callable[[Path], CompiledLibrary | Callable[[], CompiledLibrary]] | None" = None
     manifest: Manifest | None = None                      # set by the store (write and load)
     path: Path | None = None
 
@@ -150,6 +153,7 @@ def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
     try:
         files = {}
+        library = art.build_hook(tmp) if art.build_hook is not None else None
         for name, fn in art.functions.items():
             f = tmp / f"{name}{FUNCTION_SUFFIX}"
             f.write_bytes(gzip.compress(fn.serialize().encode(), 6))   # CasADi's text form is ~20× compressible
@@ -160,7 +164,8 @@ def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final
         for name, text in art.texts.items():
             (tmp / name).write_text(text)
             files[name] = _sha256_file(tmp / name)
-        library = art.build_hook(tmp) if art.build_hook is not None else None
+        if callable(library):
+            library = library()
         if library is not None and library.library:
             files[library.library] = _sha256_file(tmp / library.library)
         manifest = Manifest(

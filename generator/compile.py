@@ -96,11 +96,15 @@ def apply_patches(src: str, patches: tuple[CPatch, ...]) -> tuple[str, tuple[Pat
     for patch in patches:
         src, n = patch.pattern.subn(patch.rewrite, src, count=1)
         if n == 0:
-            warnings.warn(f"C patch '{patch.name}' not applied: {patch.replaces} was not found "
-                          f"in the C that CasADi {ca.__version__} generated; the library is built "
-                          f"without it (it {patch.why})", PatchWarning, stacklevel=2)
+            warn_not_applied(patch)
         records.append(PatchRecord(name=patch.name, applied=n == 1))
     return src, tuple(records)
+
+
+def warn_not_applied(patch: CPatch) -> None:
+    warnings.warn(f"C patch '{patch.name}' not applied: {patch.replaces} was not found "
+                  f"in the C that CasADi {ca.__version__} generated; the library is built "
+                  f"without it (it {patch.why})", PatchWarning, stacklevel=3)
 
 
 DENSE_KERNEL = CPatch(
@@ -110,20 +114,30 @@ DENSE_KERNEL = CPatch(
     pattern=_KERNEL_RE, rewrite=lambda _: _DENSE_KERNEL)
 
 
-def c_source(functions: dict[str, ca.Function], name: str,
-             plain: dict[str, ca.Function] | None = None,
-             with_sparsity: tuple[str, ...] = ()) -> str:
-    """C code of the functions and their forward derivatives, plus `plain` functions without
-    derivatives (e.g. jac_dae_idas, which CasADi finds by name); those named in `with_sparsity`
-    (of either) with their Jacobian sparsity (`sparsity_c`); unpatched."""
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+def c_units(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | None = None,
+            with_sparsity: tuple[str, ...] = ()):
+    """The library's C as two translation units, yielded one at a time (so that the first
+    compiles while the second is generated) and compiled side by side, one per core: the
+    functions, the `plain` ones (without derivatives, e.g. jac_dae_idas, which CasADi finds by
+    name) and the Jacobian sparsity of those named in `with_sparsity` (`sparsity_c`); then the
+    forward derivatives fwd1_<name> of `functions` (exact Jacobian–vector products). Unpatched.
+    Each unit holds its own copy of the static helpers and constants it uses."""
     every = {**functions, **(plain or {})}
+    cg = ca.CodeGenerator("main.c", {"with_header": False})
+    for f in every.values():
+        cg.add(f, False)
+    yield cg.dump() + "".join(sparsity_c(every[n]) for n in with_sparsity)
+    cg = ca.CodeGenerator("fwd.c", {"with_header": False})
     for f in functions.values():
-        cg.add(f, False)
-        cg.add(f.forward(1))          # fwd1_<name>: exact Jacobian–vector products
-    for f in (plain or {}).values():
-        cg.add(f, False)
-    return cg.dump() + "".join(sparsity_c(every[n]) for n in with_sparsity)
+        cg.add(f.forward(1), False)
+    yield cg.dump()
+
+
+def c_source(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | None = None,
+             with_sparsity: tuple[str, ...] = ()) -> str:
+    """The units of `c_units` as one C file (it compiles as one: no symbol is defined twice
+    except the static ones, which the units then share)."""
+    return "\n".join(c_units(functions, plain, with_sparsity))
 
 
 def jacobian_blocks(f: ca.Function) -> list[ca.Sparsity]:
@@ -206,12 +220,14 @@ def sparsity_c(f: ca.Function) -> str:
         data=",".join(map(str, flat.tolist())) or "0")
 
 
-def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
-                    plain: dict[str, ca.Function] | None = None,
-                    with_sparsity: tuple[str, ...] = (),
-                    patches: tuple[CPatch, ...] = (DENSE_KERNEL,)) -> CompiledLibrary:
-    """Write <name>.c, patch it (`patches`, see apply_patches) and compile <name>.so in
-    `folder`; the manifest's record of the library.
+def start_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
+                  plain: dict[str, ca.Function] | None = None,
+                  with_sparsity: tuple[str, ...] = (),
+                  patches: tuple[CPatch, ...] = (DENSE_KERNEL,)) -> Callable[[], CompiledLibrary]:
+    """Generate the C units of the library (`c_units`), patch them (`patches`, see
+    patch_units) and start compiling each in `folder` as soon as it is written; the returned
+    function waits for the compilers, links <name>.so and returns the manifest's record of the
+    library. Meanwhile the caller may do other work (the store writes the functions' files).
 
     Never raises for a missing or failing compiler: the record says why, and the runtime then
     uses the interpreted functions.
@@ -220,15 +236,45 @@ def compile_library(functions: dict[str, ca.Function], folder: Path, name: str =
     rec = dict(functions=symbols, library=None, cflags=tuple(CFLAGS), cpu=cpu_id())
     gcc = shutil.which("gcc") or shutil.which("cc")
     if gcc is None:
-        return CompiledLibrary(**rec, error="no C compiler (gcc/cc) on PATH")
-    src, applied = apply_patches(c_source(functions, name, plain, with_sparsity), patches)
-    c_path, so_path = folder / f"{name}.c", folder / f"{name}.so"
-    c_path.write_text(src)
+        return lambda: CompiledLibrary(**rec, error="no C compiler (gcc/cc) on PATH")
+    compile_flags = [f for f in CFLAGS if f != "-shared"]
     t0 = time.perf_counter()
-    proc = subprocess.run([gcc, *CFLAGS, str(c_path), "-o", str(so_path), "-lm"],
-                          capture_output=True, text=True)
-    rec.update(compile_seconds=round(time.perf_counter() - t0, 2), patches=applied)
-    c_path.unlink()                                       # the source is reproducible; keep it small
-    if proc.returncode != 0:
-        return CompiledLibrary(**rec, error=f"{Path(gcc).name} failed: {proc.stderr.strip()[-300:]}")
-    return CompiledLibrary(**{**rec, "library": so_path.name})
+    jobs, hits = [], dict.fromkeys((p.name for p in patches), 0)
+    for k, unit in enumerate(c_units(functions, plain, with_sparsity)):
+        for patch in patches:          # in every unit that holds its pattern (the IDAS cache: one)
+            unit, n = patch.pattern.subn(patch.rewrite, unit, count=1)
+            hits[patch.name] += n
+        c_path, o_path = folder / f"{name}_{k}.c", folder / f"{name}_{k}.o"
+        c_path.write_text(unit)
+        jobs.append((c_path, o_path, subprocess.Popen(
+            [gcc, *compile_flags, "-c", str(c_path), "-o", str(o_path)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
+    for patch in patches:
+        if not hits[patch.name]:
+            warn_not_applied(patch)
+    rec["patches"] = tuple(PatchRecord(p.name, hits[p.name] > 0) for p in patches)
+
+    def finish() -> CompiledLibrary:
+        errors = []
+        for _, _, proc in jobs:
+            err = proc.communicate()[1]                   # waits, and closes the pipe
+            errors.append(err if proc.returncode else None)
+        so_path = folder / f"{name}.so"
+        link = None
+        if not any(errors):
+            link = subprocess.run([gcc, "-shared", *(str(o) for _, o, _ in jobs), "-o",
+                                   str(so_path), "-lm"], capture_output=True, text=True)
+        for c_path, o_path, _ in jobs:                # reproducible: keep the artefact small
+            c_path.unlink()
+            o_path.unlink(missing_ok=True)
+        rec["compile_seconds"] = round(time.perf_counter() - t0, 2)
+        failed = next((e for e in errors if e), None) or (link.stderr if link.returncode else None)
+        if failed is not None:
+            return CompiledLibrary(**rec, error=f"{Path(gcc).name} failed: {failed.strip()[-300:]}")
+        return CompiledLibrary(**{**rec, "library": so_path.name})
+    return finish
+
+
+def compile_library(*args, **kwargs) -> CompiledLibrary:
+    """start_library(...) and wait for it: the manifest's record of the library."""
+    return start_library(*args, **kwargs)()

@@ -14,13 +14,16 @@ from fstdyn.generated.spec import from_dict
 from fstdyn.generated.store import Artefact, bind_constants
 
 from . import assemble, equations, newton, qzs
-from .compile import DENSE_KERNEL, compile_library
+from .compile import DENSE_KERNEL, start_library
 
 
+#: The artefact's functions compiled with their forward derivatives: CVODES, Zhai and the
+#: dynamic design run on the ode, every run on the outputs.
+COMPILED = ("ode", "outputs")
 #: The compiled functions that carry their Jacobian sparsity (generator/compile.py): the ode,
 #: whose t, x and p blocks CVODES and the dynamic design ask for when they build an integrator
 #: (without them CasADi takes each block as dense: 17.7 million entries for dxdot/dp), and the
-#: IDAS functions of generator/newton.py. dae and outputs are asked for none.
+#: IDAS functions of generator/newton.py. The outputs are asked for none.
 WITH_SPARSITY = ("ode", *newton.WITH_SPARSITY)
 
 
@@ -78,10 +81,12 @@ def build_model(spec_dict: dict) -> Artefact:
     constants = graph.mats.constants()
 
     def compile_hook(folder):
-        """ode, dae and outputs with the constant matrices built in, compiled (the fast path),
-        and the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py)."""
-        fast = {n: bind_constants(functions[n], constants, plain=True) for n in ("ode", "dae", "outputs")}
-        return compile_library(fast, folder, plain=newton.idas_functions(graph),
+        """ode and outputs with the constant matrices built in, compiled (the fast path), and
+        the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py); started,
+        and finished by the returned function (the store writes the other files meanwhile).
+        The dae is not compiled: IDAS runs on the oracle, and statics on the interpreted dae."""
+        fast = {n: bind_constants(functions[n], constants, plain=True) for n in COMPILED}
+        return start_library(fast, folder, plain=newton.idas_functions(graph),
                                with_sparsity=WITH_SPARSITY,
                                patches=model_patches(graph.lay.n_wheels))
 

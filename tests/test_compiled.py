@@ -110,7 +110,7 @@ def test_the_library_holds_the_expected_functions(one_car_model):
     assert set(names) == {n for n in names if n in one_car_model.artefact.functions} | set(IDAS)
 
 
-@pytest.mark.parametrize("name", ["ode", "dae", "outputs"])
+@pytest.mark.parametrize("name", ["ode", "outputs"])
 def test_compiled_equals_interpreted(one_car_model, points, name):
     m = one_car_model
     _agree(m.compiled(name), m[name], points, seed=1)
@@ -133,6 +133,8 @@ def test_compiled_idas_functions_equal_the_generators(one_car_model, points):
 def test_compiled_refuses_what_the_library_lacks(one_car_model):
     with pytest.raises(LookupError, match="ode_jac"):
         one_car_model.compiled("ode_jac")          # interpreted only: never compiled
+    with pytest.raises(LookupError, match="dae"):
+        one_car_model.compiled("dae")              # IDAS runs on the oracle, statics interpreted
 
 
 def test_the_ode_carries_its_exact_jacobian_sparsity(one_car_model):

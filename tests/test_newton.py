@@ -50,7 +50,7 @@ def _approx_blocks(oracle, p, x, z):
 
 def test_oracle_residual_is_the_model(setup):
     m, p, x, z, oracle = setup
-    ode, alg = m.fast("dae")(T_C + TAU, x, z, p)
+    ode, alg = m["dae"](T_C + TAU, x, z, p)           # the interpreted model
     o = oracle(TAU, x, z, np.concatenate([p, [T_C]]), [])
     assert np.allclose(np.array(o[0]), np.array(ode), rtol=1e-10, atol=1e-9)
     assert np.allclose(np.array(o[1]), np.array(alg), rtol=1e-10, atol=1e-6)
@@ -63,7 +63,7 @@ def test_cached_wheel_sines_follow_time(setup):
     assert ("wheel_sincos_cache", True) in [(r.name, r.applied) for r in m.manifest.library.patches]
     pe = np.concatenate([p, [T_C]])
     for tau in (TAU, 2 * TAU, TAU, TAU, 0.0):
-        ode, _ = m.fast("dae")(T_C + tau, x, z, p)
+        ode, _ = m["dae"](T_C + tau, x, z, p)
         assert np.allclose(np.array(oracle(tau, x, z, pe, [])[0]), np.array(ode), rtol=1e-10, atol=1e-9)
 
 
@@ -172,7 +172,7 @@ def test_first_order_modes_layout_and_residual(aliased_model):
     lay.fill(full, xr, vH)                     # the outputs' column-at-a-time join
     assert np.array_equal(full, x)
     o = m.idas_oracle()(TAU, xr, np.concatenate([vH, z]), np.concatenate([p, [T_C]]), [])
-    ode, alg = (np.array(a).ravel() for a in m.fast("dae")(T_C + TAU, x, z, p))
+    ode, alg = (np.array(a).ravel() for a in m["dae"](T_C + TAU, x, z, p))
     keep = np.delete(np.arange(m.n_x), lay.H)
     assert np.allclose(np.array(o[0]).ravel(), ode[keep], rtol=1e-9, atol=1e-6)
     # algebraic: the first-order modes' force balance (their acceleration), then the contact laws

@@ -87,7 +87,7 @@ class Model:
         return self.artefact.functions[name]
 
     def fast(self, name: str) -> ca.Function:
-        """The compiled version of `name` ("ode" or "dae") if the artefact has a usable one,
+        """The compiled version of `name` ("ode" or "outputs") if the artefact has a usable one,
         else the interpreted function (with a warning saying why)."""
         if name not in self._fast:
             self._fast[name] = self._load_compiled(name)
