@@ -36,6 +36,8 @@ import numpy as np
 from fstdyn.generated.manifest import CompiledLibrary, PatchRecord
 from fstdyn.generated.store import cpu_id
 
+#: Flags of the hand-written units that must round as written (start_library's `exact`).
+EXACT_CFLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fPIC"]
 CFLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros",
           "-fno-trapping-math", "-fPIC", "-shared"]
 
@@ -223,32 +225,39 @@ def sparsity_c(f: ca.Function) -> str:
 def start_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
                   plain: dict[str, ca.Function] | None = None,
                   with_sparsity: tuple[str, ...] = (),
-                  patches: tuple[CPatch, ...] = (DENSE_KERNEL,)) -> Callable[[], CompiledLibrary]:
+                  patches: tuple[CPatch, ...] = (DENSE_KERNEL,),
+                  exact: dict[str, str] | None = None) -> Callable[[], CompiledLibrary]:
     """Generate the C units of the library (`c_units`), patch them (`patches`, see
     patch_units) and start compiling each in `folder` as soon as it is written; the returned
     function waits for the compilers, links <name>.so and returns the manifest's record of the
     library. Meanwhile the caller may do other work (the store writes the functions' files).
+    `exact` maps the names of hand-written functions to C units compiled without the
+    fast-math flags (zhai.EXACT_CFLAGS: each operation rounds as written), e.g. zhai_steps.
 
     Never raises for a missing or failing compiler: the record says why, and the runtime then
     uses the interpreted functions.
     """
-    symbols = tuple(sorted([*functions, *(plain or {})]))
+    symbols = tuple(sorted([*functions, *(plain or {}), *(exact or {})]))
     rec = dict(functions=symbols, library=None, cflags=tuple(CFLAGS), cpu=cpu_id())
     gcc = shutil.which("gcc") or shutil.which("cc")
     if gcc is None:
         return lambda: CompiledLibrary(**rec, error="no C compiler (gcc/cc) on PATH")
-    compile_flags = [f for f in CFLAGS if f != "-shared"]
     t0 = time.perf_counter()
     jobs, hits = [], dict.fromkeys((p.name for p in patches), 0)
-    for k, unit in enumerate(c_units(functions, plain, with_sparsity)):
+
+    def start(unit: str, flags: list[str]) -> None:
+        c_path, o_path = folder / f"{name}_{len(jobs)}.c", folder / f"{name}_{len(jobs)}.o"
+        c_path.write_text(unit)
+        jobs.append((c_path, o_path, subprocess.Popen(
+            [gcc, *flags, "-c", str(c_path), "-o", str(o_path)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
+    for unit in c_units(functions, plain, with_sparsity):
         for patch in patches:          # in every unit that holds its pattern (the IDAS cache: one)
             unit, n = patch.pattern.subn(patch.rewrite, unit, count=1)
             hits[patch.name] += n
-        c_path, o_path = folder / f"{name}_{k}.c", folder / f"{name}_{k}.o"
-        c_path.write_text(unit)
-        jobs.append((c_path, o_path, subprocess.Popen(
-            [gcc, *compile_flags, "-c", str(c_path), "-o", str(o_path)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
+        start(unit, [f for f in CFLAGS if f != "-shared"])
+    for unit in (exact or {}).values():
+        start(unit, EXACT_CFLAGS)
     for patch in patches:
         if not hits[patch.name]:
             warn_not_applied(patch)

@@ -13,7 +13,7 @@ from fstdyn.generated.manifest import (
 from fstdyn.generated.spec import from_dict
 from fstdyn.generated.store import Artefact, bind_constants
 
-from . import assemble, equations, newton, qzs
+from . import assemble, equations, newton, qzs, zhai
 from .compile import DENSE_KERNEL, start_library
 
 
@@ -82,13 +82,15 @@ def build_model(spec_dict: dict) -> Artefact:
 
     def compile_hook(folder):
         """ode and outputs with the constant matrices built in, compiled (the fast path), and
-        the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py); started,
+        the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py) and Zhai's
+        step loop (generator/zhai.py); started,
         and finished by the returned function (the store writes the other files meanwhile).
         The dae is not compiled: IDAS runs on the oracle, and statics on the interpreted dae."""
         fast = {n: bind_constants(functions[n], constants, plain=True) for n in COMPILED}
+        n_p = sum(b.size for b in info.parameters)
         return start_library(fast, folder, plain=newton.idas_functions(graph),
-                               with_sparsity=WITH_SPARSITY,
-                               patches=model_patches(graph.lay.n_wheels))
+                             with_sparsity=WITH_SPARSITY, patches=model_patches(graph.lay.n_wheels),
+                             exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)})
 
     return Artefact(functions=functions, info=info, arrays=constants,
                     texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)

@@ -104,10 +104,11 @@ def points(one_car_model):
 
 def test_the_library_holds_the_expected_functions(one_car_model):
     """Each function of the library has a check below: the artefact's own (with its forward
-    derivative) or the IDAS oracle's, rebuilt by the generator."""
+    derivative), the IDAS oracle's, rebuilt by the generator, or Zhai's step loop."""
     names = one_car_model.compiled_functions()
     assert names, one_car_model.manifest.get("build")
-    assert set(names) == {n for n in names if n in one_car_model.artefact.functions} | set(IDAS)
+    assert set(names) == ({n for n in names if n in one_car_model.artefact.functions} | set(IDAS)
+                          | {"zhai_steps"})
 
 
 @pytest.mark.parametrize("name", ["ode", "outputs"])
@@ -145,3 +146,23 @@ def test_the_ode_carries_its_exact_jacobian_sparsity(one_car_model):
     for i in range(ode.n_in()):
         assert ext.jac_sparsity(0, i, False) == ode.jac_sparsity(0, i, False), ode.name_in(i)
     assert not ext.jac_sparsity(0, 2).is_dense()
+
+
+def test_compiled_zhai_loop_is_the_numpy_loop(one_car_model, points):
+    """Zhai's compiled step loop (generator/zhai.py) gives the NumPy loop's states bit for bit:
+    a run's first chunk (Euler-like first step) across several calls of the library function,
+    then a chunk continuing from its accelerations."""
+    from fstdyn.runtime.core import integrate
+    m = one_car_model
+    t, x, _, p = points[0]
+    acc = integrate.zhai_accelerations(m, p)
+    loop = integrate.ZhaiLoop.of(m, p)
+    assert loop is not None and loop.samples < 120
+    a_prev = {}
+    for name, run in (("numpy", integrate.zhai_chunk), ("compiled", loop)):
+        x1, a1, a_old1, X1 = run(acc, x, None, t, 240, 1e-4, 2, True)
+        x2, a2, a_old2, X2 = run(acc, x1, a1, t + 0.024, 30, 1e-4, 3, False)
+        a_prev[name] = (x1, a1, a_old1, X1, x2, a2, a_old2, X2)
+    for u, v in zip(a_prev["numpy"], a_prev["compiled"]):
+        assert u.shape == v.shape and np.array_equal(u, v)
+    assert np.abs(a_prev["numpy"][3] - x[:, None]).max() > 0      # the states moved

@@ -253,9 +253,13 @@ def _add_stats(total: dict, s: dict) -> None:
             total[k] = total.get(k, 0) + v
 
 
-def _zhai_chunk(acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float, every: int,
-                first: bool):
-    """Zhai's explicit two-step method (psi = phi = 1/2; the first step is Euler-like)."""
+def zhai_chunk(acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float, every: int,
+               first: bool):
+    """Zhai's explicit two-step method (psi = phi = 1/2; the first step is Euler-like), in
+    NumPy: n_steps of dt seconds from state x at t0 (s); (final state, a, a_old, the states
+    after every `every` steps as columns). The reference of the compiled ZhaiLoop, and its
+    stand-in when the library has none. A chunk starts with a_old = a (its first step takes
+    the accelerations as constant over the last step)."""
     nd = len(x) // 2
     X, V = x[:nd].copy(), x[nd:].copy()
     out = []
@@ -271,7 +275,49 @@ def _zhai_chunk(acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float, 
     return np.concatenate([X, V]), a, a_old, np.array(out).T
 
 
-def _zhai_acc(model: Model, p: np.ndarray):
+class ZhaiLoop:
+    """Zhai's steps in the compiled library (generator/zhai.py): zhai_chunk's states, bit for
+    bit, without the Python step loop (about 21 µs a step around the right-hand side).
+
+    >>> loop = ZhaiLoop.of(model, p)       # None without a compiled zhai_steps
+    """
+
+    def __init__(self, f: ca.Function, p: np.ndarray):
+        self.call = BufferCall(f, {"p": np.array(p, float)})
+        self.samples = f.size2_out(0)
+        self.n_x = f.size1_out(0)
+
+    @classmethod
+    def of(cls, model: Model, p: np.ndarray) -> "ZhaiLoop | None":
+        try:
+            return cls(model.compiled("zhai_steps"), p)
+        except LookupError:
+            return None
+
+    def __call__(self, acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float,
+                 every: int, first: bool):
+        """As zhai_chunk (same arguments and results); n_steps a multiple of every."""
+        nd = self.n_x // 2
+        arg, res = self.call.args, self.call.res
+        arg["x"][:] = x
+        arg["a"][:] = acc(t0, x[:nd], x[nd:]) if a_prev is None else a_prev
+        arg["a_old"][:] = arg["a"]                  # as zhai_chunk: a chunk starts with a_old = a
+        arg["t0"][0], arg["dt"][0], arg["every"][0] = t0, dt, every
+        arg["first"][0] = 1.0 if first else 0.0
+        n_out = n_steps // every
+        out = np.empty((self.n_x, n_out))
+        X = res[0].reshape(self.n_x, self.samples, order="F")
+        for s0 in range(0, n_out, self.samples):
+            n = min(self.samples, n_out - s0)
+            arg["k0"][0], arg["n_samples"][0] = s0 * every, n
+            self.call()
+            out[:, s0:s0 + n] = X[:, :n]
+            arg["x"][:] = X[:, n - 1]
+            arg["a"][:], arg["a_old"][:] = res[1], res[2]
+        return out[:, -1].copy(), res[1].copy(), res[2].copy(), out
+
+
+def zhai_accelerations(model: Model, p: np.ndarray):
     """Accelerations from the generated ODE with p fixed, called through a zero-copy buffer."""
     nd = model.n_dof
     t = ca.MX.sym("t")
@@ -315,10 +361,11 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
         try:
             if opt.method == "zhai":
                 if "acc" not in F_cache:
-                    F_cache["acc"] = _zhai_acc(model, p)
+                    F_cache["acc"] = zhai_accelerations(model, p)
+                    F_cache["zhai"] = ZhaiLoop.of(model, p) or zhai_chunk
                 every = int(round(opt.dt_out / opt.dt))
-                x_new, a, a_old, Xc = _zhai_chunk(F_cache["acc"], x, a_state[0], tc, n * every,
-                                                   opt.dt, every, first=(done == 0))
+                x_new, a, a_old, Xc = F_cache["zhai"](F_cache["acc"], x, a_state[0], tc, n * every,
+                                                      opt.dt, every, first=(done == 0))
                 if not np.all(np.isfinite(x_new)):
                     raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt",
                                            tc, x, "DIVERGED")
