@@ -5,7 +5,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
+import os
+import pickle
 import sys
+from concurrent.futures import ProcessPoolExecutor
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -23,8 +27,10 @@ Log = Callable[[str], None]
 
 
 def stderr_log(msg: str) -> None:
-    """The default progress log: one line on stderr."""
-    print(msg, file=sys.stderr, flush=True)
+    """The default progress log: one line on stderr (one write: the lines of cases simulated
+    side by side do not interleave)."""
+    sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
 
 
 def saved(case: Case, out: str | Path) -> Result | None:
@@ -137,22 +143,25 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
     check_comparable(by_name, ref_name)
     order = [ref_name] + [n for n in by_name if n != ref_name]
     results: dict[str, Result] = {}
-    model = None
-    for name in order:
-        case = by_name[name]
-        found = saved(case, out) if out is not None and not force else None
-        if found is None:
-            if log:
-                log(f"{name}: simulating ({case.isolator_text()})")
-            if model is None:
-                model, _ = case_run.load_model(case.config.spec, log)
-            found = simulate(case, out=out, force=True, log=log, model=model, progress=progress)
-            reused = False
+    found = {n: saved(by_name[n], out) if out is not None and not force else None for n in order}
+    todo = [n for n in order if found[n] is None]
+    if todo:
+        model, _ = case_run.load_model(by_name[todo[0]].config.spec, log)
+        workers = side_by_side(len(todo), log)
+        if log:
+            for name in todo:
+                log(f"{name}: simulating ({by_name[name].isolator_text()})"
+                    + (f", {workers} cases side by side" if workers > 1 else ""))
+        if workers > 1:
+            found.update(_simulate_side_by_side({n: by_name[n] for n in todo}, out, log, workers))
         else:
-            reused = True
-        results[name] = found
+            for name in todo:
+                found[name] = simulate(by_name[name], out=out, force=True, log=log, model=model,
+                                       progress=progress)
+    for name in order:
+        results[name] = found[name]
         if on_result is not None:
-            on_result(found, reused)
+            on_result(found[name], name not in todo)
     comp = case_report.comparison({n: r.raw for n, r in results.items()}, ref_name)
     comp["results"] = results
     comp["folder"] = None
@@ -167,6 +176,35 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
         case_results.point_latest(folder)
         comp["folder"], comp["paths"] = folder, paths
     return comp
+
+
+def side_by_side(n_cases: int, log: Log | None = None) -> int:
+    """How many cases `compare` simulates at once: one per core this process may use, when
+    processes can be forked (they then share the loaded model) and `log` can be handed to
+    them; 1 otherwise."""
+    if n_cases < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    try:
+        pickle.dumps(log)
+    except Exception:                   # e.g. a lambda: its lines could not come back
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(n_cases, cores or 1))
+
+
+def _simulate_forked(case: Case, out, log) -> Result:
+    """One case in a forked worker, on the model its parent loaded (no progress bar: the
+    cases' bars would overwrite each other)."""
+    return simulate(case, out=out, force=True, log=log)
+
+
+def _simulate_side_by_side(cases: dict[str, Case], out, log, workers: int) -> dict[str, Result]:
+    """Simulate the cases in `workers` forked processes; each inherits the loaded model, so
+    none loads it again."""
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        jobs = {n: pool.submit(_simulate_forked, c, out, log) for n, c in cases.items()}
+        return {n: j.result() for n, j in jobs.items()}
 
 
 def comparison_key(keys: Iterable[str]) -> str:
