@@ -161,6 +161,28 @@ def _row(n: int, duration: float, ref_divisor: int, names: tuple[str, ...], repe
     return row
 
 
+def bench_generation(n_modes: int | None = None) -> dict:
+    """Generating a model from a cold store: the default model (or `n_modes` rail modes) into
+    an empty temporary store, in this process (run it in a fresh one): wall time of the load
+    that generates it, the manifest's split, and the artefact's size on disk."""
+    import os
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["FSTDYN_GENERATED"] = tmp
+        spec = ModelSpec() if n_modes is None else replace(
+            ModelSpec(), rail=replace(ModelSpec().rail, n_modes=n_modes))
+        load0 = os.getloadavg()[0]
+        t0 = time.perf_counter()
+        m = Model.load(spec)
+        wall = time.perf_counter() - t0
+        size = sum(f.stat().st_size for f in m.artefact.path.iterdir() if f.is_file())
+        lib = m.manifest.library
+        return {"rail_modes": m.layout.n_rail_modes, "wall_s": wall,
+                "symbolic_s": m.manifest.generation_seconds,
+                "compile_s": lib.compile_seconds if lib is not None else None,
+                "artefact_MB": size / 1e6, "load_average_1min_before": load0}
+
+
 def fresh(fn, *args):
     """fn(*args) in a new Python process. A process that has already run other models keeps
     their memory: in it, the 860-mode run measured IDAS 7 % slower than Zhai, against 6 %
@@ -238,12 +260,37 @@ def targets(report: dict) -> dict:
     ratio = wall["zhai"] / wall[best] if best else None
     out["default_explicit_over_implicit"] = {"implicit": best, "ratio": ratio, "limit": 0.5,
                                              "met": bool(ratio and ratio >= 0.5)}
+    out.update(issue_targets(report))
     base = report["default_run_case4"]["model"]["rail_modes"]
     twice = [r for r in report.get("rail_modes_scan", []) if r["rail_modes"] == 2 * base]
     if twice:
         out["twice_the_rail_modes_implicit_faster_1s_window"] = faster(twice[0])
     if "twice_the_rail_modes_full_run" in report:
         out["twice_the_rail_modes_implicit_faster"] = faster(report["twice_the_rail_modes_full_run"])
+    return out
+
+
+#: The speed issue's targets: report key -> (limit, how the value is found in the report).
+#: A target whose numbers the report lacks is left out; new targets add an entry here.
+SPEED_TARGETS = {
+    "generation_default_s": (20.0, lambda r: r.get("generation", {}).get("default", {}).get("wall_s")),
+    "generation_twice_the_modes_s": (40.0, lambda r: r.get("generation", {}).get("twice", {}).get("wall_s")),
+    "artefact_default_MB": (20.0, lambda r: r.get("generation", {}).get("default", {}).get("artefact_MB")),
+    "zhai_default_s_per_s": (0.35, lambda r: r["default_run_case4"]["integrators"]["zhai"].get("wall_per_simulated_s")),
+    "idas_default_s_per_s": (0.8, lambda r: r["default_run_case4"]["integrators"]["idas"].get("wall_per_simulated_s")),
+}
+
+
+def issue_targets(report: dict) -> dict:
+    """Each of SPEED_TARGETS the report has numbers for: value, limit (at most), met."""
+    out = {}
+    for key, (limit, value_of) in SPEED_TARGETS.items():
+        try:
+            v = value_of(report)
+        except KeyError:
+            v = None
+        if v is not None:
+            out[key] = {"value": v, "limit": limit, "met": bool(v <= limit)}
     return out
 
 
@@ -279,6 +326,11 @@ TARGET_NAMES = {
         "twice the rail modes, 1 s window: an accurate implicit integrator beats Zhai",
     "twice_the_rail_modes_implicit_faster":
         "twice the rail modes, whole run: an accurate implicit integrator beats Zhai",
+    "generation_default_s": "generating the default model from a cold store, wall (s)",
+    "generation_twice_the_modes_s": "generating twice the rail modes from a cold store, wall (s)",
+    "artefact_default_MB": "the default model's artefact on disk (MB)",
+    "zhai_default_s_per_s": "default run: Zhai, wall per simulated second (s)",
+    "idas_default_s_per_s": "default run: IDAS, wall per simulated second (s)",
 }
 
 
@@ -444,12 +496,28 @@ def _header(report: dict, source: str) -> list[str]:
     return out
 
 
+def _generation_section(gen: dict) -> list[str]:
+    rows = [[str(g["rail_modes"]), _fmt(g.get("wall_s"), ".1f", "s"), _fmt(g.get("symbolic_s"), ".1f", "s"),
+             _fmt(g.get("compile_s"), ".1f", "s"), _fmt(g.get("artefact_MB"), ".1f", "MB"),
+             _fmt(g.get("load_average_1min_before"), ".1f")] for g in gen.values()]
+    return (["## Generating a model from a cold store", "",
+             "Wall time of the first load of the model into an empty store, in a new process; "
+             "of which the symbolic build, and the C compilation (two units side by side while "
+             "the functions are written); the artefact folder's size.", ""]
+            + _md_table(["rail modes", "wall", "symbolic build", "compilation", "artefact",
+                         "load average before"], rows) + [""])
+
+
 def _footer(report: dict) -> list[str]:
     mem, wall = report.get("peak_memory_MB"), report.get("bench_wall_s")
     if mem is None and wall is None:
         return []
+    m = report.get("machine", {})
+    load = "".join(f"; load average (1, 5, 15 min) at the {w} {', '.join(_fmt(x, '.1f') for x in m[k])}"
+                   for w, k in (("start", "load_average_at_start"), ("end", "load_average_at_end"))
+                   if m.get(k))
     return ["## The bench run", "", f"Peak memory {_fmt(mem, '.0f', 'MB')}; the whole bench took "
-            f"{_fmt(wall, '.0f', 's')}.", ""]
+            f"{_fmt(wall, '.0f', 's')}{load}.", ""]
 
 
 def performance_markdown(report: dict, source: str = "") -> str:
@@ -458,6 +526,8 @@ def performance_markdown(report: dict, source: str = "") -> str:
     targets, each section only if the report holds it. `source`: the report's path, named in
     the page's header."""
     out = _header(report, source)
+    if report.get("generation"):
+        out += _generation_section(report["generation"])
     if "default_run_case4" in report:
         out += _default_run_section(report["default_run_case4"])
     out += _newton_section(report.get("newton_matrix_age", {}))
@@ -482,10 +552,15 @@ def write_markdown(report: dict, path, source: str = "") -> Path:
 def run_bench(a) -> dict:
     """Every timed section, in order: the report (before it is made JSON-ready)."""
     t0 = time.perf_counter()
+    import os
     report = {"machine": {"python": platform.python_version(), "machine": platform.machine(),
-                          "cpu_count": __import__("os").cpu_count()},
-              "date": time.strftime("%Y-%m-%d"),
-              "default_run_case4": fresh(bench_default, a.duration, a.repeats)}
+                          "cpu_count": os.cpu_count(), "load_average_at_start": os.getloadavg()},
+              "date": time.strftime("%Y-%m-%d")}
+    if not a.skip_generation:
+        report["generation"] = {"default": fresh(bench_generation)}
+        report["generation"]["twice"] = fresh(bench_generation, 2 * ModelSpec().rail.n_modes)
+        print(json.dumps(report["generation"]), flush=True)
+    report["default_run_case4"] = fresh(bench_default, a.duration, a.repeats)
     print(json.dumps({k: v.get("wall_per_simulated_s") for k, v in
                       report["default_run_case4"]["integrators"].items()}), flush=True)
     idas = report["default_run_case4"]["integrators"]["idas"]["stats"]
@@ -497,6 +572,7 @@ def run_bench(a) -> dict:
     report["rail_modes_scan"] = bench_modes([int(c) for c in a.modes.split(",")], a.modes_duration)
     report["targets"] = targets(report)
     print(json.dumps(report["targets"], indent=1), flush=True)
+    report["machine"]["load_average_at_end"] = os.getloadavg()
     report["peak_memory_MB"] = max(resource.getrusage(w).ru_maxrss for w in
                                    (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024
     report["bench_wall_s"] = time.perf_counter() - t0
@@ -513,6 +589,9 @@ def main(argv=None) -> int:
                     help="repeats of the whole run at twice the rail modes (medians)")
     ap.add_argument("--modes-duration", type=float, default=1.0,
                     help="s per scan run: >= 1 s puts two FFT bins in the 10 Hz band")
+    ap.add_argument("--skip-generation", action="store_true",
+                    help="do not time generating the default model and twice its rail modes "
+                         "from a cold store")
     ap.add_argument("--markdown", default=None, metavar="PATH",
                     help="also write the report as a Markdown page (e.g. docs/performance.md)")
     ap.add_argument("--from", default=None, dest="from_json", metavar="JSON",

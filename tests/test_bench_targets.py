@@ -54,3 +54,17 @@ def test_targets_judge_the_full_run_at_twice_the_modes():
     assert t["default_explicit_over_implicit"]["met"]                # 0.8 / 1.5 >= 0.5
     assert t["twice_the_rail_modes_implicit_faster_1s_window"]["met"]
     assert not t["twice_the_rail_modes_implicit_faster"]["met"]      # the full run decides
+
+
+def test_issue_targets_judge_what_the_report_holds():
+    """Each speed target is judged on its number against its limit; a target without numbers
+    in the report (the bench run without generation) is left out."""
+    run = {"integrators": {"zhai": {"wall_per_simulated_s": 0.30},
+                           "idas": {"wall_per_simulated_s": 0.95}}}
+    t = bench.issue_targets({"default_run_case4": run})
+    assert t["zhai_default_s_per_s"] == {"value": 0.30, "limit": 0.35, "met": True}
+    assert not t["idas_default_s_per_s"]["met"] and "generation_default_s" not in t
+    gen = {"default": {"wall_s": 25.0, "artefact_MB": 14.0}, "twice": {"wall_s": 39.0}}
+    t = bench.issue_targets({"default_run_case4": run, "generation": gen})
+    assert not t["generation_default_s"]["met"] and t["artefact_default_MB"]["met"]
+    assert t["generation_twice_the_modes_s"]["met"]
