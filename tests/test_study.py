@@ -96,6 +96,40 @@ def test_describe_and_seeds_needed():
     assert n > (1.96 * s / h) ** 2 and n == 64
 
 
+def test_force_changes_on_log_ratios_stay_above_minus_100_pct():
+    # force ratios of 0.1, 1.6, 0.3, 2.0, 0.15 (five seeds): the linear interval of the
+    # percentage changes reaches below -100 %, the log-ratio one cannot
+    ratios = np.array([0.1, 1.6, 0.3, 2.0, 0.15])
+    pct = 100 * (ratios - 1)
+    linear = study_stats.describe(pct)
+    assert linear["ci_low"] < -100.0
+    d = study_stats.describe_ratio(pct)
+    assert -100.0 < d["ci_low"] < d["mean"] < d["ci_high"]
+    db = 20 * np.log10(ratios)
+    h = study_stats.t_quantile(0.975, 4) * np.std(db, ddof=1) / math.sqrt(5)
+    assert d["mean_dB"] == pytest.approx(db.mean()) and d["half_width_dB"] == pytest.approx(h)
+    geo = 100 * (np.prod(ratios) ** (1 / 5) - 1)                   # the geometric mean change
+    assert d["mean"] == pytest.approx(geo)
+    assert d["ci_low"] == pytest.approx(100 * (10 ** ((db.mean() - h) / 20) - 1))
+    assert d["ci_high"] == pytest.approx(100 * (10 ** ((db.mean() + h) / 20) - 1))
+    assert not d["few_seeds"] and study_stats.describe_ratio(pct[:4])["few_seeds"]
+    assert math.isnan(d["half_width"])                     # no symmetric half-width in %
+    with pytest.raises(ValueError):
+        study_stats.describe_ratio([-100.0, 10.0])
+
+
+def test_force_change_of_a_band_without_force_is_finite():
+    from fstdyn.runtime.core import metrics
+    f = np.array([8.0, 10.0, 12.5])
+    c = metrics.compare_bands((f, [500.0, 0.0, 0.0]), (f, [250.0, 0.0, 400.0]), "force")
+    change = c["per_band"]["change"]
+    assert change[0] == pytest.approx(-50.0) and change[1] == 0.0
+    assert change[2] == pytest.approx(100 * (400.0 / metrics.FORCE_FLOOR_N - 1))
+    zero = metrics.compare_bands((f, [500.0, 1e3, 1e3]), (f, [0.0, 1e3, 1e3]), "force")
+    assert zero["per_band"]["change"][0] > -100.0
+    assert np.isfinite(study_stats.pct_to_db(zero["per_band"]["change"][0]))
+
+
 def test_latin_hypercube_one_point_per_stratum():
     n, d = 12, 4
     u = study_stats.latin_hypercube(n, d, seed=5)

@@ -153,11 +153,12 @@ def sweep_text(sw: study_sweep.Sweep, result: dict, limit: int = 40) -> str:
     names = list(sw.parameters)
     lines = [f"Sweep {sw.name}: {sw.method}, {len(sw.points)} points × {len(sw.seeds)} seed(s)"
              + (f", changes vs {sw.baseline.case}" if sw.baseline else "")
-             + f"; {z} mean ± 95 % half-width"]
+             + f"; {z} mean [95 % interval]"]
     for p in result["points"][:limit]:
         vals = ", ".join(f"{k} {p[k]:g}" for k in names)
-        zs = study_ensemble.fmt_number(p.get(z)) + (f" ± {study_ensemble.fmt_number(p.get(z + '_half_width'))}"
-                                     if len(sw.seeds) > 1 else "")
+        fmt = study_ensemble.fmt_number
+        zs = fmt(p.get(z)) + (f" [{fmt(p.get(z + '_ci_low'))}, {fmt(p.get(z + '_ci_high'))}]"
+                              if len(sw.seeds) > 1 else "")
         flag = "" if p["n_ok"] else f"  FAILED: {p['errors']}"
         if p["n_ok"]:
             unsafe = [lab for k, lim, lab in SAFETY if p.get(k, 0) > lim]

@@ -42,6 +42,11 @@ R10 = (1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0)
 #: The bands at which case changes are reported, Hz (nominal), and the resonance range, Hz.
 REPORT_BANDS = (8.0, 10.0, 12.5)
 RESONANCE_RANGE = (5.0, 20.0)
+#: Band RMS forces (N) below this count as this in a force change: a band without force (a
+#: zero from a short record or a pinned support) would make the ratio 0 or infinite and its
+#: log undefined. 1 N moves only bands that carry next to no force (an isolator's force is
+#: in kN; see docs/model.md, "Changes and their statistics").
+FORCE_FLOOR_N = 1.0
 
 
 # --------------------------------------------------------------------------- bands
@@ -381,8 +386,8 @@ def _change(ref, case, kind: str):
     if kind == "val":
         return case - ref
     if kind == "force":
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return 100.0 * (case / ref - 1.0)
+        with np.errstate(invalid="ignore"):     # NaN (a missing band) stays NaN
+            return 100.0 * (np.maximum(case, FORCE_FLOOR_N) / np.maximum(ref, FORCE_FLOOR_N) - 1.0)
     raise ValueError(f"kind must be 'val' (dB) or 'force' (%), got {kind!r}")
 
 
@@ -402,7 +407,8 @@ def compare_bands(levels_ref, levels_case, kind: str, report_bands: Sequence[flo
     """Change of a case against a reference, per 1/3-octave band, in both readings.
 
     kind ``"val"``: levels are VAL in dB, change = L_case − L_ref (dB);
-    kind ``"force"``: levels are band RMS forces, change = 100 (F_case / F_ref − 1) (%).
+    kind ``"force"``: levels are band RMS forces, change = 100 (F_case / F_ref − 1) (%), both
+    forces at least FORCE_FLOOR_N (1 N), so the change is finite and above −100 %.
     Levels are (nominal centres, values) pairs (as from :func:`spectrum_levels`) on the same bands.
 
     Returns a JSON-ready dict: ``unit``; ``same_band``: one record per report band (8, 10,

@@ -15,7 +15,15 @@ from fstdyn.runtime.case.config import CaseConfig
 from fstdyn.runtime.core import irregularity, metrics
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.study.execution import run_study
-from fstdyn.runtime.study.stats import LEVEL, describe, seeds_needed
+from fstdyn.runtime.study.stats import (
+    LEVEL,
+    MIN_SEEDS,
+    STATS_VERSION,
+    describe,
+    describe_ratio,
+    pct_to_db,
+    seeds_needed,
+)
 from fstdyn.runtime.study.tables import (
     CONFIG_COLUMNS,
     change_columns,
@@ -127,7 +135,7 @@ def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
     stats, bands = {}, {}
     for c in cases:
         ok = [r for r in per_case[c] if r["status"] == "ok"]
-        stats[c] = {col: describe([r.get(col, math.nan) for r in ok])
+        stats[c] = {col: statistics(col)([r.get(col, math.nan) for r in ok])
                     for col in metric_cols if c != baseline or not col.startswith("d")}
         bands[c] = {"nominal_hz": nominal}
         for p, key, u in BAND_KEYS:
@@ -136,18 +144,24 @@ def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
         if c != baseline:
             for prefix, _, _, unit in CHANGE_KEYS:
                 arr = [r[f"{prefix}_per_band"] for r in ok if f"{prefix}_per_band" in r]
-                d = [describe([a[j] for a in arr]) for j in range(len(nominal))]
-                bands[c][prefix] = {k: [x[k] for x in d] for k in ("mean", "std", "ci_low",
-                                                                    "ci_high", "half_width")}
+                fn = describe_ratio if unit == "pct" else describe
+                d = [fn([a[j] for a in arr]) for j in range(len(nominal))]
+                bands[c][prefix] = {k: [x.get(k, math.nan) for x in d]
+                                    for k in ("mean", "std", "ci_low", "ci_high", "half_width",
+                                              "mean_dB", "half_width_dB")}
                 bands[c][prefix]["n"] = len(arr)
+                bands[c][prefix]["few_seeds"] = len(arr) < MIN_SEEDS
     prec = {"level": LEVEL, "half_width_dB": precision_db, "half_width_pct": precision_pct,
             "needed": {}}
     for c in cases:
         for col, d in stats[c].items():
-            h = precision_db if unit_of(col) == "dB" else precision_pct \
-                if unit_of(col) == "%" else None
-            if h is not None and (col.startswith("d") or col == "VAL_peak_dB"):
-                d["seeds_for_precision"] = seeds_needed(d["std"], h)
+            if not (col.startswith("d") or col == "VAL_peak_dB"):
+                continue
+            if unit_of(col) == "dB":
+                d["seeds_for_precision"] = seeds_needed(d["std"], precision_db)
+            elif unit_of(col) == "%":          # ±h % read as a level: ±20 log10(1 + h / 100) dB
+                d["seeds_for_precision"] = seeds_needed(d["std_dB"],
+                                                        float(pct_to_db(precision_pct)))
         key = "dVAL_peak_dB" if c != baseline else "VAL_peak_dB"
         prec["needed"][c] = {"metric": key, **stats[c][key]}
     all_recs = [records[t.key] for c in cases for t in tasks[c] if t.key in records]
@@ -157,6 +171,12 @@ def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
                           failed=sum(1 for r in rows if r["status"] == "failed"),
                           precision=prec, timing=time_split(all_recs), metrics=metric_cols,
                           configuration=ensemble_configuration(configs, baseline, seeds, prec))
+
+
+def statistics(col: str):
+    """The statistics of a metric column: :func:`describe_ratio` (log ratios, geometric mean)
+    for a percentage change, :func:`describe` for the rest."""
+    return describe_ratio if unit_of(col) == "%" else describe
 
 
 def ensemble_configuration(configs: dict, baseline: str, seeds, precision: dict) -> dict:
@@ -180,13 +200,18 @@ def fmt_number(v, nd=2) -> str:
     return "nan" if v is None or not np.isfinite(v) else f"{v:.{nd}f}"
 
 
+FEW_SEEDS_NOTE = f"fewer than {MIN_SEEDS} seeds: interval indicative only"
+
+
 def _interval(d: dict, nd: int = 2) -> str:
     if d["n"] == 0:
         return "no runs"
     if d["n"] < 2:
         return f"{fmt_number(d['mean'], nd)} (1 run)"
-    return (f"{fmt_number(d['mean'], nd)} ± {fmt_number(d['half_width'], nd)} "
-            f"[{fmt_number(d['ci_low'], nd)}, {fmt_number(d['ci_high'], nd)}]")
+    spread = "" if "mean_dB" in d else f" ± {fmt_number(d['half_width'], nd)}"   # % : asymmetric
+    flag = f"  ({FEW_SEEDS_NOTE})" if d.get("few_seeds") else ""
+    return (f"{fmt_number(d['mean'], nd)}{spread} "
+            f"[{fmt_number(d['ci_low'], nd)}, {fmt_number(d['ci_high'], nd)}]{flag}")
 
 
 HEADLINE = ("max_slab_mid_mm", "max_slab_slab_mm", "max_rail_slab_mm", "wheel_load_reduction",
@@ -215,7 +240,8 @@ def precision_lines(res: EnsembleResult) -> list[str]:
 
 def ensemble_text(res: EnsembleResult) -> str:
     lines = [f"Ensemble of {len(res.seeds)} seeds ({res.seeds[0]}…{res.seeds[-1]}) per case, "
-             f"baseline {res.baseline}; mean ± half-width [95 % interval] (Student t)"]
+             f"baseline {res.baseline}; mean ± half-width [95 % interval] (Student t); "
+             "force changes (%): geometric mean [interval] from log ratios"]
     if res.missing or res.failed:
         lines.append(f"  {res.failed} failed and {res.missing} missing runs are left out")
     for c in res.cases:
@@ -250,11 +276,11 @@ def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
     folder = Path(folder)
     paths = [write_table(folder / "runs.csv", res.rows, res.columns)]
     cols = ["case", "metric", "unit", "n", "mean", "std", "ci_low", "ci_high", "half_width",
-            "seeds_for_precision"]
+            "mean_dB", "std_dB", "half_width_dB", "few_seeds", "seeds_for_precision"]
     paths.append(write_table(folder / "summary.csv", _stats_rows(res), cols))
     prov = provenance.provenance(res.configuration)
-    summary = {"cases": res.cases, "baseline": res.baseline, "seeds": res.seeds,
-               "level": LEVEL, "failed": res.failed, "missing": res.missing,
+    summary = {"results_version": STATS_VERSION, "cases": res.cases, "baseline": res.baseline,
+               "seeds": res.seeds, "level": LEVEL, "min_seeds": MIN_SEEDS, "failed": res.failed, "missing": res.missing,
                "stats": res.stats, "bands": res.bands, "precision": res.precision,
                "timing_s": res.timing,
                "units": {col: unit_of(col) for col in res.metrics}, "provenance": prov}
@@ -264,15 +290,21 @@ def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
     md += [f"- {line}" for line in provenance_lines(prov, res.configuration["cases"])] + [""]
     md += [f"{len(res.seeds)} irregularity seeds per case ({res.seeds[0]}…{res.seeds[-1]}), the "
            f"same for every case; changes formed seed by seed. Mean, standard deviation and "
-           f"{100 * LEVEL:g} % confidence interval of the mean (Student t).", ""]
+           f"{100 * LEVEL:g} % confidence interval of the mean (Student t). Force changes (%) "
+           "are formed on log ratios: the mean is the geometric mean change, the spread is that "
+           "of 20 log10(F_case / F_ref) in dB, the interval back-transformed to %. Intervals "
+           f"from fewer than {MIN_SEEDS} seeds are marked *.", ""]
     for c in res.cases:
         md += [f"## {c}", "", "| metric | unit | n | mean | std | 95 % interval |",
                "|---|---|---:|---:|---:|---|"]
         for col in headline_columns(c != res.baseline):
             d = res.stats[c].get(col)
             if d is not None:
+                std = (f"{fmt_number(d['std_dB'])} dB" if "std_dB" in d
+                       else fmt_number(d["std"]))
+                star = " *" if d["few_seeds"] and d["n"] >= 2 else ""
                 md.append(f"| {col} | {unit_of(col)} | {d['n']} | {fmt_number(d['mean'])} | "
-                          f"{fmt_number(d['std'])} | [{fmt_number(d['ci_low'])}, {fmt_number(d['ci_high'])}] |")
+                          f"{std} | [{fmt_number(d['ci_low'])}, {fmt_number(d['ci_high'])}]{star} |")
         md.append("")
     md += [f"- {line}" for line in precision_lines(res)]
     (folder / "summary.md").write_text("\n".join(md) + "\n")

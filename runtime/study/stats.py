@@ -1,5 +1,6 @@
 """Statistics of studies: Student's t (exact for integer degrees of freedom, no SciPy), the
-mean with its confidence interval, seeds needed for a stated precision, Latin hypercubes.
+mean with its confidence interval, the same for percentage changes of a positive quantity
+formed on log ratios, seeds needed for a stated precision, Latin hypercubes.
 """
 from __future__ import annotations
 
@@ -8,6 +9,16 @@ import math
 import numpy as np
 
 LEVEL = 0.95                                  # confidence level of every interval
+
+#: Intervals from fewer successful seeds than this are flagged (``few_seeds``) and not drawn:
+#: with n seeds the 95 % interval rests on a standard deviation of n - 1 degrees of freedom
+#: and a t quantile of 12.7 (n = 2), 4.3 (3), 3.2 (4), 2.8 (5): below 5 the interval says more
+#: about the quantile than about the spread.
+MIN_SEEDS = 5
+
+#: What the statistics of a study's summary mean: 1 arithmetic means of percentage changes,
+#: 2 geometric ones (log ratios, back-transformed). Written into summary.json and sweep.json.
+STATS_VERSION = 2
 
 
 # ================================================================================ statistics
@@ -66,18 +77,63 @@ def t_quantile(p: float, df: int) -> float:
     return math.sqrt(df) * math.tan(0.5 * (lo + hi))
 
 
+def _finite(values) -> np.ndarray:
+    return np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+
+
 def describe(values, level: float = LEVEL) -> dict:
     """n, mean, std (n - 1), the confidence interval of the mean (Student t) and its half-width;
-    non-finite values are left out. With n < 2 the spread and interval are NaN."""
-    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], float)
+    non-finite values are left out. With n < 2 the spread and interval are NaN; ``few_seeds``
+    is True below :data:`MIN_SEEDS` values.
+
+    >>> describe([1.0, 2.0, 3.0])["ci_high"]          # 2 + 4.303 * 1 / sqrt(3)
+    4.484...
+    """
+    v = _finite(values)
     n = int(v.size)
     out = {"n": n, "mean": float(v.mean()) if n else math.nan, "std": math.nan,
-           "ci_low": math.nan, "ci_high": math.nan, "half_width": math.nan}
+           "ci_low": math.nan, "ci_high": math.nan, "half_width": math.nan,
+           "few_seeds": n < MIN_SEEDS}
     if n >= 2:
         s = float(v.std(ddof=1))
         h = t_quantile(0.5 + level / 2, n - 1) * s / math.sqrt(n)
         out.update(std=s, ci_low=out["mean"] - h, ci_high=out["mean"] + h, half_width=h)
     return out
+
+
+def pct_to_db(pct):
+    """A percentage change of a positive quantity (an amplitude: a band RMS force) as a level
+    change in dB, 20 log10(1 + pct / 100); pct must exceed -100 (the force floor of
+    :func:`fstdyn.runtime.core.metrics.compare_bands` keeps it there)."""
+    r = 1.0 + np.asarray(pct, float) / 100.0
+    if np.any(r <= 0):
+        raise ValueError("a percentage change of a positive quantity must exceed -100 %")
+    return 20.0 * np.log10(r)
+
+
+def db_to_pct(db):
+    """The percentage change of a level change in dB: 100 (10^(dB / 20) - 1), always > -100."""
+    return 100.0 * (10.0 ** (np.asarray(db, float) / 20.0) - 1.0)
+
+
+def describe_ratio(pct_changes, level: float = LEVEL) -> dict:
+    """Statistics of percentage changes of a positive quantity (F_case / F_ref - 1, in %),
+    formed on their log ratios: the mean and the Student-t interval of 20 log10(F_case /
+    F_ref) in dB (``mean_dB``, ``std_dB``, ``half_width_dB``), and ``mean``, ``ci_low``,
+    ``ci_high`` back-transformed to % (the mean is the geometric mean change). A ratio is
+    bounded below by 0 and skewed; on its log the seeds' scatter is near symmetric, and the
+    back-transformed interval never crosses -100 %. ``std`` and ``half_width`` (which would
+    be symmetric in %) are NaN; ``few_seeds`` as in :func:`describe`.
+
+    >>> d = describe_ratio([-90.0, 50.0])              # a linear interval would reach -900 %
+    >>> round(d["mean"], 1), d["ci_low"] > -100.0
+    (-61.3, True)
+    """
+    d = describe(pct_to_db(_finite(pct_changes)), level)
+    return {"n": d["n"], "mean": float(db_to_pct(d["mean"])), "std": math.nan,
+            "ci_low": float(db_to_pct(d["ci_low"])), "ci_high": float(db_to_pct(d["ci_high"])),
+            "half_width": math.nan, "mean_dB": d["mean"], "std_dB": d["std"],
+            "half_width_dB": d["half_width"], "few_seeds": d["few_seeds"]}
 
 
 def seeds_needed(std: float, half_width: float, level: float = LEVEL) -> int | None:

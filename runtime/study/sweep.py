@@ -14,9 +14,9 @@ from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import groups, irregularity, metrics
 from fstdyn.runtime.errors import FileInputError, InputError
-from fstdyn.runtime.study.ensemble import seed_list
+from fstdyn.runtime.study.ensemble import seed_list, statistics
 from fstdyn.runtime.study.execution import run_study, unique_tasks
-from fstdyn.runtime.study.stats import describe, latin_hypercube
+from fstdyn.runtime.study.stats import STATS_VERSION, latin_hypercube
 from fstdyn.runtime.study.tables import (
     CONFIG_COLUMNS,
     change_columns,
@@ -268,13 +268,15 @@ def sweep_result(sw: Sweep, records: dict) -> dict:
         rec = {**{k: rs[0][k] for k in list(INPUT_COLUMNS) + extra if k in rs[0]},
                "n_ok": len(ok), "n_failed": sum(1 for r in rs if r["status"] == "failed"),
                "errors": "; ".join(sorted({r["error"] for r in rs if r["error"]}))}
-        for col in zcols:
-            dsc = describe([r.get(col, math.nan) for r in ok])
+        for col in zcols:                 # % changes: geometric means from log ratios
+            dsc = statistics(col)([r.get(col, math.nan) for r in ok])
             rec[col] = dsc["mean"]
-            rec[f"{col}_half_width"] = dsc["half_width"]
+            for k in ("ci_low", "ci_high", "half_width"):
+                rec[f"{col}_{k}"] = dsc[k]
         points.append(rec)
     pcols = list(INPUT_COLUMNS) + extra + ["n_ok", "n_failed"] + \
-        [c for col in zcols for c in (col, f"{col}_half_width")] + ["errors"]
+        [c for col in zcols for c in (col, f"{col}_ci_low", f"{col}_ci_high",
+                                      f"{col}_half_width")] + ["errors"]
     return {"rows": rows, "columns": columns, "points": points, "point_columns": pcols,
             "timing": time_split([records[t.key] for t in pts + bases if t.key in records])}
 
@@ -318,7 +320,7 @@ def run_sweep(sw: Sweep, folder: Path, backend, *, max_runs: int | None = None,
              write_table(folder / "points.csv", result["points"], result["point_columns"]),
              write_timing(folder / "timing.csv", tasks, out.records)]
     prov = provenance.provenance(sweep_configuration(sw))
-    design = {"name": sw.name, "method": sw.method, "lhs_seed": sw.lhs_seed,
+    design = {"results_version": STATS_VERSION, "name": sw.name, "method": sw.method, "lhs_seed": sw.lhs_seed,
               "parameters": {k: list(v) for k, v in sw.parameters.items()},
               "points": sw.points, "seeds": sw.seeds, "base": sw.base.case,
               "baseline": sw.baseline.case if sw.baseline else None, "plot": sw.plot,
