@@ -7,6 +7,7 @@ factors, and hand-built synthetic signals and spectra.
 from __future__ import annotations
 
 import ast
+import csv
 import json
 from pathlib import Path
 
@@ -347,7 +348,7 @@ def test_runtime_metrics_do_not_import_sympy_or_the_generator():
 
 # --------------------------------------------------------------------------- plots
 def _is_png_and_pdf(paths):
-    png, pdf = paths
+    png, pdf = paths[:2]
     return png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and pdf.read_bytes()[:5] == b"%PDF-"
 
 
@@ -373,7 +374,11 @@ def test_plots_write_png_and_pdf(tmp_path):
         PR.plot_band_changes({"case 4 vs 1": cmp_, "other": (nom, case - ref + 1)},
                              "ΔVAL", tmp_path / "dval", bands=[6.3, 8, 10, 12.5, 16]),
     ]
-    for paths in written:
-        assert [p.suffix for p in paths] == [".png", ".pdf"] and _is_png_and_pdf(paths)
+    for paths in written:       # the band values beside a figure with band spectra
+        assert [p.suffix for p in paths][:2] == [".png", ".pdf"] and _is_png_and_pdf(paths)
+        assert [p.suffix for p in paths][2:] in ([], [".csv"])
+    with open(written[1][2]) as f:                 # linear band forces, in N
+        rows = list(csv.DictReader(f))
+    assert {r["unit"] for r in rows} == {"N"} and len(rows) == 3 * len(force["case 1"][0])
     with pytest.raises(ValueError):
         PR.plot_time_histories(disp, "x", tmp_path / "bad", quantity="speed")

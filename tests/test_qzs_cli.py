@@ -157,8 +157,8 @@ def test_default_run_writes_table_csv_markdown_and_figures(capsys, tmp_path):
     out_dir = tmp_path / "qzs"
     rc, out, err = run_cli(["qzs", "--out", str(out_dir)], capsys)
     assert rc == 0, err
-    for stem in ("fig2_table1_cases1-3", "fig3_table1_cases3-5", "fig4_table1_cases5-10",
-                 "fig6_table4_cases1-5"):
+    for stem in ("fig02_table1_cases1-3", "fig03_table1_cases3-5", "fig04_table1_cases5-10",
+                 "fig06_table4_cases1-5"):
         png, pdf = out_dir / f"{stem}.png", out_dir / f"{stem}.pdf"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
         assert pdf.read_bytes()[:5] == b"%PDF-"

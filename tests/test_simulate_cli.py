@@ -20,6 +20,9 @@ from fstdyn.runtime.cli import main
 SPEC = "[model.rail]\nn_modes = 130\n[model.slab]\nn_slabs = 13\n[model.train]\nn_cars = 1\n"
 FIGS = ("fig07_irregularity", "fig08_displacement", "fig09_wheel_rail",
         "fig10_slab_acceleration", "fig11_supporting_force")
+#: case1 and case4 are in the paper's Figs. 12-14 (cases 1, 3, 4)
+COMPARE_FIGS = ("fig07_irregularity", "fig12_displacement", "fig09_wheel_rail",
+                "fig13_slab_acceleration", "fig14_supporting_force")
 
 
 def run(argv):
@@ -151,7 +154,7 @@ def test_compare_table_figures_and_band_changes(simulated, work):
     folder = work / "res" / "compare_case1_case4" / "latest"
     for name in ("comparison.csv", "comparison.md", "comparison.json", "comparison.txt"):
         assert (folder / name).stat().st_size > 0
-    for fig in (*FIGS, "band_changes_val", "band_changes_force"):
+    for fig in (*COMPARE_FIGS, "band_changes_val", "band_changes_force"):
         assert (folder / f"{fig}.png").is_file() and (folder / f"{fig}.pdf").is_file()
     comp = json.loads((folder / "comparison.json").read_text())
     assert comp["baseline"] == "case1" and comp["cases"] == ["case1", "case4"]

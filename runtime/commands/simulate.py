@@ -26,8 +26,6 @@ from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.commands import options as commands_options
 from fstdyn.runtime.report import case as case_report
 
-FIGURES = ("fig07_irregularity", "fig08_displacement", "fig09_wheel_rail",
-           "fig10_slab_acceleration", "fig11_supporting_force")
 DATA_FILES = ("summary.json", "timeseries.npz", "bands.csv", "summary.csv", "maxima.csv")
 
 
@@ -97,8 +95,8 @@ def _announce(args):
     return on_result
 
 
-def _figures_missing(folder: Path) -> bool:
-    return not all((folder / f"{f}.{e}").is_file() for f in FIGURES for e in ("png", "pdf"))
+def _figures_missing(folder: Path, stems: list[str]) -> bool:
+    return not all((folder / f"{f}.{e}").is_file() for f in stems for e in ("png", "pdf"))
 
 
 def _report_failure(res: Result) -> None:
@@ -124,10 +122,11 @@ def run_simulate(args) -> int:
     folder = res.folder
     print()
     print(res.table())
-    if not args.no_plots and (found is None or _figures_missing(folder)):
+    stems = case_report.figure_stems({res.name: res.raw})
+    if not args.no_plots and (found is None or _figures_missing(folder, stems)):
         res.figures(folder)
     files = [f for f in DATA_FILES if (folder / f).is_file()]
-    n_fig = sum(1 for f in FIGURES for e in ("png", "pdf") if (folder / f"{f}.{e}").is_file())
+    n_fig = sum(1 for f in stems for e in ("png", "pdf") if (folder / f"{f}.{e}").is_file())
     print(f"\nresults in {folder}/: {', '.join(files)}"
           + (f", {n_fig} figure files (PNG and PDF)" if n_fig else ""))
     if not res.complete:

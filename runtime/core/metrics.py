@@ -44,9 +44,9 @@ REPORT_BANDS = (8.0, 10.0, 12.5)
 RESONANCE_RANGE = (5.0, 20.0)
 #: Band RMS forces (N) below this count as this in a force change: a band without force (a
 #: zero from a short record or a pinned support) would make the ratio 0 or infinite and its
-#: log undefined. 1 N moves only bands that carry next to no force (an isolator's force is
-#: in kN; see docs/model.md, "Changes and their statistics").
-FORCE_FLOOR_N = 1.0
+#: log undefined. 1 mN is far below any band of a vehicle-induced force (see docs/model.md,
+#: "Changes and their statistics"), so it moves only bands without force.
+FORCE_FLOOR_N = 1e-3
 
 
 # --------------------------------------------------------------------------- bands
@@ -381,6 +381,26 @@ def _levels(levels) -> tuple[np.ndarray, np.ndarray]:
     return f, v
 
 
+def pct_to_db(pct):
+    """A percentage change of a positive quantity (an amplitude: a band RMS force) as a level
+    change in dB, 20 log10(1 + pct / 100); pct must exceed -100 (NaN stays NaN; the force
+    floor of :func:`compare_bands` keeps its changes above -100 %).
+
+    >>> float(pct_to_db(100.0))                       # twice the force: +6.02 dB
+    6.020599913279624
+    """
+    r = 1.0 + np.asarray(pct, float) / 100.0
+    if np.any(r <= 0):
+        raise ValueError("a percentage change of a positive quantity must exceed -100 %")
+    return 20.0 * np.log10(r)
+
+
+def db_to_pct(db):
+    """The percentage change of an amplitude of a level change in dB: 100 (10^(dB / 20) - 1),
+    always above -100 %."""
+    return 100.0 * (10.0 ** (np.asarray(db, float) / 20.0) - 1.0)
+
+
 def _change(ref, case, kind: str):
     ref, case = np.asarray(ref, float), np.asarray(case, float)
     if kind == "val":
@@ -408,7 +428,7 @@ def compare_bands(levels_ref, levels_case, kind: str, report_bands: Sequence[flo
 
     kind ``"val"``: levels are VAL in dB, change = L_case − L_ref (dB);
     kind ``"force"``: levels are band RMS forces, change = 100 (F_case / F_ref − 1) (%), both
-    forces at least FORCE_FLOOR_N (1 N), so the change is finite and above −100 %.
+    forces at least FORCE_FLOOR_N (1 mN), so the change is finite and above −100 %.
     Levels are (nominal centres, values) pairs (as from :func:`spectrum_levels`) on the same bands.
 
     Returns a JSON-ready dict: ``unit``; ``same_band``: one record per report band (8, 10,

@@ -1,6 +1,10 @@
 """Reports of simulated cases: terminal tables, comparison tables (CSV, Markdown, JSON) beside
 the paper's printed Section 4 values, and the figures of Figs. 7-17 (PNG and PDF).
 
+Figure files are named ``figNN_<what>``, NN the number of the paper's figure of that quantity
+for the cases shown (:func:`figure_stems`); figures the paper does not have are named by what
+they show (``band_changes_val``, ``band_changes_force``).
+
 Works from saved results (:class:`fstdyn.runtime.case.config.CaseResult`, as written by
 ``simulation.save``), so a comparison can be redrawn without simulating again.
 """
@@ -25,6 +29,7 @@ from fstdyn.runtime.case.config import CaseResult
 from fstdyn.runtime.core import groups, metrics
 from fstdyn.runtime.core.isolator import PARAMETERS
 from fstdyn.runtime.report import figures as plots
+from fstdyn.runtime.study.tables import spec_summary
 
 PAPER_BASELINE = "case1"
 
@@ -403,22 +408,80 @@ def _wheel_index(res: CaseResult) -> int:
     return int(np.nanargmax(_arr(per))) if per else 0
 
 
+#: The paper's response figures by the Table 4 cases they show: the figure numbers of the
+#: displacements (rail, slab), the slab acceleration and the supporting force. Fig. 7 is the
+#: irregularity and Fig. 9 the wheel–rail system of cases 1–5.
+PAPER_FIGURES = ((("case1", "case2", "case3"), (8, 10, 11)),
+                 (("case1", "case3", "case4"), (12, 13, 14)),
+                 (("case1", "case4", "case5"), (15, 16, 17)))
+
+
+def figure_numbers(results: dict[str, CaseResult]) -> tuple[int, int, int]:
+    """The paper's figure numbers (displacement, acceleration, supporting force) for these
+    cases: those of the first paper figure whose cases include every case shown, each a
+    Table 4 case with its shipped isolator (case1 alone: 8, 10, 11; case1 and case4: 12, 13,
+    14); any other set (a user's case, a changed isolator, case2 with case5) takes the first
+    paper figure of each quantity, 8, 10 and 11 (the titles say "cf. Fig. NN")."""
+    names = {r.config.get("case") for r in results.values() if paper_case(r) is not None}
+    if len(names) == len(results):
+        for cases, numbers in PAPER_FIGURES:
+            if names <= set(cases):
+                return numbers
+    return PAPER_FIGURES[0][1]
+
+
+def figure_stems(results: dict[str, CaseResult]) -> list[str]:
+    """The stems of the figures :func:`case_figures` writes for one or several cases (without
+    the band-change figures of a comparison), e.g. for case1 and case4
+    ``['fig07_irregularity', 'fig12_displacement', 'fig09_wheel_rail',
+    'fig13_slab_acceleration', 'fig14_supporting_force']``."""
+    d, a, f = figure_numbers(results)
+    return ["fig07_irregularity", f"fig{d:02d}_displacement", "fig09_wheel_rail",
+            f"fig{a:02d}_slab_acceleration", f"fig{f:02d}_supporting_force"]
+
+
+def figure_meta(results: dict[str, CaseResult]) -> dict:
+    """What a figure of these cases records (strings): ``key`` (each case's configuration
+    key), ``seed`` (the irregularity seed or profile) and ``model`` (the model spec in words
+    and the generated model's key)."""
+    keys = ", ".join(f"{n} {r.summary.get('key', '?')}" for n, r in results.items())
+    seeds = []
+    for r in results.values():
+        irr = r.summary.get("irregularity", {})
+        v = f"{irr['seed']}" if "seed" in irr else f"profile {irr.get('source')}"
+        if v not in seeds:
+            seeds.append(v)
+    models = []
+    for r in results.values():
+        spec = r.config.get("spec")
+        v = (f"{spec_summary(spec)} (model key {r.config.get('model_key', '?')})"
+             if spec else "?")
+        if v not in models:
+            models.append(v)
+    return {"key": keys, "seed": ", ".join(seeds), "model": " / ".join(models)}
+
+
 def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | None = None,
                  changes: dict | None = None) -> list[Path]:
-    """Figs. 7-17 style figures of one or several cases (PNG and PDF) into `folder`."""
+    """Figs. 7-17 style figures of one or several cases (PNG and PDF, the band spectra's
+    values in CSV) into `folder`, named as :func:`figure_stems` says."""
     folder.mkdir(parents=True, exist_ok=True)
     names = list(results)
     first = results[baseline or names[0]]
     label = {n: describe(r) for n, r in results.items()}
+    meta = figure_meta(results)
     paths: list[Path] = []
     ttl = ", ".join(names)
+    s_irr, s_disp, s_wheel, s_acc, s_force = figure_stems(results)
+    n_disp, n_acc, n_force = figure_numbers(results)
     if "irr_x" in first.arrays:
         irr = first.summary.get("irregularity", {})
         what = (f"FRA class {irr.get('class')}, seed {irr.get('seed')}" if "class" in irr
                 else f"profile {irr.get('source')}")
         paths += plots.plot_profile(first.arrays["irr_x"], first.arrays["irr_eta"],
-                                    folder / "fig07_irregularity",
-                                    f"Vertical track irregularity ({what}; cf. Fig. 7)")
+                                    folder / s_irr,
+                                    f"Vertical track irregularity ({what}; cf. Fig. 7)",
+                                    meta=figure_meta({names[0]: first}))
     usable = {n: r for n, r in results.items() if len(r.t) > 1 and "max_rail_mid_mm" in r.summary}
     if not usable:
         return paths
@@ -433,7 +496,6 @@ def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | N
         return out
     mid = first.meta["mid_index"]
     k_iso = first.meta["isolator_index"]
-    j = _wheel_index(first)
     obs = first.summary.get("observed", {})
     paths += plots.plot_panels([
         {"kind": "time", "cases": series("Z_r", mid), "quantity": "rail_displacement",
@@ -441,36 +503,44 @@ def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | N
         {"kind": "time", "cases": series("Z_s", mid), "quantity": "slab_displacement",
          "subtitle": "floating slab", "limit": (3e-3,)}],
         f"Vertical dynamic displacements at the observed slab's mid-point "
-        f"(x = {obs.get('point_m', 3.0):g} m), {ttl} (cf. Figs. 8, 12, 15)",
-        folder / "fig08_displacement")
-    paths += plots.plot_panels([
-        {"kind": "time", "cases": series("P_w", j), "quantity": "wheel_rail_force",
-         "subtitle": f"wheel–rail force, wheel {j + 1}"},
-        {"kind": "time", "cases": series("P_w", j, lambda y, r: (r.meta["P0_N"] - y) / r.meta["P0_N"]),
-         "quantity": "wheel_load_reduction", "subtitle": f"wheel-load reduction, wheel {j + 1}",
+        f"(x = {obs.get('point_m', 3.0):g} m), {ttl} (cf. Fig. {n_disp})",
+        folder / s_disp, meta=meta)
+
+    def wheels(fn=None):
+        out = {}
+        for n, r in usable.items():
+            w = _window(r)
+            y = r.outputs["P_w"][w]
+            out[label[n]] = (r.t[w], fn(y, r) if fn else y, _wheel_index(r))
+        return out
+    paths += plots.plot_envelopes([
+        {"cases": wheels(), "quantity": "wheel_rail_force", "subtitle": "wheel–rail force"},
+        {"cases": wheels(lambda y, r: (r.meta["P0_N"] - y) / r.meta["P0_N"]),
+         "quantity": "wheel_load_reduction", "subtitle": "wheel-load reduction ratio",
          "limit": (0.65,)}],
-        f"Wheel–rail system, {ttl} (cf. Fig. 9)", folder / "fig09_wheel_rail")
+        f"Wheel–rail system, {ttl}: every wheel, and the wheel of the largest load reduction "
+        "(cf. Fig. 9)", folder / s_wheel, meta=meta)
 
     def bands(key):
         return {label[n]: (_arr(r.summary["bands_hz"]), _arr(r.summary[key]))
                 for n, r in usable.items() if key in r.summary}
     paths += plots.plot_time_and_spectrum(
         series("A_s", mid), bands("VAL_dB"),
-        f"Slab vertical acceleration at the mid-point, {ttl} (cf. Figs. 10, 13, 16)",
-        folder / "fig10_slab_acceleration", "acceleration", "val",
-        ("time domain", "1/3-octave VAL"))
+        f"Slab vertical acceleration at the mid-point, {ttl} (cf. Fig. {n_acc})",
+        folder / s_acc, "acceleration", "val", ("time domain", "1/3-octave VAL"), meta=meta)
     paths += plots.plot_time_and_spectrum(
         series("F_iso", k_iso), bands("isolator_force_band_N"),
         f"Supporting force of the isolator at x = {obs.get('isolator_m', 3.0):g} m, {ttl} "
-        f"(cf. Figs. 11, 14, 17)", folder / "fig11_supporting_force", "supporting_force",
-        "force_band", ("time domain", "1/3-octave spectrum"))
+        f"(cf. Fig. {n_force})", folder / s_force, "supporting_force",
+        "force_band", ("time domain", "1/3-octave spectrum"), meta=meta)
     if changes:
         ch = {label[n]: c for n, c in changes.items() if c is not None}
         if ch:
             paths += plots.plot_band_changes({n: c["val"] for n, c in ch.items()},
                                              f"ΔVAL of the slab against {baseline}",
-                                             folder / "band_changes_val", kind="val")
+                                             folder / "band_changes_val", kind="val", meta=meta)
             paths += plots.plot_band_changes({n: c["force"] for n, c in ch.items()},
                                              f"Supporting-force change (isolator) against {baseline}",
-                                             folder / "band_changes_force", kind="force")
+                                             folder / "band_changes_force", kind="force",
+                                             meta=meta)
     return paths

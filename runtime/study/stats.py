@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 
+from fstdyn.runtime.core.metrics import db_to_pct, pct_to_db
+
 LEVEL = 0.95                                  # confidence level of every interval
 
 #: Intervals from fewer successful seeds than this are flagged (``few_seeds``) and not drawn:
@@ -99,21 +101,6 @@ def describe(values, level: float = LEVEL) -> dict:
         h = t_quantile(0.5 + level / 2, n - 1) * s / math.sqrt(n)
         out.update(std=s, ci_low=out["mean"] - h, ci_high=out["mean"] + h, half_width=h)
     return out
-
-
-def pct_to_db(pct):
-    """A percentage change of a positive quantity (an amplitude: a band RMS force) as a level
-    change in dB, 20 log10(1 + pct / 100); pct must exceed -100 (the force floor of
-    :func:`fstdyn.runtime.core.metrics.compare_bands` keeps it there)."""
-    r = 1.0 + np.asarray(pct, float) / 100.0
-    if np.any(r <= 0):
-        raise ValueError("a percentage change of a positive quantity must exceed -100 %")
-    return 20.0 * np.log10(r)
-
-
-def db_to_pct(db):
-    """The percentage change of a level change in dB: 100 (10^(dB / 20) - 1), always > -100."""
-    return 100.0 * (10.0 ** (np.asarray(db, float) / 20.0) - 1.0)
 
 
 def describe_ratio(pct_changes, level: float = LEVEL) -> dict:
