@@ -149,6 +149,21 @@ def caption_lines(meta: Mapping | None, width_in: float) -> list[str]:
     return textwrap.wrap(" · ".join(parts), chars)
 
 
+def _caption_text(fig, lines: list[str]) -> list[str]:
+    """Draw the caption at the foot, wrapped until its widest line fits the canvas (the
+    estimate of :func:`caption_lines` is rough for wide glyphs); returns its lines."""
+    margin = 0.04 / fig.get_figwidth()
+    text = fig.text(margin, 0.03 / fig.get_figheight(), "\n".join(lines), fontsize=CAPTION_PT,
+                    color="0.35", ha="left", va="bottom", in_layout=False)
+    r = fig.canvas.get_renderer()
+    whole, chars = " · ".join(lines), max(len(x) for x in lines)
+    while text.get_window_extent(r).width > (1 - 2 * margin) * fig.bbox.width and chars > 20:
+        chars = int(chars * 0.9)
+        lines = textwrap.wrap(whole, chars)
+        text.set_text("\n".join(lines))
+    return lines
+
+
 def save_figure(fig, stem, meta: Mapping | None = None) -> list[Path]:
     """Write `fig` as stem.png (PNG_DPI) and stem.pdf, close it, return the paths.
 
@@ -162,10 +177,9 @@ def save_figure(fig, stem, meta: Mapping | None = None) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
     meta = dict(meta or {})
     lines = caption_lines(meta, fig.get_figwidth())
-    _make_room_at_foot(fig, len(lines))
     if lines:
-        fig.text(0.04 / fig.get_figwidth(), 0.03 / fig.get_figheight(), "\n".join(lines),
-                 fontsize=CAPTION_PT, color="0.35", ha="left", va="bottom", in_layout=False)
+        lines = _caption_text(fig, lines)
+    _make_room_at_foot(fig, len(lines))
     caption = " ".join(lines)
     who = f"fstdyn {provenance.version()}"
     fields = [k for k in ("setup", "key", "seed", "model") if meta.get(k)]
@@ -409,6 +423,14 @@ def percent_axis(ax) -> None:
         sec.set_yticklabels([f"{p:+g} %" if p else "0 %" for p in ticks])
 
 
+def _room_for_labels(ax, share: float = 0.25) -> None:
+    """Widen the value axis so that the value labels at the zero line (pointing away from
+    their bars) stay inside: at least `share` of the range on either side of zero."""
+    lo, hi = ax.get_ylim()
+    span = hi - lo
+    ax.set_ylim(min(lo, -share * span), max(hi, share * span))
+
+
 @styled
 def plot_band_changes(changes: Mapping, title: str, stem, kind: str = "val",
                       bands: Sequence[float] | None = None,
@@ -450,8 +472,9 @@ def plot_band_changes(changes: Mapping, title: str, stem, kind: str = "val",
         for j in shaded:           # the value, on the other side of the zero line
             if np.isfinite(y[j]):
                 text = f"{v[keep][j]:+.0f} %" if kind == "force" else f"{y[j]:+.1f} dB"
-                ax.text(x[j], 0.0, f" {text.replace('-', '−')} ", rotation=90, fontsize=5.5, zorder=3,
-                        ha="center", va="top" if y[j] > 0 else "bottom")
+                ax.text(x[j], 0.0, f" {text.replace('-', '−')} ", rotation=90, fontsize=5.5,
+                        zorder=3, ha="center", va="top" if y[j] > 0 else "bottom")
+    _room_for_labels(ax)
     ax.axhline(0.0, color="0.3", lw=0.6)
     ax.set_xticks(pos)
     ax.set_xticklabels([f"{f:g}" for f in f_sel], rotation=90 if f_sel.size > 12 else 0,
