@@ -36,17 +36,17 @@ def test_moving_load_on_simply_supported_rail_matches_fryba():
     p = m.parameters(P_load=[P], x_load0=[0.0], v=v, K_f=0.0, C_f=0.0, x_front0=0.0)
     l = spec.rail_length
     t_end = l / v
-    grid = np.linspace(0.0, t_end, 301)
+    grid = np.linspace(0.0, t_end, 101)
     x, t = ca.MX.sym("x", m.n_x), ca.MX.sym("t")
     dae = {"x": x, "t": t, "ode": m["ode"](t, x, p)}
-    F = ca.integrator("F", "cvodes", dae, 0.0, grid[1:], {"abstol": 1e-12, "reltol": 1e-8})
+    F = ca.integrator("F", "cvodes", dae, 0.0, grid[1:], {"abstol": 1e-9, "reltol": 1e-6})
     X = np.hstack([np.zeros((m.n_x, 1)), np.array(F(x0=np.zeros(m.n_x))["xf"])])
     out = m["outputs"].map(len(grid))(grid.reshape(1, -1), X, p)
     k_mid = list(spec.output.slab_points).index(3.0)        # middle slab's mid-point = l/2
     w_model = np.array(out[m["outputs"].name_out().index("Z_r")])[k_mid]
     w_ref = fryba_midspan(P, v, 2.06e11 * 3.217e-5, 60.64, l, grid)
     err = np.max(np.abs(w_model - w_ref)) / np.max(np.abs(w_ref))
-    assert err < 0.01, err
+    assert err < 1e-3, err          # the series truncated at 20 modes: about 1e-5
     print(f"Fryba: max error {err:.2e} of the peak {np.max(w_ref) * 1e3:.3f} mm")
     assert np.max(w_ref) > 0
 

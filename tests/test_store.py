@@ -31,18 +31,6 @@ def fresh_store(tmp_path, monkeypatch):
     return tmp_path, calls
 
 
-def test_same_spec_generates_once(fresh_store):
-    root, calls = fresh_store
-    a = store.load("model", SMALL.structural())
-    b = store.load("model", SMALL.structural())
-    assert len(calls) == 1 and a.path == b.path
-    assert a.manifest.key == store.artefact_key("model", SMALL.structural())
-    assert set(a.manifest.functions) == {"ode", "ode_jac", "dae", "dae_jac", "outputs"}
-    assert len(a.manifest.model.states) == a["ode"].size1_out(0)
-    assert a.manifest.model.jacobian_nnz.ode_jac == a["ode_jac"].sparsity_out(0).nnz()
-    assert "## Rail" in a.texts["equations.md"] and "## Car" in a.texts["equations.md"]
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("change", [
     lambda s: replace(s, rail=replace(s.rail, n_modes=13)),
@@ -83,10 +71,34 @@ def test_source_hash_covers_every_module_of_the_folders(tmp_path):
 
 @pytest.fixture(scope="module")
 def small_artefact(tmp_path_factory):
-    """SMALL generated once for the manifest tests, in a store of its own."""
+    """SMALL generated once for the manifest tests, in a store of its own; loaded twice, the
+    builds counted in SMALL_BUILDS, so that test_same_spec_generates_once can check the second
+    load reused the first."""
+    real = emit.build
+
+    def counting(kind, spec):
+        SMALL_BUILDS.append(spec)
+        return real(kind, spec)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("FSTDYN_GENERATED", str(tmp_path_factory.mktemp("small")))
-        yield store.load("model", SMALL.structural())
+        mp.setattr(emit, "build", counting)
+        a = store.load("model", SMALL.structural())
+        b = store.load("model", SMALL.structural())
+        assert a.path == b.path
+        yield a
+
+
+SMALL_BUILDS: list = []
+
+
+def test_same_spec_generates_once(small_artefact):
+    a = small_artefact
+    assert len(SMALL_BUILDS) == 1
+    assert a.manifest.key == store.artefact_key("model", SMALL.structural())
+    assert set(a.manifest.functions) == {"ode", "ode_jac", "dae", "dae_jac", "outputs"}
+    assert len(a.manifest.model.states) == a["ode"].size1_out(0)
+    assert a.manifest.model.jacobian_nnz.ode_jac == a["ode_jac"].sparsity_out(0).nnz()
+    assert "## Rail" in a.texts["equations.md"] and "## Car" in a.texts["equations.md"]
 
 
 @pytest.fixture
