@@ -320,7 +320,7 @@ def _band_changes_figure(tmp_path, clip=None):
     for i in range(3):
         axes[0, 0].plot(f, np.sin(f + i), label=f"case{i}: a label as long as a case's")
     figures.figure_legend(fig, axes)
-    figures._make_room_at_foot(fig, 1)
+    figures.make_room_at_foot(fig, 1)
     fig.canvas.draw()
     if clip is not None:
         fig.legends[0].set_bbox_to_anchor(clip, transform=fig.transFigure)

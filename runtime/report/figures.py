@@ -118,7 +118,7 @@ def figure_legend(fig, axes, ncols: int | None = None):
     return fig.legend(handles, labels, loc="lower center", ncols=ncols)
 
 
-def _make_room_at_foot(fig, n_caption_lines: int) -> None:
+def make_room_at_foot(fig, n_caption_lines: int) -> None:
     """Lay out the axes above the figure legends (below the axes) and the caption line(s)
     (at the foot): the legends are measured once drawn, and the constrained layout's
     rectangle starts above them."""
@@ -156,7 +156,7 @@ def _caption_text(fig, lines: list[str]) -> list[str]:
     text = fig.text(margin, 0.03 / fig.get_figheight(), "\n".join(lines), fontsize=CAPTION_PT,
                     color="0.35", ha="left", va="bottom", in_layout=False)
     r = fig.canvas.get_renderer()
-    whole, chars = " · ".join(lines), max(len(x) for x in lines)
+    whole, chars = " ".join(lines), max(len(x) for x in lines)
     while text.get_window_extent(r).width > (1 - 2 * margin) * fig.bbox.width and chars > 20:
         chars = int(chars * 0.9)
         lines = textwrap.wrap(whole, chars)
@@ -169,17 +169,21 @@ def save_figure(fig, stem, meta: Mapping | None = None) -> list[Path]:
 
     `meta` (strings): ``title``, and ``setup``, ``key``, ``seed``, ``model`` — what was run,
     the configuration key(s), irregularity seed(s) and model that produced the figure (each
-    where it applies) — drawn as a caption line at the
-    foot and stored in the files' metadata (PNG text chunks ``Title``, ``Description``,
-    ``fstdyn key``, ``fstdyn seed``, ``fstdyn model``; PDF ``Title``, ``Subject`` and
-    ``Keywords``)."""
+    where it applies) — drawn as a caption line at the foot and stored in the files'
+    metadata (PNG text chunks ``Title``, ``Description``, ``fstdyn setup``, ``fstdyn key``,
+    ``fstdyn seed``, ``fstdyn model``; PDF ``Title``, ``Subject`` and ``Keywords``).
+
+    >>> fig, axes = new_figure(1, 1, SINGLE_COLUMN_IN, 2.5)
+    >>> save_figure(fig, "/tmp/demo", {"title": "demo", "seed": "1981"})  # doctest: +SKIP
+    [PosixPath('/tmp/demo.png'), PosixPath('/tmp/demo.pdf')]
+    """
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     meta = dict(meta or {})
     lines = caption_lines(meta, fig.get_figwidth())
     if lines:
         lines = _caption_text(fig, lines)
-    _make_room_at_foot(fig, len(lines))
+    make_room_at_foot(fig, len(lines))
     caption = " ".join(lines)
     who = f"fstdyn {provenance.version()}"
     fields = [k for k in ("setup", "key", "seed", "model") if meta.get(k)]
