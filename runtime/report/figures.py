@@ -414,17 +414,26 @@ def _change_series(changes: Mapping) -> dict:
     return series
 
 
+#: Candidate percentage ticks of :func:`percent_axis` (a log scale reads best on these).
+PERCENT_TICKS = (-90, -75, -50, -40, -30, -20, -10, -5, 0, 5, 10, 20, 30, 50, 100, 200, 400, 900)
+
+
 def percent_axis(ax) -> None:
-    """A right-hand axis reading a dB level-change axis as percentages of the amplitude."""
+    """A right-hand axis reading a dB level-change axis as percentages of the amplitude:
+    ticks from PERCENT_TICKS inside the range, none closer than 7 % of the axis to another."""
     sec = ax.secondary_yaxis("right", functions=(
         db_to_pct, lambda p: pct_to_db(np.maximum(p, -99.9))))
     sec.set_ylabel("change of the band RMS force (%)")
     lo, hi = ax.get_ylim()
-    ticks = [p for p in (-90, -75, -50, -25, 0, 25, 50, 100, 200, 400, 900)
-             if lo <= pct_to_db(p) <= hi]
+    ticks, last = [], -np.inf
+    for p in PERCENT_TICKS:
+        y = float(pct_to_db(p))
+        if lo <= y <= hi and y - last >= 0.07 * (hi - lo):
+            ticks.append(p)
+            last = y
     if ticks:
         sec.set_yticks(ticks)
-        sec.set_yticklabels([f"{p:+g} %" if p else "0 %" for p in ticks])
+        sec.set_yticklabels([f"{p:+g} %".replace("-", "−") if p else "0 %" for p in ticks])
 
 
 def _room_for_labels(ax, share: float = 0.25) -> None:

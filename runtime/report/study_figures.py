@@ -131,8 +131,8 @@ def ensemble_figures(res, folder) -> list[Path]:
             ax.set_yscale("log")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3, which="both")
-    axes[0, 0].set_title(f"(a) slab VAL at the mid-point, mean ± 1 std over {n} seeds")
-    axes[0, 1].set_title(f"(b) supporting force, mean ± 1 std over {n} seeds")
+    axes[0, 0].set_title(f"(a) slab VAL, mid-point: mean ± 1 std, {n} seeds")
+    axes[0, 1].set_title(f"(b) supporting force: mean ± 1 std, {n} seeds")
     figure_legend(fig, axes)
     title = f"Ensemble spectra, {', '.join(res.cases)}"
     fig.suptitle(title)
@@ -182,7 +182,7 @@ def _changes_figure(res, others, f, folder: Path, meta: dict) -> list[Path]:
             h = np.array([v["half_width_dB" if ratio else "half_width"] for v in d], float)
             shown = np.array([v["n"] >= MIN_SEEDS for v in d])
             ax.bar(x + (k - (len(others) - 1) / 2) * w, m, w,
-                   yerr=np.where(shown, np.nan_to_num(h), 0.0), capsize=3,
+                   yerr=np.where(shown, h, np.nan) if shown.any() else None, capsize=3,
                    color=line_style(k)["color"], label=f"{c} − {res.baseline}")
         ax.axhline(0, color="0.4", lw=0.6)
         ax.set_xticks(x)
@@ -239,12 +239,24 @@ def design_map(result: dict, plot: dict, baseline: str | None, folder) -> list[P
         note = _area_map(fig, ax, ok, bad, x, y, z, zlabel)
         ax.set_ylabel(column_label(y))
     ax.set_xlabel(column_label(x))
-    ax.margins(0.08)                          # the markers at the corners stay whole
+    _pad_limits(ax, [p[x] for p in pts], None if y is None else [p[y] for p in pts])
     ax.grid(alpha=0.3)
     ax.set_title("Design map, mean over seeds" + (f"\n{note}" if note else ""))
     figure_legend(fig, axes, ncols=1)
     return save_figure(fig, Path(folder) / "design_map",
                        {"title": f"Design map of {z}", **sweep_meta(result)})
+
+
+def _pad_limits(ax, xs, ys, share: float = 0.07) -> None:
+    """Axis limits a `share` of the range beyond the sample points, so that the markers at
+    the corners stay whole (contours stop at the points' hull)."""
+    for values, setter in ((xs, ax.set_xlim), (ys, ax.set_ylim)):
+        if values is None:
+            continue
+        v = np.asarray(values, float)
+        lo, hi = float(np.min(v)), float(np.max(v))
+        pad = share * (hi - lo) if hi > lo else 0.5 * (abs(lo) or 1.0)
+        setter(lo - pad, hi + pad)
 
 
 def _line_map(ax, ok, bad, x, z) -> str:
