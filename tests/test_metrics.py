@@ -309,7 +309,10 @@ def test_compare_force_in_percent():
     assert same == pytest.approx({8.0: -10.0, 10.0: -70.0, 12.5: -20.0})
     assert r["peak_band"]["change"] == pytest.approx(-55.0)
     assert (r["peak_band"]["ref_band_hz"], r["peak_band"]["case_band_hz"]) == (10.0, 8.0)
-    F_ref[3] = 0.0                                              # 100·(x/0 − 1) -> None in JSON
+    F_ref[3] = 0.0                          # a band without force counts as FORCE_FLOOR_N
+    r0 = M.compare_bands((nom, F_ref), (nom, F_case), "force")
+    assert r0["per_band"]["change"][3] == pytest.approx(100 * (800.0 / M.FORCE_FLOOR_N - 1))
+    F_ref[3] = np.nan                                           # a missing band stays missing
     r0 = M.compare_bands((nom, F_ref), (nom, F_case), "force")
     assert r0["per_band"]["change"][3] is None
     json.dumps(r0, allow_nan=False)

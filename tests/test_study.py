@@ -184,7 +184,13 @@ def test_ensemble_files_and_paired_changes(ensemble):
     assert st["n"] == 2 and st["mean"] == pytest.approx(np.mean(vals))
     assert st["half_width"] == pytest.approx(12.7062 * np.std(vals, ddof=1) / math.sqrt(2),
                                              rel=1e-4)
-    assert "needs" in text and "seeds" in text
+    # force changes: the geometric mean of the seeds' ratios, the interval above -100 %
+    sf = summ["stats"]["case4"]["dF_iso_10Hz_pct"]
+    ratios = [1 + float(by["case4", s]["dF_iso_10Hz_pct"]) / 100 for s in SEEDS]
+    assert sf["mean"] == pytest.approx(100 * (math.prod(ratios) ** (1 / len(SEEDS)) - 1))
+    assert -100.0 < sf["ci_low"] <= sf["mean"] <= sf["ci_high"] and sf["few_seeds"]
+    assert summ["results_version"] == study_stats.STATS_VERSION and summ["min_seeds"] == 5
+    assert "needs" in text and "seeds" in text and "indicative only" in text
 
 
 def _check_provenance(prov, configuration_keys):
