@@ -37,7 +37,7 @@ def stiffness_figure(designs: Mapping[str, dict], limit: float, stem, x_op: Mapp
     x_op = dict(x_op or {})
     x_hi = max([limit] + [abs(v) for v in x_op.values() if v is not None]) * 1.15
     xs = np.linspace(-x_hi, x_hi, 1201)
-    fig, axes = new_figure(1, 2, DOUBLE_COLUMN_IN, 3.3 + 0.13 * len(designs))
+    fig, axes = new_figure(1, 2, DOUBLE_COLUMN_IN, 3.3 + 0.07 * len(designs))
     axK, axF = axes[0]
     for name, v in designs.items():
         K = stiffness(v, xs) / KN_PER_MM
@@ -71,7 +71,7 @@ def stiffness_figure(designs: Mapping[str, dict], limit: float, stem, x_op: Mapp
     axF.set_ylabel("supporting force F (kN)")
     axK.set_title("(a) stiffness–displacement")
     axF.set_title("(b) force–displacement")
-    figure_legend(fig, axes, ncols=1)
+    figure_legend(fig, axes, ncols=2)
     if title:
         fig.suptitle(title)
     return save_figure(fig, stem, {"title": title or "stiffness", "setup": "isolator design"})
