@@ -230,7 +230,6 @@ def test_case_figures_print_ready_named_by_paper_figure(checked, tmp_path, monke
 
 
 @pytest.mark.slow
-@pytest.mark.slow
 def test_band_changes_have_a_fixed_size(checked, tmp_path):
     f = metrics.third_octave_bands().nominal
     sizes = []
