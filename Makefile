@@ -6,7 +6,8 @@ STAMP  := $(VENV)/.installed-stamp
 XSTAMP := $(VENV)/.xarray-stamp
 OUT    ?= results
 # One BLAS thread: the dense solves here are small, and a threaded OpenBLAS on a shared
-# 2-core machine made them up to 10× slower.
+# 2-core machine made them up to 10× slower. Simulations and dynamic optimisations also set it
+# themselves at run time (runtime/core/threads.py), for scripts and the CLI outside make.
 export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup run test test-all bench clean

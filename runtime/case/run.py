@@ -12,6 +12,7 @@ from fstdyn.generated.spec import ModelSpec, RunSpec, run_start, validate_run
 from fstdyn.runtime.case.config import UNITS, CaseConfig, CaseResult, RunError
 from fstdyn.runtime.core import integrate, irregularity, metrics, statics
 from fstdyn.runtime.core.model import Model, artefact_path, default_values, hertz_constant, is_stored
+from fstdyn.runtime.core.threads import single_blas_thread
 from fstdyn.runtime.errors import InputError
 
 
@@ -213,6 +214,7 @@ def load_model(spec: ModelSpec, log=log_stderr) -> tuple[Model, float]:
     return model, dt
 
 
+@single_blas_thread
 def run_case(cfg: CaseConfig, model: Model | None = None, log=log_stderr) -> CaseResult:
     """Simulate one case end to end, logging one line per stage with its timing.
 

@@ -22,6 +22,7 @@ from fstdyn.runtime.core import irregularity, metrics, statics
 from fstdyn.runtime.core.buffers import BufferCall
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.isolator import isolator_functions
+from fstdyn.runtime.core.threads import single_blas_thread
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.optimize.design import (
     NLP_SCALE,
@@ -604,6 +605,7 @@ def describe_evaluation(ev: DynamicEvaluator, e: DynamicEval) -> dict:
             "feasible_true": bool(np.all(e.true_max <= 1 + 1e-6))}
 
 
+@single_blas_thread
 def solve_dynamic(prob: DynamicProblem, progress: Callable[[str], None] | None = None,
                   log: Callable[[str], None] | None = None, model=None,
                   evaluator: DynamicEvaluator | None = None) -> DynamicResult:

@@ -14,6 +14,7 @@ import numpy as np
 
 from fstdyn.runtime.case.run import log_stderr
 from fstdyn.runtime.core.model import store_location
+from fstdyn.runtime.core.threads import one_blas_thread
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.study.tasks import (
     RunTask,
@@ -26,60 +27,12 @@ from fstdyn.runtime.study.tasks import (
 
 
 # ================================================================================ execution
-class blas_threads:
-    """Context manager: OpenBLAS (NumPy's) limited to `n` threads, restored on exit; a no-op
-    where the library or its setter cannot be found. Like the Dask workers (OMP/OPENBLAS_
-    NUM_THREADS=1), serial runs then use one BLAS thread: on this 2-core machine the
-    multithreaded small solves of the static Newton were ~10x slower, and the results agree
-    with the workers' to the last bit."""
-
-    _NAMES = ("scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_",
-              "scipy_openblas_set_num_threads", "openblas_set_num_threads")
-
-    def __init__(self, n: int = 1):
-        self.n, self.restore = int(n), []
-
-    @staticmethod
-    def _libraries():
-        import ctypes
-        try:
-            maps = Path("/proc/self/maps").read_text()
-        except OSError:
-            return []
-        paths = sorted({ln.split()[-1] for ln in maps.splitlines()
-                        if "openblas" in ln.lower() and ln.split()[-1].startswith("/")})
-        out = []
-        for p in paths:
-            try:
-                out.append(ctypes.CDLL(p))
-            except OSError:
-                pass
-        return out
-
-    def __enter__(self):
-        for lib in self._libraries():
-            for name in self._NAMES:
-                setter = getattr(lib, name, None)
-                getter = getattr(lib, name.replace("set_", "get_"), None)
-                if setter is not None and getter is not None:
-                    self.restore.append((setter, int(getter())))
-                    setter(self.n)
-                    break
-        return self
-
-    def __exit__(self, *exc):
-        for setter, n in self.restore:
-            setter(n)
-        self.restore = []
-        return False
-
-
 class SerialBackend:
-    """Runs the tasks one after the other in this process (one BLAS thread, see
-    :class:`blas_threads`)."""
+    """Runs the tasks one after the other in this process, with one BLAS thread like the
+    Dask workers (core/threads.py), so that both give the same bits."""
 
     def __enter__(self):
-        self._blas = blas_threads(1).__enter__()
+        self._blas = one_blas_thread().__enter__()
         return self
 
     def __exit__(self, *exc):
