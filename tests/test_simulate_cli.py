@@ -175,11 +175,12 @@ def test_compare_table_figures_and_band_changes(simulated, work):
     with open(folder / "comparison.csv") as f:
         rows = list(csv.DictReader(f))
     rail = {r["case"]: r for r in rows if r["quantity"] == "max rail displacement, mid-point"}
-    assert float(rail["case1"]["paper"]) == 3.6 and float(rail["case4"]["paper"]) == 3.8
+    # a one-car, 1.75 s run is not the paper's: no paper column (test_paper_values_only_...)
+    assert rail["case1"]["paper"] == "" and rail["case4"]["paper"] == ""
     assert float(rail["case4"]["computed"]) == pytest.approx(s4["max_rail_mid_mm"])
     peak = next(r for r in rows if r["case"] == "case4"
                 and r["quantity"] == "ΔVAL, peak band vs peak band (5–20 Hz)")
-    assert float(peak["paper"]) == -6.9 and float(peak["computed"]) == pytest.approx(pk["change"])
+    assert peak["paper"] == "" and float(peak["computed"]) == pytest.approx(pk["change"])
     assert "| quantity |" in (folder / "comparison.md").read_text()
 
 
@@ -279,3 +280,26 @@ def test_bad_input_one_line_exit_2(argv, needles, work, tmp_path):
     for n in needles:
         assert n in lines[0], (n, lines[0])
     assert not (tmp_path / "out").exists()
+
+
+def test_paper_values_only_beside_the_papers_run_and_its_mid_point():
+    """The paper's Section 4 values stand beside a shipped case on the paper's run (four cars,
+    80 km/h, the whole default duration, class 5), never beside a reduced or shorter run, and
+    only on the mid-point rows the paper reports."""
+    from types import SimpleNamespace
+
+    from fstdyn.runtime.report import case as report
+    iso = {"Kv": 15e6, "alpha": 0.8, "L": 0.01, "l_hat": 0.6}
+    cfg = {"case": "case4", "isolator_values": iso, "spec": {"train": {"n_cars": 4}},
+           "run": {"speed": 80 / 3.6, "duration": 6.5}, "track_class": 5, "profile_csv": None}
+    assert report.paper_case(SimpleNamespace(config=cfg))["max_rail_mm"] == 3.8
+    for change in ({"spec": {"train": {"n_cars": 1}}}, {"run": {"speed": 80 / 3.6, "duration": 1.75}},
+                   {"track_class": 6}, {"profile_csv": "measured.csv"},
+                   {"isolator_values": {**iso, "Kv": 18e6}}):
+        assert report.paper_case(SimpleNamespace(config={**cfg, **change})) is None, change
+    summary = {"max_rail_mid_mm": 3.7, "max_rail_slab_mm": 4.9, "max_slab_mid_mm": 3.1,
+               "max_slab_slab_mm": 4.8}
+    rows = report.case_rows(SimpleNamespace(config=cfg, summary=summary, meta={}))
+    paper = {r[0]: r[3] for r in rows}
+    assert paper["max rail displacement, mid-point"] == "3.8"
+    assert paper["max rail displacement, observed slab"] == ""

@@ -25,6 +25,7 @@ if sys.version_info >= (3, 11):
 else:                                              # pragma: no cover
     import tomli as tomllib
 
+from fstdyn.generated.spec import ModelSpec, RunSpec
 from fstdyn.runtime.case.config import CaseResult
 from fstdyn.runtime.core import groups, metrics
 from fstdyn.runtime.core.isolator import PARAMETERS
@@ -32,6 +33,7 @@ from fstdyn.runtime.report import figures as plots
 from fstdyn.runtime.study.tables import spec_summary
 
 PAPER_BASELINE = "case1"
+PAPER_TRACK_CLASS = 5            # the paper's random irregularity (Section 4): FRA class 5
 
 
 @lru_cache(maxsize=1)
@@ -41,12 +43,26 @@ def paper() -> dict:
     return tomllib.loads(text)
 
 
+def paper_run(res: CaseResult) -> bool:
+    """Whether the run is the paper's: its four-car train at 80 km/h over the whole default
+    duration on a random class-5 track (any seed or mode count). A reduced model or a shorter run
+    gets no paper column: its maxima and bands are not comparable with the paper's."""
+    cfg = res.config
+    train, run = (cfg.get("spec") or {}).get("train") or {}, cfg.get("run") or {}
+    default_model, default_run = ModelSpec(), RunSpec()
+    return (train.get("n_cars") == default_model.train.n_cars
+            and math.isclose(float(run.get("speed", math.nan)), default_run.speed, rel_tol=1e-9)
+            and float(run.get("duration", 0.0)) >= default_run.duration
+            and cfg.get("track_class") == PAPER_TRACK_CLASS and not cfg.get("profile_csv"))
+
+
 def paper_case(res: CaseResult) -> dict | None:
-    """The paper's values for a result of a Table 4 case: the name and the isolator of a
-    shipped case (a user file or a changed isolator under that name gets none)."""
+    """The paper's values for a result of a Table 4 case on the paper's run (:func:`paper_run`):
+    the name and the isolator of a shipped case (a user file or a changed isolator under that
+    name gets none)."""
     name = res.config.get("case", "")
     printed = paper()["cases"].get(name)
-    if printed is None:
+    if printed is None or not paper_run(res):
         return None
     iso = res.config.get("isolator_values") or {}
     shipped = dict(zip(PARAMETERS, groups.shipped().get(name).params))
@@ -152,10 +168,10 @@ def case_rows(res: CaseResult) -> list[list[str]]:
             add(label, s[key], unit, form, pc.get(paper_key) if paper_key else None, safety_q)
     scalar("max rail displacement, mid-point", "max_rail_mid_mm", "mm", paper_key="max_rail_mm")
     scalar("max rail displacement, observed slab", "max_rail_slab_mm", "mm",
-           paper_key="max_rail_mm", safety_q="max rail displacement")
+           safety_q="max rail displacement")
     scalar("max slab displacement, mid-point", "max_slab_mid_mm", "mm", paper_key="max_slab_mm")
     scalar("max slab displacement, observed slab", "max_slab_slab_mm", "mm",
-           paper_key="max_slab_mm", safety_q="max slab displacement")
+           safety_q="max slab displacement")
     scalar("max wheel–rail force", "max_wheel_force_kN", "kN")
     scalar("min wheel–rail force", "min_wheel_force_kN", "kN")
     scalar("static wheel load P0", "static_wheel_load_kN", "kN", form="kN2")
@@ -255,9 +271,9 @@ def comparison(results: dict[str, CaseResult], baseline: str) -> dict:
     def pkey(key):
         return lambda n, pc: pc.get(key)
     row("max rail displacement, mid-point", "mm", scalar("max_rail_mid_mm"), pkey("max_rail_mm"))
-    row("max rail displacement, observed slab", "mm", scalar("max_rail_slab_mm"), pkey("max_rail_mm"))
+    row("max rail displacement, observed slab", "mm", scalar("max_rail_slab_mm"))
     row("max slab displacement, mid-point", "mm", scalar("max_slab_mid_mm"), pkey("max_slab_mm"))
-    row("max slab displacement, observed slab", "mm", scalar("max_slab_slab_mm"), pkey("max_slab_mm"))
+    row("max slab displacement, observed slab", "mm", scalar("max_slab_slab_mm"))
     row("wheel-load reduction ratio", "-", scalar("wheel_load_reduction"),
         pkey("wheel_load_reduction"))
     row("max wheel–rail force", "kN", scalar("max_wheel_force_kN"))
