@@ -170,10 +170,14 @@ def test_xarray_and_netcdf(result4, tmp_path):
         assert back.attrs["max_slab_mid_mm"] == pytest.approx(result4.summary["max_slab_mid_mm"])
 
 
-def test_compare_writes_a_key_tagged_comparison(tmp_path):
+def test_compare_writes_a_key_tagged_comparison(tmp_path, capfd):
+    from fstdyn.running import stderr_log
     cases = [fstdyn.Case.table4(n).reduced().with_integrator(method="zhai") for n in ("case1", "case4")]
-    comp = fstdyn.compare(cases, out=tmp_path, figures=False)
+    comp = fstdyn.compare(cases, out=tmp_path, figures=False, log=stderr_log)
     assert set(comp["results"]) == {"case1", "case4"}
+    stages = [ln for ln in capfd.readouterr().err.splitlines() if "[3/4] integration" in ln]
+    # every stage line names its case, whether the cases ran in turn or side by side
+    assert {ln.split(":")[0] for ln in stages} == {"case1", "case4"}, stages
     assert (comp["folder"] / "comparison.json").is_file()
     assert comp["folder"].parent == tmp_path / "compare_case1_case4"
     with pytest.raises(InputError):

@@ -33,6 +33,22 @@ def stderr_log(msg: str) -> None:
     sys.stderr.flush()
 
 
+class CaseLog:
+    """A log whose lines start with the case's name, so that the stage lines of cases
+    simulated in turn or side by side say which case they belong to (picklable when `log` is,
+    to reach a forked worker).
+
+    >>> CaseLog("case4", print)("[2/4] static equilibrium")
+    case4: [2/4] static equilibrium
+    """
+
+    def __init__(self, name: str, log: Log):
+        self.name, self.log = name, log
+
+    def __call__(self, msg: str) -> None:
+        self.log(f"{self.name}: {msg}")
+
+
 def saved(case: Case, out: str | Path) -> Result | None:
     """The result of `case` saved under `out` by an earlier run with the same configuration
     key (``out/<case>/<key>/``), or None."""
@@ -156,8 +172,8 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
             found.update(_simulate_side_by_side({n: by_name[n] for n in todo}, out, log, workers))
         else:
             for name in todo:
-                found[name] = simulate(by_name[name], out=out, force=True, log=log, model=model,
-                                       progress=progress)
+                found[name] = simulate(by_name[name], out=out, force=True, model=model,
+                                       log=CaseLog(name, log) if log else None, progress=progress)
     for name in order:
         results[name] = found[name]
         if on_result is not None:
@@ -203,7 +219,8 @@ def _simulate_side_by_side(cases: dict[str, Case], out, log, workers: int) -> di
     none loads it again."""
     ctx = multiprocessing.get_context("fork")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        jobs = {n: pool.submit(_simulate_forked, c, out, log) for n, c in cases.items()}
+        jobs = {n: pool.submit(_simulate_forked, c, out, CaseLog(n, log) if log else None)
+                for n, c in cases.items()}
         return {n: j.result() for n, j in jobs.items()}
 
 
