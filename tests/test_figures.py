@@ -198,8 +198,14 @@ def test_case_figures_print_ready_named_by_paper_figure(checked, tmp_path, monke
     drawn = {}
     original = figures.save_figure
 
+    colours = {}
+
     def keep(fig, stem, meta=None):
         drawn[Path(stem).name] = [(len(ax.collections), len(ax.lines)) for ax in fig.axes]
+        ax = fig.axes[0]
+        colours[Path(stem).name] = ([matplotlib.colors.to_hex(ln.get_color()) for ln in ax.lines]
+                                    + [matplotlib.colors.to_hex(p.get_facecolor())
+                                       for p in ax.patches[-1:]])
         return original(fig, stem, meta)
     monkeypatch.setattr(figures, "save_figure", keep)
     res = {"case1": synthetic_case("case1"), "case4": synthetic_case("case4", scale=1.2)}
@@ -207,6 +213,9 @@ def test_case_figures_print_ready_named_by_paper_figure(checked, tmp_path, monke
     paths = case_report.case_figures(res, tmp_path, "case1", changes)
     # every wheel: per panel one min-max band per case and its drawn wheel (+ the limit in b)
     assert drawn["fig09_wheel_rail"] == [(2, 2), (2, 3)]
+    # case 4 keeps its colour: its line in the displacement figure, its bars in the changes
+    case4_colour = colours["fig12_displacement"][1]
+    assert colours["band_changes_val"][-1] == case4_colour != colours["fig12_displacement"][0]
     stems = case_report.figure_stems(res)
     assert stems == ["fig07_irregularity", "fig12_displacement", "fig09_wheel_rail",
                      "fig13_slab_acceleration", "fig14_supporting_force"]

@@ -56,19 +56,24 @@ def paper_run(res: CaseResult) -> bool:
             and cfg.get("track_class") == PAPER_TRACK_CLASS and not cfg.get("profile_csv"))
 
 
-def paper_case(res: CaseResult) -> dict | None:
-    """The paper's values for a result of a Table 4 case on the paper's run (:func:`paper_run`):
-    the name and the isolator of a shipped case (a user file or a changed isolator under that
-    name gets none)."""
+def shipped_case(res: CaseResult) -> dict | None:
+    """The paper's printed values of a result's case if it is a Table 4 case with its shipped
+    isolator (a user file or a changed isolator under that name gets None), on any run."""
     name = res.config.get("case", "")
     printed = paper()["cases"].get(name)
-    if printed is None or not paper_run(res):
+    if printed is None:
         return None
     iso = res.config.get("isolator_values") or {}
     shipped = dict(zip(PARAMETERS, groups.shipped().get(name).params))
     same = bool(iso) and all(math.isclose(float(iso.get(k, math.nan)), v, rel_tol=1e-12, abs_tol=0.0)
                              for k, v in shipped.items())
     return printed if same else None
+
+
+def paper_case(res: CaseResult) -> dict | None:
+    """The paper's values to print beside a result: those of :func:`shipped_case` on the
+    paper's run (:func:`paper_run`), else None."""
+    return shipped_case(res) if paper_run(res) else None
 
 
 def _num(v) -> float:
@@ -438,7 +443,7 @@ def figure_numbers(results: dict[str, CaseResult]) -> tuple[int, int, int]:
     Table 4 case with its shipped isolator (case1 alone: 8, 10, 11; case1 and case4: 12, 13,
     14); any other set (a user's case, a changed isolator, case2 with case5) takes the first
     paper figure of each quantity, 8, 10 and 11 (the titles say "cf. Fig. NN")."""
-    names = {r.config.get("case") for r in results.values() if paper_case(r) is not None}
+    names = {r.config.get("case") for r in results.values() if shipped_case(r) is not None}
     if len(names) == len(results):
         for cases, numbers in PAPER_FIGURES:
             if names <= set(cases):
@@ -551,12 +556,14 @@ def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | N
         "force_band", ("time domain", "1/3-octave spectrum"), meta=meta)
     if changes:
         ch = {label[n]: c for n, c in changes.items() if c is not None}
+        styles = {label[n]: i for i, n in enumerate(results) if n in changes}   # as in the lines
         if ch:
             paths += plots.plot_band_changes({n: c["val"] for n, c in ch.items()},
                                              f"ΔVAL of the slab against {baseline}",
-                                             folder / "band_changes_val", kind="val", meta=meta)
+                                             folder / "band_changes_val", kind="val", meta=meta,
+                                             styles=styles)
             paths += plots.plot_band_changes({n: c["force"] for n, c in ch.items()},
                                              f"Supporting-force change (isolator) against {baseline}",
                                              folder / "band_changes_force", kind="force",
-                                             meta=meta)
+                                             meta=meta, styles=styles)
     return paths

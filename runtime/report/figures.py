@@ -448,7 +448,7 @@ def _room_for_labels(ax, share: float = 0.25) -> None:
 def plot_band_changes(changes: Mapping, title: str, stem, kind: str = "val",
                       bands: Sequence[float] | None = None,
                       highlight: Sequence[float] = (8.0, 10.0, 12.5),
-                      meta: Mapping | None = None) -> list[Path]:
+                      meta: Mapping | None = None, styles: Mapping[str, int] | None = None) -> list[Path]:
     """Grouped bars of the change per band of several cases against one reference, in a
     double-column figure of fixed size whatever the number of bands and cases.
 
@@ -456,7 +456,8 @@ def plot_band_changes(changes: Mapping, title: str, stem, kind: str = "val",
     ``per_band`` is used); `kind` "val" (ΔVAL in dB) or "force" (changes in %, drawn as the
     level change 20 log10(F_case / F_ref) in dB with the percentages on the right-hand axis);
     `bands` restricts the bars to these nominal centres; the `highlight` bands are shaded
-    and named in the legend.
+    and named in the legend. `styles` maps a series' name to its :func:`line_style` index, so
+    that each case keeps the colour it has in the figures beside (default: in order, from 0).
     """
     if kind not in CHANGE_LABELS:
         raise ValueError(f"kind must be 'val' or 'force', got {kind!r}")
@@ -481,7 +482,8 @@ def plot_band_changes(changes: Mapping, title: str, stem, kind: str = "val",
             raise ValueError(f"case {name!r} is on other bands than the first case")
         y = v[keep] if kind == "val" else pct_to_db(v[keep])
         x = pos - 0.4 + width * (i + 0.5)
-        ax.bar(x, y, width, label=name, zorder=2, color=line_style(i)["color"])
+        st = line_style(styles[name] if styles and name in styles else i)
+        ax.bar(x, y, width, label=name, zorder=2, color=st["color"])
         for j in shaded:           # the value, on the other side of the zero line
             if np.isfinite(y[j]):
                 text = f"{v[keep][j]:+.0f} %" if kind == "force" else f"{y[j]:+.1f} dB"

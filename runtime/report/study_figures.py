@@ -156,9 +156,9 @@ def _changes_figure(res, others, f, folder: Path, meta: dict) -> list[Path]:
         ratio = unit == "pct"
         ax = axes[0, col]
         n_min = min(res.bands[c][prefix]["n"] for c in others)
-        for i, c in enumerate(others):
+        for c in others:
             b = res.bands[c][prefix]
-            st = line_style(i)
+            st = line_style(res.cases.index(c))         # each case's colour as in the spectra
             m = _arr(b["mean_dB"] if ratio else b["mean"])
             ax.plot(f, m, marker="o", ms=2.5, label=f"{c} − {res.baseline}", **st)
             if b["n"] >= MIN_SEEDS:
@@ -183,7 +183,7 @@ def _changes_figure(res, others, f, folder: Path, meta: dict) -> list[Path]:
             shown = np.array([v["n"] >= MIN_SEEDS for v in d])
             ax.bar(x + (k - (len(others) - 1) / 2) * w, m, w,
                    yerr=np.where(shown, h, np.nan) if shown.any() else None, capsize=3,
-                   color=line_style(k)["color"], label=f"{c} − {res.baseline}")
+                   color=line_style(res.cases.index(c))["color"], label=f"{c} − {res.baseline}")
         ax.axhline(0, color="0.4", lw=0.6)
         ax.set_xticks(x)
         ax.set_xticklabels(names)
