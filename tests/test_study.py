@@ -416,3 +416,13 @@ def test_sweep_lhs_points(work):
     assert c.seed == 7 and c.track_class == sw.points[0]["class"]
     # the same travel distance at another speed
     assert c.run.duration * c.run.speed == pytest.approx(sw.base.run.duration * sw.base.run.speed)
+
+
+def test_a_band_label_is_counted_not_averaged():
+    """Seeds finding the resonance in 8 and 12.5 Hz do not make it a '10.2 Hz' resonance."""
+    from fstdyn.runtime.study.ensemble import band_counts_text, statistics
+    d = statistics("resonance_band_hz")([8.0, 12.5, 12.5, 8.0, 12.5])
+    assert d["mean"] == 12.5 and d["counts"] == {"12.5": 3, "8": 2} and d["n"] == 5
+    assert band_counts_text(d) == "12.5 Hz in 3 of 5 runs (others: 8 Hz: 2)"
+    assert statistics("resonance_band_hz")([10.0, 8.0])["mean"] == 8.0      # a tie: the lower
+    assert statistics("max_slab_mid_mm")([1.0, 2.0])["mean"] == 1.5

@@ -20,6 +20,7 @@ from fstdyn.runtime.study.stats import (
     MIN_SEEDS,
     STATS_VERSION,
     describe,
+    describe_band,
     describe_ratio,
     pct_to_db,
     seeds_needed,
@@ -175,8 +176,15 @@ def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
 
 def statistics(col: str):
     """The statistics of a metric column: :func:`describe_ratio` (log ratios, geometric mean)
-    for a percentage change, :func:`describe` for the rest."""
+    for a percentage change, :func:`describe_band` (the most frequent band) for a band label,
+    :func:`describe` for the rest."""
+    if col in BAND_LABELS:
+        return describe_band
     return describe_ratio if unit_of(col) == "%" else describe
+
+
+#: Columns holding a 1/3-octave band's centre (Hz): labels, not quantities to average.
+BAND_LABELS = ("resonance_band_hz", "resonance_band_force_hz")
 
 
 def ensemble_configuration(configs: dict, baseline: str, seeds, precision: dict) -> dict:
@@ -203,9 +211,22 @@ def fmt_number(v, nd=2) -> str:
 FEW_SEEDS_NOTE = f"fewer than {MIN_SEEDS} seeds: interval indicative only"
 
 
+def band_counts_text(d: dict) -> str:
+    """'10 Hz in 7 of 12 runs (others: 8 Hz: 3, 12.5 Hz: 2)' from :func:`describe_band`."""
+    counts = list(d["counts"].items())
+    if not counts:
+        return "no runs"
+    text = f"{counts[0][0]} Hz in {counts[0][1]} of {d['n']} runs"
+    if len(counts) > 1:
+        text += " (others: " + ", ".join(f"{b} Hz: {k}" for b, k in counts[1:]) + ")"
+    return text
+
+
 def _interval(d: dict, nd: int = 2) -> str:
     if d["n"] == 0:
         return "no runs"
+    if "counts" in d:                                   # a band label: its runs per band
+        return band_counts_text(d)
     if d["n"] < 2:
         return f"{fmt_number(d['mean'], nd)} (1 run)"
     spread = "" if "mean_dB" in d else f" ± {fmt_number(d['half_width'], nd)}"   # % : asymmetric
@@ -303,8 +324,10 @@ def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
                 std = (f"{fmt_number(d['std_dB'])} dB" if "std_dB" in d
                        else fmt_number(d["std"]))
                 star = " *" if d["few_seeds"] and d["n"] >= 2 else ""
+                interval = (band_counts_text(d) if "counts" in d else
+                            f"[{fmt_number(d['ci_low'])}, {fmt_number(d['ci_high'])}]{star}")
                 md.append(f"| {col} | {unit_of(col)} | {d['n']} | {fmt_number(d['mean'])} | "
-                          f"{std} | [{fmt_number(d['ci_low'])}, {fmt_number(d['ci_high'])}]{star} |")
+                          f"{std} | {interval} |")
         md.append("")
     md += [f"- {line}" for line in precision_lines(res)]
     (folder / "summary.md").write_text("\n".join(md) + "\n")

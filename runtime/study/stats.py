@@ -103,6 +103,24 @@ def describe(values, level: float = LEVEL) -> dict:
     return out
 
 
+def describe_band(bands_hz) -> dict:
+    """Statistics of a band label (a 1/3-octave centre in Hz, e.g. the resonance band): a mean
+    of labels means nothing, so ``mean`` is the most frequent band (the lower one on a tie) and
+    ``counts`` how many runs gave each band ({"10": 7, "8": 3, ...}); spread and interval are
+    NaN; ``few_seeds`` as in :func:`describe`.
+
+    >>> d = describe_band([10.0, 8.0, 10.0])
+    >>> d["mean"], d["counts"]
+    (10.0, {'10': 2, '8': 1})
+    """
+    v = _finite(bands_hz)
+    values, counts = np.unique(v, return_counts=True)
+    order = sorted(zip(values, counts), key=lambda vc: (-vc[1], vc[0]))
+    return {"n": int(v.size), "mean": float(order[0][0]) if order else math.nan,
+            "std": math.nan, "ci_low": math.nan, "ci_high": math.nan, "half_width": math.nan,
+            "counts": {f"{b:g}": int(k) for b, k in order}, "few_seeds": v.size < MIN_SEEDS}
+
+
 def describe_ratio(pct_changes, level: float = LEVEL) -> dict:
     """Statistics of percentage changes of a positive quantity (F_case / F_ref - 1, in %),
     formed on their log ratios: the mean and the Student-t interval of 20 log10(F_case /
