@@ -88,11 +88,17 @@ def save(result: CaseResult, folder: Path) -> Path:
 
     >>> save(result, Path("results/case4/mine"))          # doctest: +SKIP
     """
+    return write_folder(Path(folder), lambda tmp: write_files(result, tmp))
+
+
+def write_folder(folder: Path, write) -> Path:
+    """Fill `folder` atomically: write(tmp) fills a temporary folder beside it, which is then
+    renamed into place (a folder already there is replaced only once the new one is whole)."""
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
     try:
-        write_files(result, tmp)
+        write(tmp)
         os.chmod(tmp, 0o755)
         if folder.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))

@@ -1,0 +1,138 @@
+"""The loaded track's linear dynamics from Python: :func:`modes` (natural frequencies, damping
+ratios and mode shapes at one operating point) and :func:`modes_vs_load` (the slab modes
+against the static load, empty track included).
+
+The train stands on a smooth rail with its leading bogie over the observed slab (or where
+`x_front_m` puts its first wheel); the model is linearised at that static equilibrium with the
+generated exact Jacobian (docs/model.md, "Natural frequencies under load").
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from fstdyn.runtime.case import modal
+from fstdyn.runtime.case import results as case_results
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.case.config import RunError
+from fstdyn.runtime.case.modal import LOAD_FACTORS, ModalReport
+from fstdyn.runtime.core import metrics
+from fstdyn.runtime.core.statics import StaticError
+from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.provenance import provenance
+from fstdyn.runtime.report import modes as report_modes
+
+from .cases import Case
+from .running import comparison_key
+
+__all__ = ["modes", "modes_vs_load", "write_modes", "check_load", "ModalReport", "LOAD_FACTORS"]
+
+
+def check_load(load: float) -> float:
+    """A load factor as a float, 0 (empty track) to 5 (x the nominal static wheel load), or
+    InputError."""
+    try:
+        v = float(load)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and 0 <= v <= 5):
+        raise InputError("load factor", load, "a number from 0 (empty track) to 5 (x the "
+                         "nominal static wheel load)")
+    return v
+
+
+def _analyse(model, case: Case, load: float, x_front_m: float | None) -> ModalReport:
+    try:
+        return modal.analyse(model, case.config, check_load(load), x_front_m)
+    except StaticError as exc:
+        raise RunError(f"{case.name}: {exc}") from None
+
+
+def modes(case: Case | str, *, load_factor: float = 1.0, x_front_m: float | None = None,
+          model=None) -> ModalReport:
+    """The natural frequencies and damping ratios of a case's loaded coupled track.
+
+    Parameters
+    ----------
+    case : Case or str
+        A :class:`Case`, a shipped name (``"case4"``) or a TOML case file path.
+    load_factor : float
+        The static wheel load over the nominal P0 (-): 1 the car as given, 0 the empty track.
+    x_front_m : float, optional
+        The first wheel's position along the rail (m); default: the leading bogie centred on
+        the observed slab.
+    model : optional
+        An already loaded model of the case's spec.
+
+    Returns
+    -------
+    ModalReport
+        ``fundamental`` (the mode with the observed slab's largest bounce share: Hz, %, shares),
+        ``eq5_hz`` (the slab alone on its isolators at their operating stiffness), ``band_hz``
+        (the band of slab modes), ``rows`` (the listed modes, user units in the keys).
+
+    Examples
+    --------
+    >>> import fstdyn
+    >>> r = fstdyn.modes(fstdyn.Case.table4("case1").reduced())        # doctest: +SKIP
+    >>> round(r.fundamental["f [Hz]"], 1), round(r.eq5_hz, 2)          # doctest: +SKIP
+    """
+    case = Case.resolve(case)
+    load_factor = check_load(load_factor)
+    model = model or case_run.load_model(case.config.spec, None)[0]
+    return _analyse(model, case, load_factor, x_front_m)
+
+
+def modes_vs_load(cases: Iterable[Case | str], *, load_factors: Iterable[float] = LOAD_FACTORS,
+                  x_front_m: float | None = None) -> dict[str, list[ModalReport]]:
+    """:func:`modes` of each case at each load factor (default 0, 0.25, ... 1.5; 0 is the empty
+    track), keyed by case name; cases on the same model spec share one loaded model.
+
+    >>> s = fstdyn.modes_vs_load(["case1", "case4"])                    # doctest: +SKIP
+    >>> [r.fundamental["f [Hz]"] for r in s["case4"]]                   # doctest: +SKIP
+    """
+    loads = [check_load(k) for k in load_factors]
+    if not loads:
+        raise InputError("load factors", "", "at least one load factor")
+    out: dict[str, list[ModalReport]] = {}
+    for c in cases:
+        case = Case.resolve(c)
+        model = case_run.load_model(case.config.spec, None)[0]
+        out[case.name] = [_analyse(model, case, k, x_front_m) for k in loads]
+    return out
+
+
+def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalReport]],
+                cases: Iterable[Case], out: str | Path, figures: bool = True) -> Path:
+    """Write the modes (CSV per case), the load sweep (CSV, Markdown) and, with figures, the
+    frequency-against-load figure (PNG, PDF) into ``out/modes_<names>/<key>/``, atomically,
+    with ``provenance.json`` (version, commit, the cases' configurations) beside them; the key
+    is a hash of the cases' keys, and ``out/modes_<names>/latest`` points at the folder.
+
+    >>> folder = fstdyn.dynamics.write_modes(reports, sweeps, cases, "results")   # doctest: +SKIP
+    """
+    cases = list(cases)
+    key = comparison_key([c.key for c in cases] + [repr(sorted(
+        (n, [r.load_factor for r in rs], [r.x_front_m for r in rs]) for n, rs in sweeps.items()))])
+    folder = case_results.tagged_folder(Path(out), "modes_" + "_".join(c.name for c in cases), key)
+
+    def write(tmp: Path) -> None:
+        for name, r in reports.items():
+            report_modes.write_csv(r.rows, tmp / f"modes_{name}.csv")
+        every = [r for rs in sweeps.values() for r in rs]
+        if every:
+            report_modes.write_csv([r.summary_row() for r in every], tmp / "frequency_vs_load.csv")
+            (tmp / "frequency_vs_load.md").write_text(report_modes.sweep_markdown(every),
+                                                      encoding="utf-8")
+            if figures:
+                from fstdyn.runtime.report.modes_figures import frequency_vs_load
+                frequency_vs_load(sweeps, tmp / "frequency_vs_load")
+        record = provenance({c.name: c.config.to_dict() for c in cases})
+        record["key"] = key
+        (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))
+    case_results.write_folder(folder, write)
+    case_results.point_latest(folder)
+    return folder

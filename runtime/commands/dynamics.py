@@ -1,0 +1,83 @@
+"""`fstdyn modes CASE...`: natural frequencies and damping ratios of the loaded coupled track.
+
+The argparse face of :mod:`fstdyn.dynamics`: per case, the modes at the operating point (the
+train standing, its leading bogie over the observed slab, `--load` x its static load), the
+paper's single-mass Eq. 5 frequency and the paper's printed value beside the coupled one; then
+the fundamental slab mode against the static load (0 = empty track to 1.5 x nominal) for all
+the cases, as a table and one figure, written to DIR/modes_<names>/<key>/.
+
+Exit status: 0 done; 2 bad input (one line); 1 no usable static equilibrium (one line).
+"""
+from __future__ import annotations
+
+import sys
+
+from fstdyn.runtime.case import files as case_files
+from fstdyn.runtime.commands import options as commands_options
+
+HELP = "natural frequencies of the loaded track (modes, damping, against the static load)"
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "modes", help=HELP,
+        description="Linearise the coupled model at the static equilibrium of the standing "
+                    "train (exact Jacobian) and list the natural frequencies, damping ratios "
+                    "and energy shares of the modes of the observed slab, the band of slab "
+                    "modes and the car's modes, beside the paper's single-mass Eq. 5 "
+                    "frequency; then the fundamental slab mode against the static load "
+                    "(see docs/user-guide.md, 'fstdyn modes').")
+    p.add_argument("cases", nargs="+", metavar="CASE",
+                   help="case1..case5 (Table 4), another shipped group, or a TOML case file")
+    p.add_argument("--load", type=float, default=1.0, metavar="FACTOR",
+                   help="static wheel load / nominal for the mode list (default 1; 0 = empty track)")
+    p.add_argument("--loads", default=None, metavar="F1,F2,...",
+                   help="load factors of the sweep (default 0,0.25,...,1.5); 'none' for no sweep")
+    p.add_argument("--x-front", type=float, default=None, dest="x_front", metavar="m",
+                   help="first wheel's position along the rail, m (default: the leading bogie "
+                        "centred on the observed slab)")
+    p.add_argument("--spec", default=None, metavar="SPEC.toml",
+                   help="model spec tables ([model.rail] n_modes, [model.slab] n_slabs, ...)")
+    commands_options.add_output_flags(
+        p, out_help="results folder (default: results); written to DIR/modes_<names>/<key>/")
+    p.set_defaults(func=run)
+
+
+def _loads(text: str | None) -> list[float]:
+    from fstdyn import dynamics
+    if text is None:
+        return list(dynamics.LOAD_FACTORS)
+    if text.strip().lower() == "none":
+        return []
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        from fstdyn.runtime.errors import InputError
+        raise InputError("--loads", text, "comma-separated load factors, e.g. 0,0.5,1,1.5") from None
+
+
+def run(args) -> int:
+    from fstdyn import dynamics
+    from fstdyn.cases import Case
+    from fstdyn.runtime.report import modes as report_modes
+    log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    cases = [Case.from_settings(case_files.apply_flags(case_files.resolve(c), args))
+             for c in args.cases]
+    dynamics.check_load(args.load)
+    loads = [dynamics.check_load(k) for k in _loads(args.loads)]
+    reports, sweeps = {}, {}
+    for case in cases:
+        log(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()})")
+        reports[case.name] = dynamics.modes(case, load_factor=args.load, x_front_m=args.x_front)
+        print(report_modes.modes_text(reports[case.name]) + "\n")
+        if loads:
+            log(f"{case.name}: load sweep {', '.join(f'{k:g}' for k in loads)}")
+            sweeps[case.name] = dynamics.modes_vs_load([case], load_factors=loads,
+                                                       x_front_m=args.x_front)[case.name]
+    if sweeps:
+        print("Fundamental slab mode against the static load (coupled model; Eq. 5: the slab "
+              "alone on its isolators at the same stiffness):")
+        print(report_modes.sweep_text([r for rs in sweeps.values() for r in rs]))
+    folder = dynamics.write_modes(reports, sweeps, cases, args.out, figures=not args.no_plots)
+    print(f"\nresults in {folder}/")
+    return 0

@@ -1,0 +1,107 @@
+"""The loaded track's linearisation (`fstdyn modes`, fstdyn.modes): exact single-slab closed
+forms, the physics of the load sweep, and the command."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import fstdyn
+from fstdyn.runtime.cli import main
+from fstdyn.runtime.core import linear
+from fstdyn.runtime.core.model import Model
+from fstdyn.runtime.case.run import parameter_values
+from fstdyn.generator import beams
+
+
+@pytest.fixture(scope="module")
+def reduced():
+    return fstdyn.Case.table4("case1").reduced()
+
+
+def _decoupled(case):
+    """The rail all but cut from the slabs (1e-6 N/m fasteners, no damping): each slab a rigid
+    body on its isolators, whose bounce frequency and damping have closed forms."""
+    return case.with_parameters(K_f=1e-6, C_f=0.0)
+
+
+def slab_alone(vals: dict, spec, K_iso: float):
+    """(M, C, K) of one free-free slab on its isolators of stiffness K_iso (N/m), assembled
+    here from the beam shapes (generator/beams.py), not from the generated model."""
+    sl = spec.slab
+    M_s = vals["rho_s"] * vals["w_s"] * vals["t_s"] * sl.length
+    I_s = vals["w_s"] * vals["t_s"] ** 3 / 12
+    Sg = beams.slab_shapes(sl.n_bending, sl.length, np.asarray(sl.isolator_positions))
+    K_n = np.asarray(beams.slab_modal_stiffness(sl.n_bending, vals["E_s"], I_s, sl.length), float)
+    n = Sg.shape[1]
+    return (M_s * np.eye(n), vals["Cv"] * Sg.T @ Sg,
+            np.diag(K_n.ravel()[:n]) + K_iso * Sg.T @ Sg)
+
+
+@pytest.mark.parametrize("name", ["case1", "case4"])
+def test_empty_slab_on_its_isolators_matches_the_slab_alone(reduced, name):
+    """The rail all but cut from the slabs: each slab is a free-free beam on its isolators at
+    K(0), whose modes follow from a 5 x 5 eigenproblem assembled independently."""
+    case = _decoupled(fstdyn.Case.table4(name).reduced())
+    model = Model.load(case.config.spec)
+    vals = parameter_values(case.config)
+    op = linear.operating_point(model, vals, load_factor=0.0)
+    m = linear.modes(linear.linearise(model, op))
+    Kv, a, lh = vals["Kv"], vals["alpha"], vals["l_hat"]
+    K0 = Kv * (1 + a * (1 - 1 / lh))                    # Eq. 5 at x = 0, closed form
+    M, C, K = slab_alone(vals, case.config.spec, K0)
+    n = M.shape[0]
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-K / M[0, 0], -C / M[0, 0]]])
+    lam = np.linalg.eigvals(A)
+    lam = lam[lam.imag > 0]
+    f_ref, z_ref = np.sort(np.abs(lam)) / (2 * np.pi), (-lam.real / np.abs(lam))[np.argsort(np.abs(lam))]
+    # the identical slabs share these frequencies: every mode in which the observed slab moves
+    # is one of the slab-alone modes
+    moving = np.flatnonzero(m.share("observed") > 1e-6)
+    for i in moving:
+        k = int(np.argmin(np.abs(f_ref - m.f_hz[i])))
+        assert m.f_hz[i] == pytest.approx(f_ref[k], rel=1e-8)
+        assert m.zeta[i] == pytest.approx(z_ref[k], rel=1e-6)
+    # its lowest, the bounce, is close to (not at: the isolators couple bounce and bending)
+    # the single-mass Eq. 5 frequency
+    f5 = math.sqrt(5 * K0 / M[0, 0]) / (2 * math.pi)
+    assert linear.single_mass_frequency(model, op) == pytest.approx(f5, rel=1e-12)
+    assert f_ref[0] == pytest.approx(f5, rel=1e-3) and f_ref[0] < f5
+    assert np.allclose(m.energy.sum(axis=0), 1.0)
+
+
+def test_load_sweep_steel_spring_is_load_independent_and_qzs_stiffens(reduced):
+    s = fstdyn.modes_vs_load([reduced, fstdyn.Case.table4("case4").reduced()],
+                             load_factors=[0.0, 0.5, 1.0, 1.5])
+    steel = [r.fundamental["f [Hz]"] for r in s["case1"]]
+    qzs = [r.fundamental["f [Hz]"] for r in s["case4"]]
+    # a linear isolator: once the wheels are on the rail, the load does not change the modes
+    assert max(steel[1:]) - min(steel[1:]) < 1e-3 * steel[1]
+    # the wheelsets' mass on the slab lowers the loaded frequency below the empty track's
+    assert steel[1] < steel[0]
+    # the QZS isolator stiffens under load: its slab mode rises with the load
+    assert qzs[1] < qzs[2] < qzs[3]
+    eq5 = [r.eq5_hz for r in s["case4"]]
+    assert eq5[1] < eq5[2] < eq5[3]
+    assert s["case1"][2].eq5_hz == pytest.approx(math.sqrt(5e7 / 12000) / (2 * math.pi), rel=1e-9)
+
+
+def test_modes_command_prints_the_paper_value_and_writes_the_sweep(tmp_path, capsys, reduced):
+    spec = tmp_path / "reduced.toml"
+    spec.write_text("[model.rail]\nn_modes = 130\n[model.slab]\nn_slabs = 13\n"
+                    "[model.train]\nn_cars = 1\n")
+    rc = main(["modes", "case1", "--spec", str(spec), "--loads", "0,1", "--no-plots",
+               "--quiet", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "the paper prints 10.0 Hz" in out and "Eq. 5" in out
+    folder = next((tmp_path / "modes_case1").glob("*/frequency_vs_load.csv")).parent
+    rows = (folder / "frequency_vs_load.csv").read_text().splitlines()
+    assert len(rows) == 3 and (folder / "provenance.json").is_file()
+
+
+def test_modes_command_refuses_a_bad_load_in_one_line(capsys):
+    assert main(["modes", "case1", "--load", "-1", "--loads", "none", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "load factor" in err
