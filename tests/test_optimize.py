@@ -206,6 +206,22 @@ def test_optimize_command_static(fstdyn, tmp_path, capsys):
     assert conf["problem"]["design"]["fixed"]["alpha"] == 0.0
 
 
+def test_a_run_stopped_at_its_iteration_limit_is_a_last_iterate_and_exits_1(fstdyn, tmp_path,
+                                                                            capsys):
+    """Ipopt stopping at max_iter has not converged: exit status 1, its point is called the
+    last iterate (never the optimum) and the reason is one line on stderr."""
+    spec = tmp_path / "s.toml"
+    spec.write_text('kind = "static"\nname = "qzs"\n[operating_point]\nF_op_kN = 10.0\n')
+    assert fstdyn(["optimize", str(spec), "--max-iter", "1", "--no-plots", "--quiet",
+                   "--out", str(tmp_path)]) == 1
+    out, err = capsys.readouterr()
+    assert "Last iterate:" in out and "Optimum" not in out
+    assert "Maximum_Iterations_Exceeded (max_iter = 1)" in err and "not an optimum" in err
+    assert fstdyn(["optimize", str(spec), "--no-plots", "--quiet", "--out", str(tmp_path)]) == 0
+    out, err = capsys.readouterr()
+    assert "Optimum:" in out and "last iterate" not in out and "not converged" not in err
+
+
 def test_optimize_api_returns_the_result_and_its_files(tmp_path):
     spec = tmp_path / "s.toml"
     spec.write_text('kind = "static"\nname = "lin"\n[design]\nKv_kN_per_mm = [5.0, 30.0]\n'

@@ -3,13 +3,17 @@
 The argparse face of the Python API (:mod:`fstdyn.studies`: ``optimize``,
 ``gradient_check``): this module reads the arguments, calls the API, prints the report and
 returns the exit status: 0 a converged, feasible (and, re-simulated, safe) optimum or a
-passed sensitivity check; 1 otherwise; 2 bad input (one line).
+passed sensitivity check; 1 otherwise (a run that stops before converging, at its iteration
+limit for instance, reports its last iterate, never an "optimum", and says why it stopped);
+2 bad input (one line).
 """
 from __future__ import annotations
 
+import sys
 import time
 
 from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.optimize.design import stop_note
 from fstdyn.runtime.optimize.static import StaticResult
 from fstdyn.runtime.report.optimize import dynamic_report, static_report
 
@@ -65,6 +69,9 @@ def run(args) -> int:
                           progress=not args.quiet, max_iter=args.max_iter,
                           full_check=not args.no_full_check)
     print(static_report(res) if isinstance(res, StaticResult) else dynamic_report(res))
-    took = "" if isinstance(res, StaticResult) else f" ({time.perf_counter() - t0:.0f} s)"
-    print(f"\nresults in {res.folder}/: {', '.join(res.files)}{took}")
+    print(f"\nresults in {res.folder}/: {', '.join(res.files)} "
+          f"({time.perf_counter() - t0:.0f} s)")
+    note = stop_note(res.ipopt, res.problem.max_iter)
+    if note:
+        print(f"fstdyn optimize: {note}", file=sys.stderr)
     return 0 if res.ok else 1

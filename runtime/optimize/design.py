@@ -34,6 +34,25 @@ def user_value(name: str, si: float) -> float:
     return si / USER[name][1]
 
 
+def point_name(converged: bool) -> str:
+    """What to call the design an Ipopt run returns: 'optimum' only when Ipopt converged (to
+    its tolerance or its acceptable level); otherwise 'last iterate' (an iteration limit, a
+    restoration failure, ...: the point where it stopped, not a minimum)."""
+    return "optimum" if converged else "last iterate"
+
+
+def stop_note(ipopt: dict, max_iter: int | None = None) -> str:
+    """One line on why a run that did not converge stopped ('' when it converged)."""
+    if ipopt.get("success"):
+        return ""
+    status = str(ipopt.get("return_status", "unknown"))
+    limit = (f" (max_iter = {max_iter})" if max_iter is not None and
+             status == "Maximum_Iterations_Exceeded" else "")
+    return (f"not converged: Ipopt stopped with {status}{limit} after "
+            f"{ipopt.get('iter_count', '?')} iterations; the design reported is its last iterate, "
+            f"not an optimum")
+
+
 def fmt_design(values: dict) -> str:
     """'Kv 15 kN/mm, alpha 0.8, L 10 mm, l_hat 0.6' (linear springs: 'steel spring 10 kN/mm')."""
     if values.get("alpha", 0.0) == 0.0:

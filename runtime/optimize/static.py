@@ -44,6 +44,7 @@ from fstdyn.runtime.optimize.design import (
     Design,
     default_design,
     group_values,
+    point_name,
     user_value,
 )
 from fstdyn.runtime.optimize.ipopt import ipopt_options, IterationPrinter, violation
@@ -340,7 +341,7 @@ def solve_static(prob: StaticProblem, progress: Callable[[str], None] | None = N
         ok = [r for r in runs if r["success"]] or runs
         best = min(ok, key=lambda r: r["objective_kN_mm"])
         opt_vals = dsn.unscaled(best["x"][:-1])
-        ev = evaluate_static(opt_vals, prob, F_op, name="optimum")
+        ev = evaluate_static(opt_vals, prob, F_op, name=point_name(best["success"]))
         K_chk = ev.checks[1]
         if K_chk.ok or refinements >= 3:
             break

@@ -39,7 +39,8 @@ def static_report(res: optimize_static.StaticResult) -> str:
         + ", ".join(f"{s['start']} {s['objective_kN_mm']:.6g} ({s['iter_count']} it)"
                     for s in res.ipopt["starts"]) + f"), {res.ipopt['wall_s']:.2f} s",
         "",
-        f"Optimum: {optimize_design.fmt_design(o.values)}; x_op = "
+        f"{optimize_design.point_name(res.ipopt['success']).capitalize()}: "
+        f"{optimize_design.fmt_design(o.values)}; x_op = "
         + (f"{o.x_op / MM:.4f} mm, K(x_op) = {o.objective / KN_PER_MM:.6f} kN/mm"
            if o.x_op is not None else "none"),
         "Re-evaluated independently (closed-form law in NumPy, dense grid; generated functions "
@@ -67,6 +68,7 @@ def static_report(res: optimize_static.StaticResult) -> str:
 def dynamic_report(res: optimize_dynamic.DynamicResult) -> str:
     pr = res.problem
     o, s = res.optimum, res.start
+    name = optimize_design.point_name(res.success)
     unit = optimize_dynamic.QUANTITIES[pr.quantity][2]
     m = res.model
     lines = [
@@ -85,16 +87,16 @@ def dynamic_report(res: optimize_dynamic.DynamicResult) -> str:
         f"{res.evaluations['simulations']['nominal']} nominal + "
         f"{res.evaluations['simulations']['sensitivity']} sensitivity simulations",
         f"  start:   {optimize_design.fmt_design(s['values'])}",
-        f"  optimum: {optimize_design.fmt_design(o['values'])}",
+        f"  {name + ':':13s}{optimize_design.fmt_design(o['values'])}",
         "",
-        f"{'':34s}{'start':>12s}{'optimum':>12s}",
+        f"{'':34s}{'start':>12s}{name:>13s}",
         f"{'objective (dB)':34s}{s['objective_dB']:12.3f}{o['objective_dB']:12.3f}",
     ]
     for k, lab, form in (("slab_mm", "max slab (mm)", ".4f"), ("rail_mm", "max rail (mm)", ".4f"),
                          ("wheel_load_reduction", "wheel-load reduction", ".4f")):
         for src, what in (("ks", "KS"), ("true_max", "sampled max")):
             lines.append(f"{lab + ' ' + what:34s}{s[src][k]:12{form}}{o[src][k]:12{form}}")
-    lines.append("KS minus true maximum at the optimum (relative): "
+    lines.append(f"KS minus true maximum at the {name} (relative): "
                  + ", ".join(f"{v:.2e}" for v in o["ks_minus_true_relative"]))
     lines.append(f"objective recomputed with metrics.band_rms: {o['objective_check_dB']:.6f} dB")
     fm = res.full_model
@@ -104,6 +106,7 @@ def dynamic_report(res: optimize_dynamic.DynamicResult) -> str:
                   + "".join(f"{b:>8g}Hz" for b in pr.bands) + f"{'comb dB':>9s}{'safe':>6s}"]
         for n, r in fm["runs"].items():
             safe = r["complete"] and all(c["ok"] for c in r["safety"])
+            n = name if n == "optimum" else n
             lines.append(f"{n:12s}{r['max_slab_mm']:9.3f}{r['max_rail_mm']:9.3f}"
                          f"{r['wheel_load_reduction']:7.3f}"
                          + "".join(f"{r['VAL_bands_dB'][str(b)]:10.2f}" for b in pr.bands)
@@ -111,6 +114,6 @@ def dynamic_report(res: optimize_dynamic.DynamicResult) -> str:
         ro = fm["runs"]["optimum"]
         for c in fm["runs"]:
             if c != "optimum":
-                lines.append(f"optimum vs {c}: combined {'/'.join(f'{b:g}' for b in pr.bands)} "
+                lines.append(f"{name} vs {c}: combined {'/'.join(f'{b:g}' for b in pr.bands)} "
                              f"Hz slab VAL {ro[f'VAL_combined_change_vs_{c}_dB']:+.2f} dB")
     return "\n".join(lines)

@@ -35,7 +35,7 @@ def stiffness_figure(designs: Mapping[str, dict], limit: float, stem, x_op: Mapp
     for name, v in designs.items():
         K = stiffness(v, xs) / KN_PER_MM
         F = force(v, xs) / 1e3
-        lw = 2.4 if name == "optimum" else 1.4
+        lw = 2.4 if name in ("optimum", "last iterate") else 1.4
         line, = axK.plot(xs / MM, K, lw=lw, label=f"{name}: {fmt_design(v)}")
         axF.plot(xs / MM, F, lw=lw, color=line.get_color(), label=f"{name}")
         xo = x_op.get(name)
@@ -105,7 +105,7 @@ def spectra_figure(runs: Mapping[str, dict], stem, bands=(8.0, 10.0, 12.5)) -> l
     for name, r in runs.items():
         f = np.asarray(r["bands_hz"], float)
         nominal = f
-        lw = 2.4 if name == "optimum" else 1.4
+        lw = 2.4 if name in ("optimum", "last iterate") else 1.4
         a1.plot(f, np.asarray(r["VAL_dB"], float), "o-", ms=3, lw=lw, label=name)
         force = r.get("slab_support_force_band_N")
         if force is not None:
