@@ -87,7 +87,7 @@ def dynamic_report(res: optimize_dynamic.DynamicResult) -> str:
         f"{res.evaluations['simulations']['nominal']} nominal + "
         f"{res.evaluations['simulations']['sensitivity']} sensitivity simulations",
         f"  start:   {optimize_design.fmt_design(s['values'])}",
-        f"  {name + ':':13s}{optimize_design.fmt_design(o['values'])}",
+        f"  {name + ':':14s}{optimize_design.fmt_design(o['values'])}",
         "",
         f"{'':34s}{'start':>12s}{name:>13s}",
         f"{'objective (dB)':34s}{s['objective_dB']:12.3f}{o['objective_dB']:12.3f}",
