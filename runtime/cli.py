@@ -23,7 +23,7 @@ SUBCOMMANDS = (
     "fstdyn.runtime.commands.simulate",   # fstdyn simulate, fstdyn compare
     "fstdyn.runtime.commands.study",      # fstdyn ensemble, fstdyn sweep
     "fstdyn.runtime.commands.optimize",   # fstdyn optimize
-    "fstdyn.runtime.commands.dynamics",   # fstdyn modes
+    "fstdyn.runtime.commands.dynamics",   # fstdyn modes, fstdyn frf
 )
 
 

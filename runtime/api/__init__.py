@@ -4,7 +4,8 @@ The Python API. A :class:`Case` is an isolator design on a track, run and irregu
 :func:`simulate` runs it and returns a :class:`Result` (summary with units, time series by name,
 figures, files, xarray export); :func:`compare`, :func:`ensemble`, :func:`sweep` and
 :func:`optimize` do what the commands of the same names do; :func:`modes` and
-:func:`modes_vs_load` give the loaded track's natural frequencies; :mod:`fstdyn.qzs` is the isolator
+:func:`modes_vs_load` give the loaded track's natural frequencies, :func:`frf` its frequency
+response; :mod:`fstdyn.qzs` is the isolator
 law. SI units inside; user units (mm, kN/mm, km/h) only in names that say so.
 
 Examples
@@ -31,7 +32,7 @@ _EXPORTS = {
     "Case": "cases", "Result": "results", "load": "results",
     "simulate": "running", "compare": "running", "generate": "running",
     "ensemble": "studies", "sweep": "studies", "optimize": "studies",
-    "modes": "dynamics", "modes_vs_load": "dynamics",
+    "modes": "dynamics", "modes_vs_load": "dynamics", "frf": "dynamics",
 }
 __all__ = ["__version__", "qzs", *_EXPORTS]
 

@@ -1,6 +1,7 @@
 """The loaded track's linear dynamics from Python: :func:`modes` (natural frequencies, damping
-ratios and mode shapes at one operating point) and :func:`modes_vs_load` (the slab modes
-against the static load, empty track included).
+ratios and mode shapes at one operating point), :func:`modes_vs_load` (the slab modes against
+the static load, empty track included) and :func:`frf` (the frequency response, with the
+insertion loss against the reference track).
 
 The train stands on a smooth rail with its leading bogie over the observed slab (or where
 `x_front_m` puts its first wheel); the model is linearised at that static equilibrium with the
@@ -18,17 +19,19 @@ from fstdyn.runtime.case import modal
 from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.case.config import RunError
-from fstdyn.runtime.case.modal import LOAD_FACTORS, ModalReport
+from fstdyn.runtime.case.modal import LOAD_FACTORS, FrequencyResponse, ModalReport
 from fstdyn.runtime.core import metrics
 from fstdyn.runtime.core.statics import StaticError
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.provenance import provenance
+from fstdyn.runtime.report import frf as report_frf
 from fstdyn.runtime.report import modes as report_modes
 
 from .cases import Case
 from .running import comparison_key
 
-__all__ = ["modes", "modes_vs_load", "write_modes", "check_load", "ModalReport", "LOAD_FACTORS"]
+__all__ = ["modes", "modes_vs_load", "write_modes", "frf", "write_frf", "check_load",
+           "ModalReport", "FrequencyResponse", "LOAD_FACTORS"]
 
 
 def check_load(load: float) -> float:
@@ -132,6 +135,73 @@ def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalRep
                 frequency_vs_load(sweeps, tmp / "frequency_vs_load")
         record = provenance({c.name: c.config.to_dict() for c in cases})
         record["key"] = key
+        (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))
+    case_results.write_folder(folder, write)
+    case_results.point_latest(folder)
+    return folder
+
+
+def frf(case: Case | str, *, load_factor: float = 1.0, x_front_m: float | None = None,
+        f_min_hz: float = 1.0, f_max_hz: float = 200.0, model=None) -> FrequencyResponse:
+    """The frequency response of a case's loaded coupled track and of its reference track (the
+    same rail and fasteners with the slabs held to the invert; both on a rigid invert).
+
+    Inputs: ``"force"``, a harmonic force on the rail above the observed slab's mid-point (N);
+    ``"roughness"``, a harmonic roughness under the wheel nearest that point (m), the car in the
+    loop. Outputs: ``"rail"`` and ``"slab"`` displacement there (m), ``"contact"`` force of that
+    wheel (N), the force into the invert ``"invert_observed"`` (the observed slab's isolators)
+    and ``"invert_all"`` (all isolators) (N).
+
+    Parameters
+    ----------
+    case, load_factor, x_front_m, model : as for :func:`modes`.
+    f_min_hz, f_max_hz : float
+        The 1/3-octave bands covering this range (Hz); default 1-200 Hz.
+
+    Returns
+    -------
+    FrequencyResponse
+        ``f_hz``, ``H`` and ``H_ref`` (frequency, output, input; SI), ``bands``, ``band_ms`` and
+        ``band_ms_ref`` (per band the mean |H|^2), ``insertion_loss(output, input)`` (dB per band).
+
+    Examples
+    --------
+    >>> r = fstdyn.frf(fstdyn.Case.table4("case1").reduced())           # doctest: +SKIP
+    >>> r.insertion_loss("invert_all", "force")                          # doctest: +SKIP
+    """
+    case = Case.resolve(case)
+    load_factor = check_load(load_factor)
+    if not (0 < float(f_min_hz) <= float(f_max_hz) <= 1000):
+        raise InputError("frequency range", f"{f_min_hz}-{f_max_hz} Hz",
+                         "0 < f_min <= f_max <= 1000 Hz")
+    model = model or case_run.load_model(case.config.spec, None)[0]
+    try:
+        return modal.frequency_response(model, case.config, load_factor, x_front_m,
+                                        float(f_min_hz), float(f_max_hz))
+    except StaticError as exc:
+        raise RunError(f"{case.name}: {exc}") from None
+
+
+def write_frf(r: FrequencyResponse, case: Case, out: str | Path, figures: bool = True) -> Path:
+    """Write ``spectra.csv``, ``bands.csv``, ``summary.txt`` and, with figures, one figure per
+    input (PNG, PDF) into ``out/frf_<case>/<key>/`` atomically, with ``provenance.json``;
+    ``out/frf_<case>/latest`` points at the folder.
+
+    >>> folder = fstdyn.dynamics.write_frf(r, case, "results")          # doctest: +SKIP
+    """
+    key = comparison_key([case.key, repr((r.load_factor, r.x_front_m, r.bands.n.tolist()))])
+    folder = case_results.tagged_folder(Path(out), f"frf_{case.name}", key)
+
+    def write(tmp: Path) -> None:
+        report_frf.write_spectra(r, tmp / "spectra.csv")
+        report_frf.write_bands(r, tmp / "bands.csv")
+        (tmp / "summary.txt").write_text(report_frf.frf_text(r) + "\n", encoding="utf-8")
+        if figures:
+            from fstdyn.runtime.report.frf_figures import frf_figure
+            for inp in r.inputs:
+                frf_figure(r, inp, tmp / f"frf_{inp}")
+        record = provenance({case.name: case.config.to_dict()})
+        record.update(key=key, load_factor=r.load_factor, x_front_m=r.x_front_m)
         (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))
     case_results.write_folder(folder, write)
     case_results.point_latest(folder)

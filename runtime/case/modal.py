@@ -1,5 +1,6 @@
 """The natural frequencies of a case's loaded track: one operating point, or a sweep over the
-static load (docs/model.md, "Natural frequencies under load").
+static load (docs/model.md, "Natural frequencies under load"); and its frequency response
+beside the reference track's (docs/model.md, "Frequency response").
 
 A case gives the physical values and the model spec; core/linear.py does the numerics. The
 rows here are in user units (Hz, %, mm, kN, kN/mm), labelled.
@@ -12,7 +13,7 @@ import numpy as np
 
 from fstdyn.runtime.case.config import CaseConfig
 from fstdyn.runtime.case.run import parameter_values
-from fstdyn.runtime.core import linear, statics
+from fstdyn.runtime.core import frf, linear, metrics, statics
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.model import Model
 
@@ -109,3 +110,54 @@ def sweep_arrays(reports: list[ModalReport]) -> dict[str, np.ndarray]:
             "eq5": np.array([r.eq5_hz for r in reports]),
             "band_lo": np.array([r.band_hz[0] for r in reports]),
             "band_hi": np.array([r.band_hz[1] for r in reports])}
+
+
+# ------------------------------------------------------------------------------ frequency response
+@dataclass
+class FrequencyResponse:
+    """A case's frequency response at one operating point, and its reference track's.
+
+    f_hz: the grid (Hz); H, H_ref: (len(f), outputs, inputs) complex transfer functions of the
+    track and of the reference track (slabs held to the invert), SI (m/N, N/N, m/m, N/m);
+    bands: the 1/3-octave bands; band_ms, band_ms_ref: per band the mean of |H|^2 over it."""
+    case: str
+    load_factor: float
+    x_front_m: float
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    f_hz: np.ndarray
+    H: np.ndarray
+    H_ref: np.ndarray
+    bands: object
+    band_ms: np.ndarray
+    band_ms_ref: np.ndarray
+
+    def insertion_loss(self, output: str = "invert_all", inp: str = "force") -> np.ndarray:
+        """Insertion loss per band (dB): the reference track's band level of the force into the
+        invert minus the floating slab track's (positive: the floating slab isolates)."""
+        o, i = self.outputs.index(output), self.inputs.index(inp)
+        return frf.db(self.band_ms_ref[:, o, i] / self.band_ms[:, o, i])
+
+    def insertion_loss_spectrum(self, output: str = "invert_all", inp: str = "force") -> np.ndarray:
+        """The insertion loss on the frequency grid (dB), 20 log10 |H_ref / H|."""
+        o, i = self.outputs.index(output), self.inputs.index(inp)
+        return frf.db(np.abs(self.H_ref[:, o, i]) ** 2 / np.abs(self.H[:, o, i]) ** 2)
+
+
+def frequency_response(model: Model, cfg: CaseConfig, load_factor: float = 1.0,
+                       x_front: float | None = None, f_lo: float = 1.0, f_hi: float = 200.0,
+                       inputs=("force", "roughness")) -> FrequencyResponse:
+    """The frequency response of a case's loaded track (core/frf.py), f_lo..f_hi (Hz, the
+    1/3-octave bands covering them), for the rail-force and wheel-roughness inputs."""
+    vals = parameter_values(cfg)
+    op = linear.operating_point(model, vals, x_front, load_factor)
+    inputs = tuple(i for i in inputs if not (op.empty and i == "roughness"))
+    fst = frf.state_space(model, op, inputs=inputs)
+    ref = frf.state_space(model, op, reference=True, inputs=inputs)
+    f = frf.frequency_grid([fst, ref], f_lo, f_hi)
+    H, H_ref = fst.response(f), ref.response(f)
+    bands = metrics.third_octave_bands(f_lo, f_hi)
+    return FrequencyResponse(case=cfg.case, load_factor=float(load_factor), x_front_m=op.x_front,
+                             inputs=inputs, outputs=fst.outputs, f_hz=f, H=H, H_ref=H_ref,
+                             bands=bands, band_ms=frf.band_mean_square(f, np.abs(H) ** 2, bands),
+                             band_ms_ref=frf.band_mean_square(f, np.abs(H_ref) ** 2, bands))

@@ -1,10 +1,13 @@
-"""`fstdyn modes CASE...`: natural frequencies and damping ratios of the loaded coupled track.
+"""`fstdyn modes CASE...` and `fstdyn frf CASE`: natural frequencies and damping ratios, and
+the frequency response, of the loaded coupled track.
 
 The argparse face of :mod:`fstdyn.dynamics`: per case, the modes at the operating point (the
 train standing, its leading bogie over the observed slab, `--load` x its static load), the
 paper's single-mass Eq. 5 frequency and the paper's printed value beside the coupled one; then
 the fundamental slab mode against the static load (0 = empty track to 1.5 x nominal) for all
-the cases, as a table and one figure, written to DIR/modes_<names>/<key>/.
+the cases, as a table and one figure, written to DIR/modes_<names>/<key>/. frf: the response
+to a rail force and to a wheel roughness beside the reference track's (slabs held to the
+invert), spectra and 1/3-octave bands, written to DIR/frf_<case>/<key>/.
 
 Exit status: 0 done; 2 bad input (one line); 1 no usable static equilibrium (one line).
 """
@@ -41,6 +44,48 @@ def register(sub) -> None:
     commands_options.add_output_flags(
         p, out_help="results folder (default: results); written to DIR/modes_<names>/<key>/")
     p.set_defaults(func=run)
+    r = sub.add_parser(
+        "frf", help="frequency response of the loaded track and its insertion loss",
+        description="The frequency response of the loaded coupled track (linearised at the "
+                    "standing train's static equilibrium) to a harmonic force on the rail above "
+                    "the observed slab and to a harmonic roughness under a wheel: receptance, "
+                    "contact force and the force into the invert (observed slab, all "
+                    "isolators), beside the reference track with the slabs held to the invert "
+                    "(insertion loss), as spectra and 1/3-octave bands (see "
+                    "docs/user-guide.md, 'fstdyn frf').")
+    r.add_argument("case", metavar="CASE",
+                   help="case1..case5 (Table 4), another shipped group, or a TOML case file")
+    r.add_argument("--load", type=float, default=1.0, metavar="FACTOR",
+                   help="static wheel load / nominal (default 1; 0 = empty track, force input only)")
+    r.add_argument("--x-front", type=float, default=None, dest="x_front", metavar="m",
+                   help="first wheel's position along the rail, m (default: the leading bogie "
+                        "centred on the observed slab)")
+    r.add_argument("--f-min", type=float, default=1.0, dest="f_min", metavar="Hz",
+                   help="lowest band centre, Hz (default 1)")
+    r.add_argument("--f-max", type=float, default=200.0, dest="f_max", metavar="Hz",
+                   help="highest band centre, Hz (default 200)")
+    r.add_argument("--spec", default=None, metavar="SPEC.toml",
+                   help="model spec tables ([model.rail] n_modes, [model.slab] n_slabs, ...)")
+    commands_options.add_output_flags(
+        r, out_help="results folder (default: results); written to DIR/frf_<case>/<key>/")
+    r.set_defaults(func=run_frf)
+
+
+def run_frf(args) -> int:
+    from fstdyn import dynamics
+    from fstdyn.cases import Case
+    from fstdyn.runtime.report import frf as report_frf
+    dynamics.check_load(args.load)
+    case = Case.from_settings(case_files.apply_flags(case_files.resolve(args.case), args))
+    if not args.quiet:
+        print(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()})",
+              file=sys.stderr, flush=True)
+    r = dynamics.frf(case, load_factor=args.load, x_front_m=args.x_front, f_min_hz=args.f_min,
+                     f_max_hz=args.f_max)
+    print(report_frf.frf_text(r))
+    folder = dynamics.write_frf(r, case, args.out, figures=not args.no_plots)
+    print(f"\nresults in {folder}/")
+    return 0
 
 
 def _loads(text: str | None) -> list[float]:

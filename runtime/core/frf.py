@@ -26,12 +26,14 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from fstdyn.runtime.core import linear, metrics, statics
+from fstdyn.runtime.core import integrate, linear, metrics, statics
 from fstdyn.runtime.core.model import Model, isolator_law
 
 #: The inputs: name -> (unit, meaning).
 INPUTS = {"force": ("N", "harmonic force on the rail above the observed slab's mid-point"),
-          "roughness": ("m", "harmonic roughness under the wheel nearest that point")}
+          "roughness": ("m", "harmonic roughness under the wheel nearest that point"),
+          "slab": ("N", "harmonic force on the observed slab at its mid-point (a check: the "
+                        "reference track's slabs do not move, so it has no response)")}
 
 #: The outputs: name -> (unit, meaning).
 OUTPUTS = {
@@ -163,8 +165,6 @@ def state_space(model: Model, op: linear.OperatingPoint, reference: bool = False
                 inputs=("force", "roughness")) -> StateSpace:
     """The linear system about `op` with the named inputs and all OUTPUTS; reference=True holds
     the slabs to the invert (the reference track: rail and fasteners on a rigid invert)."""
-    if op.empty and "roughness" in inputs:
-        raise ValueError("the roughness input needs a train on the track (load factor > 0)")
     lin = linear.linearise(model, op, slabs_fixed=reference)
     st = lin.states
     lay = model.layout
@@ -175,8 +175,16 @@ def state_space(model: Model, op: linear.OperatingPoint, reference: bool = False
     b_force = np.zeros(model.n_x)
     q = model.dof_slices["q"]
     b_force[model.n_dof + q.start:model.n_dof + q.stop] = rail[q]
-    B_cols, D_rows = [], []
+    # the slab-force input: T_n'' gains X_n(mid) / M_s per newton (observed slab's shapes)
+    b_slab = np.zeros(model.n_x)
+    if not reference:
+        T = model.dof_slices["T"]
+        M_s = linear.modal_masses(model, op.p)[T.start]
+        b_slab[model.n_dof + T.start:model.n_dof + T.stop] = J["Z_s"][mid][T] / M_s
+    B_cols = []
     wheel = excited_wheel(model, op) if lay.n_cars and not op.empty else None
+    if wheel is None and "roughness" in inputs:
+        raise ValueError("the roughness input needs a car standing on the track")
     if wheel is not None:
         b_z, k_H = contact_input(model, op, wheel)
     for name in inputs:
@@ -184,6 +192,8 @@ def state_space(model: Model, op: linear.OperatingPoint, reference: bool = False
             B_cols.append(b_force)
         elif name == "roughness":
             B_cols.append(-k_H * b_z)                # eta enters as dz = Z_w - Z_r - eta
+        elif name == "slab":
+            B_cols.append(b_slab)
         else:
             raise ValueError(f"unknown input {name!r}: one of {', '.join(INPUTS)}")
     obs_iso, all_iso = (fastener_rows if reference else isolator_rows)(model, op)
@@ -231,3 +241,43 @@ def db(x, ref: float = 1.0) -> np.ndarray:
     """10 log10(x / ref^2) of a mean square x (dB); 0 where x is 0 would be -inf, kept."""
     with np.errstate(divide="ignore"):
         return 10 * np.log10(np.asarray(x, float) / ref ** 2)
+
+
+# ------------------------------------------------------------------------------ time-domain check
+def steady_state(ss: StateSpace, f_hz: float, amplitude: float, inp: str = "force") -> np.ndarray:
+    """The linear steady state at t = 0 (kept states) under amplitude * sin(2 pi f t) of input
+    `inp`: Im(X), X = (i w I - A)^-1 b amplitude."""
+    n = ss.A.shape[0]
+    b = ss.B[:, ss.inputs.index(inp)] * amplitude
+    X = np.linalg.solve(2j * np.pi * f_hz * np.eye(n) - ss.A, b)
+    return X.imag
+
+
+def harmonic_run(model: Model, op: linear.OperatingPoint, b: np.ndarray, amplitude: float,
+                 f_hz: float, duration: float, x0: np.ndarray | None = None, dt_out: float = 2.5e-4,
+                 rtol: float = 1e-8, atol: float = 1e-12) -> tuple[np.ndarray, dict]:
+    """The nonlinear model under the extra state derivative b * amplitude * sin(2 pi f t) (b over
+    the full state: a harmonic force), from x0 (default the operating point), CVODES on the
+    generated ode with its exact Jacobian; (t, outputs) every dt_out seconds."""
+    x = ca.MX.sym("x", model.n_x)
+    t = ca.MX.sym("t")
+    rhs = model.fast("ode")(t, x, op.p) + ca.DM(b) * (amplitude * ca.sin(2 * np.pi * f_hz * t))
+    grid = np.arange(1, int(round(duration / dt_out)) + 1) * dt_out
+    F = ca.integrator("harmonic", "cvodes", {"x": x, "t": t, "ode": rhs}, 0.0, grid,
+                      {**integrate.CVODES_DEFAULTS, "reltol": rtol, "abstol": atol,
+                       "max_num_steps": 10 ** 6})
+    start = op.x if x0 is None else x0
+    X = np.array(F(x0=start)["xf"])
+    outs = integrate.Outputs(model, op.p)(grid, X)
+    return grid, outs
+
+
+def harmonic_amplitude(t: np.ndarray, y: np.ndarray, f_hz: float, periods: int) -> float:
+    """Amplitude of the f_hz component of y over the last `periods` whole periods (least squares
+    on 1, cos, sin)."""
+    n = int(round(periods / f_hz / (t[1] - t[0])))
+    tt, yy = t[-n:], y[-n:]
+    w = 2 * np.pi * f_hz
+    M = np.column_stack([np.ones_like(tt), np.cos(w * tt), np.sin(w * tt)])
+    c = np.linalg.lstsq(M, yy, rcond=None)[0]
+    return float(np.hypot(c[1], c[2]))

@@ -56,9 +56,11 @@ def bogie_over_slab(model: Model) -> float:
 def standing_parameters(model: Model, values: dict, x_front: float, load_factor: float = 1.0
                         ) -> np.ndarray:
     """The p vector of the standing train: speed 0, smooth rail (no irregularity), first wheel at
-    x_front (m), gravity scaled by load_factor (the car's masses unchanged, its weight scaled)."""
-    n_coef = model.parameter_blocks["eta_coef"].stop - model.parameter_blocks["eta_coef"].start
-    vals = {**values, "v": 0.0, "x_front0": float(x_front), "eta_coef": np.zeros(n_coef),
+    x_front (m), gravity scaled by load_factor (the car's masses unchanged, its weight scaled);
+    a model's constant moving loads, unless given, are zero."""
+    size = {n: b.stop - b.start for n, b in model.parameter_blocks.items()}
+    vals = {"P_load": np.zeros(size["P_load"]), "x_load0": np.zeros(size["x_load0"]), **values,
+            "v": 0.0, "x_front0": float(x_front), "eta_coef": np.zeros(size["eta_coef"]),
             "g": values["g"] * float(load_factor)}
     return model.parameters(vals)
 
