@@ -162,3 +162,22 @@ def test_frf_command_writes_spectra_bands_and_provenance(tmp_path, capsys):
     rows = (folder / "bands.csv").read_text().splitlines()
     assert len(rows) == 1 + 13 and "insertion loss invert_all/force [dB]" in rows[0]
     assert (folder / "spectra.csv").is_file() and (folder / "provenance.json").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, theta", [("case4", (15e6, 0.8, 0.6)), ("case1", (10e6, 0.0, 0.6))])
+def test_transmitted_force_objective_gradient_matches_central_differences(name, theta):
+    """The frequency-domain design objective (force into the invert, 5-80 Hz, at the loaded
+    operating point): its exact gradient against central differences of whole evaluations
+    (static solve, linearisation, response) on the same grid, relative error <= 1e-4."""
+    from fstdyn.runtime.optimize.frequency import TransmittedForce
+    case = fstdyn.Case.table4(name).reduced()
+    obj = TransmittedForce(Model.load(case.config.spec), parameter_values(case.config))
+    th = np.array(theta)
+    e = obj.evaluate(th, gradient=True)
+    for j, h in enumerate((1e2, 1e-5, 1e-5)):
+        up, down = th.copy(), th.copy()
+        up[j] += h
+        down[j] -= h
+        fd = (obj.evaluate(up).value_dB - obj.evaluate(down).value_dB) / (2 * h)
+        assert abs(e.gradient[j] - fd) <= 1e-4 * max(abs(fd), 1e-3 / np.array([1e7, 1, 1])[j]), j

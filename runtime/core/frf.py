@@ -57,16 +57,23 @@ class StateSpace:
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
     reference: bool = False           # the slabs held to the invert
+    _eigen: tuple | None = field(default=None, repr=False)
     _modal: tuple | None = field(default=None, repr=False)
 
     @property
     def A(self) -> np.ndarray:
         return self.lin.A
 
+    def eigen(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lambda, V): the eigen-decomposition A = V diag(lambda) V^-1, computed once."""
+        if self._eigen is None:
+            self._eigen = np.linalg.eig(self.A)
+        return self._eigen
+
     def modal(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(lambda, C V, V^-1 B): the modal form, computed once."""
         if self._modal is None:
-            lam, V = np.linalg.eig(self.A)
+            lam, V = self.eigen()
             self._modal = (lam, self.C @ V, np.linalg.solve(V, self.B))
         return self._modal
 
