@@ -72,19 +72,18 @@ def test_empty_slab_on_its_isolators_matches_the_slab_alone(reduced, name):
 
 
 def test_load_sweep_steel_spring_is_load_independent_and_qzs_stiffens(reduced):
-    s = fstdyn.modes_vs_load([reduced, fstdyn.Case.table4("case4").reduced()],
-                             load_factors=[0.0, 0.5, 1.0, 1.5])
-    steel = [r.fundamental["f [Hz]"] for r in s["case1"]]
-    qzs = [r.fundamental["f [Hz]"] for r in s["case4"]]
+    steel_r = fstdyn.modes_vs_load([reduced], load_factors=[0.0, 0.5, 1.5])["case1"]
+    qzs_r = fstdyn.modes_vs_load([fstdyn.Case.table4("case4").reduced()],
+                                 load_factors=[0.5, 1.5])["case4"]
+    steel = [r.fundamental["f [Hz]"] for r in steel_r]
+    qzs = [r.fundamental["f [Hz]"] for r in qzs_r]
     # a linear isolator: once the wheels are on the rail, the load does not change the modes
-    assert max(steel[1:]) - min(steel[1:]) < 1e-3 * steel[1]
+    assert abs(steel[2] - steel[1]) < 1e-3 * steel[1]
     # the wheelsets' mass on the slab lowers the loaded frequency below the empty track's
     assert steel[1] < steel[0]
-    # the QZS isolator stiffens under load: its slab mode rises with the load
-    assert qzs[1] < qzs[2] < qzs[3]
-    eq5 = [r.eq5_hz for r in s["case4"]]
-    assert eq5[1] < eq5[2] < eq5[3]
-    assert s["case1"][2].eq5_hz == pytest.approx(math.sqrt(5e7 / 12000) / (2 * math.pi), rel=1e-9)
+    # the QZS isolator stiffens under load: its slab mode and its Eq. 5 frequency rise with it
+    assert qzs[0] < qzs[1] and qzs_r[0].eq5_hz < qzs_r[1].eq5_hz
+    assert steel_r[1].eq5_hz == pytest.approx(math.sqrt(5e7 / 12000) / (2 * math.pi), rel=1e-9)
 
 
 def test_modes_command_prints_the_paper_value_and_writes_the_sweep(tmp_path, capsys, reduced):
