@@ -48,11 +48,14 @@ def test_importing_the_generator_does_not_load_the_runtime():
 
 
 def test_every_public_name_has_a_docstring_with_an_example():
+    from fstdyn import dynamics
     for obj in (fstdyn.Case, fstdyn.simulate, fstdyn.compare, fstdyn.load, fstdyn.Result,
                 fstdyn.Case.table4, fstdyn.Case.with_isolator, fstdyn.Case.with_model,
                 fstdyn.Case.with_run, fstdyn.Case.with_irregularity, fstdyn.Case.with_integrator,
                 fstdyn.Case.reduced, fstdyn.Result.series, fstdyn.Result.plot, fstdyn.Result.save,
-                fstdyn.Result.to_xarray, fstdyn.qzs.force, fstdyn.qzs.evaluate):
+                fstdyn.Result.to_xarray, fstdyn.qzs.force, fstdyn.qzs.evaluate, fstdyn.modes,
+                fstdyn.modes_vs_load, fstdyn.frf, dynamics.check_load,
+                dynamics.ModalReport, dynamics.FrequencyResponse):
         assert ">>>" in (obj.__doc__ or ""), obj
 
 

@@ -36,7 +36,12 @@ __all__ = ["modes", "modes_vs_load", "write_modes", "frf", "write_frf", "check_l
 
 def check_load(load: float) -> float:
     """A load factor as a float, 0 (empty track) to 5 (x the nominal static wheel load), or
-    InputError."""
+    InputError.
+
+    >>> from fstdyn import dynamics
+    >>> dynamics.check_load("1.5")
+    1.5
+    """
     try:
         v = float(load)
     except (TypeError, ValueError):
@@ -115,7 +120,7 @@ def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalRep
     with ``provenance.json`` (version, commit, the cases' configurations) beside them; the key
     is a hash of the cases' keys, and ``out/modes_<names>/latest`` points at the folder.
 
-    >>> folder = fstdyn.dynamics.write_modes(reports, sweeps, cases, "results")   # doctest: +SKIP
+    >>> folder = dynamics.write_modes(reports, sweeps, cases, "results")   # doctest: +SKIP
     """
     cases = list(cases)
     key = comparison_key([c.key for c in cases] + [repr(sorted(
@@ -187,7 +192,7 @@ def write_frf(r: FrequencyResponse, case: Case, out: str | Path, figures: bool =
     input (PNG, PDF) into ``out/frf_<case>/<key>/`` atomically, with ``provenance.json``;
     ``out/frf_<case>/latest`` points at the folder.
 
-    >>> folder = fstdyn.dynamics.write_frf(r, case, "results")          # doctest: +SKIP
+    >>> folder = dynamics.write_frf(r, case, "results")          # doctest: +SKIP
     """
     key = comparison_key([case.key, repr((r.load_factor, r.x_front_m, r.bands.n.tolist()))])
     folder = case_results.tagged_folder(Path(out), f"frf_{case.name}", key)

@@ -27,7 +27,12 @@ F_MAX_HZ = 40.0
 @dataclass
 class ModalReport:
     """One case at one operating point: the listed modes (rows), the fundamental slab mode and
-    the paper's single-mass (Eq. 5) frequency at the same operating stiffness."""
+    the paper's single-mass (Eq. 5) frequency at the same operating stiffness (Hz; user units
+    in the rows' keys).
+
+    >>> r = fstdyn.modes("case1")                                  # doctest: +SKIP
+    >>> r.fundamental["f [Hz]"], r.eq5_hz, r.band_hz               # doctest: +SKIP
+    """
     case: str
     load_factor: float
     x_front_m: float
@@ -119,7 +124,11 @@ class FrequencyResponse:
 
     f_hz: the grid (Hz); H, H_ref: (len(f), outputs, inputs) complex transfer functions of the
     track and of the reference track (slabs held to the invert), SI (m/N, N/N, m/m, N/m);
-    bands: the 1/3-octave bands; band_ms, band_ms_ref: per band the mean of |H|^2 over it."""
+    bands: the 1/3-octave bands; band_ms, band_ms_ref: per band the mean of |H|^2 over it.
+
+    >>> r = fstdyn.frf("case4")                                    # doctest: +SKIP
+    >>> dict(zip(r.bands.nominal, r.insertion_loss("invert_all", "force")))   # doctest: +SKIP
+    """
     case: str
     load_factor: float
     x_front_m: float
