@@ -13,8 +13,18 @@ from fstdyn.generated.manifest import (
 from fstdyn.generated.spec import from_dict
 from fstdyn.generated.store import Artefact, bind_constants
 
-from . import assemble, equations, newton, qzs
-from .compile import DENSE_KERNEL, compile_library
+from . import assemble, equations, newton, qzs, zhai
+from .compile import DENSE_KERNEL, start_library
+
+
+#: The artefact's functions compiled with their forward derivatives: CVODES, Zhai and the
+#: dynamic design run on the ode, every run on the outputs.
+COMPILED = ("ode", "outputs")
+#: The compiled functions that carry their Jacobian sparsity (generator/compile.py): the ode,
+#: whose t, x and p blocks CVODES and the dynamic design ask for when they build an integrator
+#: (without them CasADi takes each block as dense: 17.7 million entries for dxdot/dp), and the
+#: IDAS functions of generator/newton.py. The outputs are asked for none.
+WITH_SPARSITY = ("ode", *newton.WITH_SPARSITY)
 
 
 def model_patches(n_wheels: int) -> tuple:
@@ -71,12 +81,16 @@ def build_model(spec_dict: dict) -> Artefact:
     constants = graph.mats.constants()
 
     def compile_hook(folder):
-        """ode, dae and outputs with the constant matrices built in, compiled (the fast path),
-        and the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py)."""
-        fast = {n: bind_constants(functions[n], constants, plain=True) for n in ("ode", "dae", "outputs")}
-        return compile_library(fast, folder, plain=newton.idas_functions(graph),
-                               with_sparsity=newton.WITH_SPARSITY,
-                               patches=model_patches(graph.lay.n_wheels))
+        """ode and outputs with the constant matrices built in, compiled (the fast path), and
+        the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py) and Zhai's
+        step loop (generator/zhai.py); started,
+        and finished by the returned function (the store writes the other files meanwhile).
+        The dae is not compiled: IDAS runs on the oracle, and statics on the interpreted dae."""
+        fast = {n: bind_constants(functions[n], constants, plain=True) for n in COMPILED}
+        n_p = sum(b.size for b in info.parameters)
+        return start_library(fast, folder, plain=newton.idas_functions(graph),
+                             with_sparsity=WITH_SPARSITY, patches=model_patches(graph.lay.n_wheels),
+                             exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)})
 
     return Artefact(functions=functions, info=info, arrays=constants,
                     texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)

@@ -7,6 +7,7 @@ factors, and hand-built synthetic signals and spectra.
 from __future__ import annotations
 
 import ast
+import csv
 import json
 from pathlib import Path
 
@@ -308,7 +309,10 @@ def test_compare_force_in_percent():
     assert same == pytest.approx({8.0: -10.0, 10.0: -70.0, 12.5: -20.0})
     assert r["peak_band"]["change"] == pytest.approx(-55.0)
     assert (r["peak_band"]["ref_band_hz"], r["peak_band"]["case_band_hz"]) == (10.0, 8.0)
-    F_ref[3] = 0.0                                              # 100·(x/0 − 1) -> None in JSON
+    F_ref[3] = 0.0                          # a band without force counts as FORCE_FLOOR_N
+    r0 = M.compare_bands((nom, F_ref), (nom, F_case), "force")
+    assert r0["per_band"]["change"][3] == pytest.approx(100 * (800.0 / M.FORCE_FLOOR_N - 1))
+    F_ref[3] = np.nan                                           # a missing band stays missing
     r0 = M.compare_bands((nom, F_ref), (nom, F_case), "force")
     assert r0["per_band"]["change"][3] is None
     json.dumps(r0, allow_nan=False)
@@ -347,7 +351,7 @@ def test_runtime_metrics_do_not_import_sympy_or_the_generator():
 
 # --------------------------------------------------------------------------- plots
 def _is_png_and_pdf(paths):
-    png, pdf = paths
+    png, pdf = paths[:2]
     return png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and pdf.read_bytes()[:5] == b"%PDF-"
 
 
@@ -373,7 +377,11 @@ def test_plots_write_png_and_pdf(tmp_path):
         PR.plot_band_changes({"case 4 vs 1": cmp_, "other": (nom, case - ref + 1)},
                              "ΔVAL", tmp_path / "dval", bands=[6.3, 8, 10, 12.5, 16]),
     ]
-    for paths in written:
-        assert [p.suffix for p in paths] == [".png", ".pdf"] and _is_png_and_pdf(paths)
+    for paths in written:       # the band values beside a figure with band spectra
+        assert [p.suffix for p in paths][:2] == [".png", ".pdf"] and _is_png_and_pdf(paths)
+        assert [p.suffix for p in paths][2:] in ([], [".csv"])
+    with open(written[1][2]) as f:                 # linear band forces, in N
+        rows = list(csv.DictReader(f))
+    assert {r["unit"] for r in rows} == {"N"} and len(rows) == 3 * len(force["case 1"][0])
     with pytest.raises(ValueError):
         PR.plot_time_histories(disp, "x", tmp_path / "bad", quantity="speed")

@@ -15,7 +15,6 @@ import numpy as np
 from fstdyn.runtime.case.modal import FrequencyResponse
 from fstdyn.runtime.core import frf
 
-#: SI unit of output / input.
 def ratio_unit(output: str, inp: str) -> str:
     """'m/N', 'N/N', 'm/m', 'N/m' of an output per unit input."""
     return f"{frf.OUTPUTS[output][0]}/{frf.INPUTS[inp][0]}"
