@@ -16,7 +16,8 @@ SHARED_MODEL = {**dict.fromkeys(("test_api.py", "test_examples.py", "test_simula
                                   "test_frf.py"),
                                  "reduced-model"),
                 **dict.fromkeys(("test_compile.py", "test_compiled.py", "test_model_dynamics.py",
-                                  "test_model_statics.py", "test_newton.py"), "one-car-model")}
+                                  "test_model_statics.py", "test_newton.py", "test_screening.py"),
+                                 "one-car-model")}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -33,6 +33,7 @@ _EXPORTS = {
     "simulate": "running", "compare": "running", "generate": "running",
     "ensemble": "studies", "sweep": "studies", "optimize": "studies",
     "modes": "dynamics", "modes_vs_load": "dynamics", "frf": "dynamics",
+    "design": "design",
 }
 __all__ = ["__version__", "qzs", *_EXPORTS]
 

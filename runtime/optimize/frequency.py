@@ -81,7 +81,7 @@ class TransmittedForce:
         """J at theta = (Kv N/m, alpha -, l_hat -); the grid is f_hz, else the one made for the
         first design evaluated (kept, so that the objective is one smooth function)."""
         model = self.model
-        op = linear.operating_point(model, self._values(theta), self.x_front, self.load_factor)
+        op = self._operating_point(theta)
         ss = frf.state_space(model, op, inputs=("force",))
         if f_hz is None:
             if self.f_hz is None:
@@ -95,8 +95,10 @@ class TransmittedForce:
         grad = self._gradient(ss, op, f_hz, w, H, E) if gradient else None
         return Evaluation(theta=np.asarray(theta, float), value_dB=value, gradient=grad, f_hz=f_hz)
 
-    def _gradient(self, ss: frf.StateSpace, op: linear.OperatingPoint, f, w, H, E) -> np.ndarray:
-        model, lay = self.model, self.model.layout
+    def _static_sensitivity(self, op: linear.OperatingPoint):
+        """The isolators' static displacements z (m), their derivatives dz/dtheta and the
+        law's derivatives there (implicit-function theorem on the static equilibrium)."""
+        model = self.model
         n, b = model.n_dof, model.parameter_blocks
         Sg = model.artefact.arrays["Sg"]
         T = model.dof_slices["T"]
@@ -104,14 +106,37 @@ class TransmittedForce:
         z = statics.isolator_displacements(model, op.x[:n])
         args = [op.p[b[name]][0] for name in ("Kv", "alpha", "L", "l_hat")]
         _, dKdz, dFdth, dKdth = _law_derivatives(z, args)
-        dKdz = dKdz[:, 0]
-        # static sensitivity: r(d, theta) = accelerations = 0; the isolators enter the slab rows
-        # as -Sg^T F(z) / M_s
+        # r(d, theta) = accelerations = 0; the isolators enter the slab rows as -Sg^T F(z) / M_s
         J = np.array(model["ode_jac"](0.0, op.x, op.p))[n:, :n]
         dr = np.zeros((n, len(DESIGN)))
         dr[T] = -Sg.T @ dFdth / M_s
         dd = -np.linalg.solve(J, dr)                              # d(displacements)/dtheta
-        dz = Sg @ dd[T]                                           # isolator displacements
+        return z, Sg @ dd[T], dKdz[:, 0], dKdth
+
+    def _operating_point(self, theta) -> linear.OperatingPoint:
+        """The loaded static equilibrium at theta; the last one is kept, since a design run
+        asks for the objective and the deflection at the same design."""
+        key = tuple(float(v) for v in theta)
+        if getattr(self, "_op", (None,))[0] != key:
+            self._op = key, linear.operating_point(self.model, self._values(theta),
+                                                   self.x_front, self.load_factor)
+        return self._op[1]
+
+    def deflection(self, theta) -> tuple[float, np.ndarray]:
+        """The largest static isolator displacement at the loaded operating point (m) and its
+        exact gradient in theta (m per SI unit): the screening's deflection constraint."""
+        op = self._operating_point(theta)
+        z, dz, _, _ = self._static_sensitivity(op)
+        i = int(np.argmax(z))
+        return float(z[i]), dz[i].copy()
+
+    def _gradient(self, ss: frf.StateSpace, op: linear.OperatingPoint, f, w, H, E) -> np.ndarray:
+        model = self.model
+        n = model.n_dof
+        Sg = model.artefact.arrays["Sg"]
+        T = model.dof_slices["T"]
+        M_s = linear.modal_masses(model, op.p)[T.start]
+        _, dz, dKdz, dKdth = self._static_sensitivity(op)
         dK = dKdth + dKdz[:, None] * dz                           # (n_iso, 3)
         lam, CV, VB = ss.modal()
         V = ss.eigen()[1]
