@@ -24,6 +24,7 @@ SUBCOMMANDS = (
     "fstdyn.runtime.commands.study",      # fstdyn ensemble, fstdyn sweep
     "fstdyn.runtime.commands.optimize",   # fstdyn optimize
     "fstdyn.runtime.commands.dynamics",   # fstdyn modes, fstdyn frf
+    "fstdyn.runtime.commands.design",     # fstdyn design
 )
 
 

@@ -46,3 +46,12 @@ def test_deflection_gradient_matches_central_differences(objective):
         dn[j] -= h
         fd = (objective.deflection(up)[0] - objective.deflection(dn)[0]) / (2 * h)
         assert abs(g[j] - fd) <= 1e-4 * max(abs(fd), 1e-12 / [1e7, 1, 1][j])
+
+
+def test_design_spec_errors_are_one_line(tmp_path, capsys):
+    from fstdyn.runtime.cli import main
+    spec = tmp_path / "d.toml"
+    spec.write_text('isolator = "rubber"\n')
+    assert main(["design", str(spec)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "isolator" in err[0] and "qzs" in err[0]

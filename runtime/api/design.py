@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fstdyn.runtime.case.run import parameter_values
+from fstdyn.runtime.core import frf, linear, metrics
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.model import Model
 from fstdyn.runtime.errors import InputError
@@ -25,6 +26,8 @@ __all__ = ["design", "DesignResult"]
 #: isolator damping factors and static load factors of the robustness check
 DAMPING_FACTORS = (0.5, 2.0)
 LOAD_FACTORS = (0.8, 1.2)
+#: points per band and per resonance of the screening's frequency grid (fstdyn frf's)
+SCREEN_GRID = (60, 41)
 
 
 @dataclass
@@ -33,8 +36,10 @@ class DesignResult:
     isolator damping and static loads, and the time-domain check (summary of `simulate`)."""
     kind: str                             # "steel spring" or "QZS"
     limit_mm: float
+    static_limit_mm: float                # the screening's static deflection limit
     screening: Screening
     sensitivity: dict = field(default_factory=dict)
+    properties: dict = field(default_factory=dict)
     verification: dict | None = None
 
     @property
@@ -43,7 +48,9 @@ class DesignResult:
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "limit_mm": self.limit_mm,
+                "static_limit_mm": self.static_limit_mm,
                 "screening": self.screening.to_dict(), "sensitivity": self.sensitivity,
+                "properties": self.properties,
                 "verification": self.verification}
 
 
@@ -66,6 +73,27 @@ def _sensitivity(model: Model, values: dict, best: dict) -> dict:
     return out
 
 
+def properties(model: Model, values: dict, best: dict) -> dict:
+    """At the loaded operating point of a design: the fundamental slab mode's natural frequency
+    (Hz; the mode in which the observed slab's bounce participates most), the paper's Eq. 5
+    single-mass estimate, and the force into the invert through all isolators and its insertion
+    loss against the slabs held to the invert, per 1/3-octave band 5-80 Hz (dB)."""
+    v = {**values, **dict(zip(DESIGN, _theta(best)))}
+    op = linear.operating_point(model, v)
+    sm = linear.slab_modes(linear.modes(linear.linearise(model, op)))
+    fst = frf.state_space(model, op, inputs=("force",))
+    ref = frf.state_space(model, op, reference=True, inputs=("force",))
+    bands = metrics.third_octave_bands(5.0, 80.0)
+    f = frf.frequency_grid([fst, ref], 5.0, 80.0)
+    o = fst.outputs.index("invert_all")
+    L = [frf.band_mean_square(f, np.abs(ss.response(f)[:, o, 0]) ** 2, bands)
+         for ss in (fst, ref)]
+    return {"f_natural_hz": float(sm.modes.f_hz[sm.fundamental]),
+            "f_eq5_hz": linear.single_mass_frequency(model, op),
+            "bands_hz": bands.nominal.tolist(), "invert_force_dB": frf.db(L[0]).tolist(),
+            "insertion_loss_dB": frf.db(L[1] / L[0]).tolist()}
+
+
 def _verify(case: Case, best: dict, log) -> dict:
     """The best design simulated on the full default model: maxima and band forces."""
     c = case.with_isolator(Kv_kN_per_mm=best["Kv"] / KN_PER_MM, alpha=best["alpha"],
@@ -82,7 +110,7 @@ def _verify(case: Case, best: dict, log) -> dict:
 
 def design(case: Case | str = "case4", *, limit_mm: float = 3.0, qzs: bool = True,
            n_starts: int = 5, screen_on: str = "reduced", verify: bool = True,
-           max_iter: int = 60, log=None) -> DesignResult:
+           static_limit_mm: float | None = None, max_iter: int = 60, log=None) -> DesignResult:
     """The isolator that lets the least force into the invert (1/3-octave bands 5-80 Hz, per
     newton on the rail, the train standing over the observed slab) with a static deflection
     <= limit_mm (mm), from n_starts starts.
@@ -91,6 +119,9 @@ def design(case: Case | str = "case4", *, limit_mm: float = 3.0, qzs: bool = Tru
     steel spring, Kv alone. screen_on: "reduced" (one car over 13 slabs, seconds per
     evaluation) or "case" (the case's own model). verify: simulate the best design on the
     case's model (the full default model for a shipped case) in the time domain.
+    static_limit_mm: the screening's limit on the static deflection (default limit_mm); the
+    running train adds a dynamic part, so a design at the static limit exceeds it in the time
+    domain: give the limit scaled by (limit / simulated maximum) to leave room for it.
 
     >>> r = fstdyn.design("case4", limit_mm=3.0)                        # doctest: +SKIP
     >>> r.best.end, r.verification["max_slab_mm"]                       # doctest: +SKIP
@@ -103,17 +134,19 @@ def design(case: Case | str = "case4", *, limit_mm: float = 3.0, qzs: bool = Tru
     sc = case.reduced() if screen_on == "reduced" else case
     model = Model.load(sc.config.spec)
     values = parameter_values(sc.config)
-    obj = TransmittedForce(model, values)
+    obj = TransmittedForce(model, values, grid=SCREEN_GRID)
     dsn = default_design(case.name if case.name.startswith("case") else "case4",
                          ("Kv", "alpha", "l_hat") if qzs else ("Kv",))
     if not qzs:
         dsn.fixed["alpha"] = 0.0
-    res = screen(obj, dsn, limit=limit_mm * MM, n_starts=n_starts, max_iter=max_iter, log=log)
+    static = limit_mm if static_limit_mm is None else static_limit_mm
+    res = screen(obj, dsn, limit=static * MM, n_starts=n_starts, max_iter=max_iter, log=log)
     out = DesignResult(kind="QZS" if qzs else "steel spring", limit_mm=float(limit_mm),
-                       screening=res)
+                       static_limit_mm=float(static), screening=res)
     if res.best is None:
         return out
     out.sensitivity = _sensitivity(model, values, res.best.values)
+    out.properties = properties(model, values, res.best.values)
     if verify:
         out.verification = _verify(case, res.best.values, log)
     return out

@@ -68,11 +68,13 @@ class TransmittedForce:
     values, SI; load_factor and x_front as for core/linear.operating_point)."""
 
     def __init__(self, model: Model, values: dict, load_factor: float = 1.0,
-                 x_front: float | None = None, bands_hz: tuple[float, float] = BANDS_HZ):
+                 x_front: float | None = None, bands_hz: tuple[float, float] = BANDS_HZ,
+                 grid: tuple[int, int] = (60, 41)):
         self.model, self.values = model, dict(values)
         self.load_factor, self.x_front = load_factor, x_front
         self.bands = metrics.third_octave_bands(*bands_hz)
         self.f_hz: np.ndarray | None = None
+        self.grid = grid                  # points per band, per resonance (frf.frequency_grid)
 
     def _values(self, theta) -> dict:
         return {**self.values, **dict(zip(DESIGN, (float(v) for v in theta)))}
@@ -85,7 +87,8 @@ class TransmittedForce:
         ss = frf.state_space(model, op, inputs=("force",))
         if f_hz is None:
             if self.f_hz is None:
-                self.f_hz = frf.frequency_grid([ss], self.bands.centre[0], self.bands.centre[-1])
+                self.f_hz = frf.frequency_grid([ss], self.bands.centre[0], self.bands.centre[-1],
+                                                *self.grid)
             f_hz = self.f_hz
         w = _trapezoid_weights(f_hz)
         o = ss.outputs.index("invert_all")

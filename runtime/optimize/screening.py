@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
+from fstdyn.runtime.core.statics import StaticError
 from fstdyn.runtime.optimize.design import (NLP_SCALE, USER, Design, point_name, user_value)
 from fstdyn.runtime.optimize.dynamic import _static_guard
 from fstdyn.runtime.optimize.frequency import DESIGN, TransmittedForce
@@ -69,8 +70,15 @@ class _Screen(ca.Callback):
         if self.cache[0] is None or not np.array_equal(self.cache[0], w):
             th = self.theta(w)
             self.n_eval[0] += 1
-            e = self.obj.evaluate(th, gradient=True)
-            z, dz = self.obj.deflection(th)
+            try:
+                e = self.obj.evaluate(th, gradient=True)
+                z, dz = self.obj.deflection(th)
+            except StaticError:
+                # no static equilibrium (the isolator snaps through under the load): NaN makes
+                # Ipopt step back, and a start there is reported as not converged
+                nan = np.full((2, self.nd), np.nan)
+                self.cache[:] = [w, nan[:, 0].copy(), nan]
+                return self.cache[1], self.cache[2]
             self.cache[:] = [w, np.array([e.value_dB, z / self.limit]),
                              np.vstack([e.gradient[self.idx] * self.scale,
                                         dz[self.idx] * self.scale / self.limit])]
@@ -183,7 +191,7 @@ def screen(obj: TransmittedForce, design: Design, limit: float = 3.0 * MM,
         x = np.array(sol["x"]).ravel()
         v = design.unscaled(x)
         viol = violation(np.array(sol["g"]).ravel(), lbg, ubg)
-        ok = bool(st.get("success")) and viol <= 1e-6
+        ok = bool(st.get("success")) and viol <= 1e-6 and np.isfinite(float(sol["f"]))
         r = Start(start=_user(design, design.unscaled(w0)), end=_user(design, v), values=v,
                   objective_dB=float(sol["f"]), deflection_mm=float(np.array(sol["g"])[0, 0])
                   * limit / MM, status=str(st.get("return_status")), converged=ok,
@@ -195,7 +203,15 @@ def screen(obj: TransmittedForce, design: Design, limit: float = 3.0 * MM,
                 f"{r.wall_s:.0f} s)")
     res = Screening(limit=limit, starts=runs, wall_s=time.perf_counter() - t_all)
     for r in sorted((r for r in runs if r.converged), key=lambda r: r.objective_dB):
-        xr = design.scaled(r.values)
-        if all(np.max(np.abs(xr - design.scaled(m.values))) > 1e-3 for m in res.minima):
+        if all(_distinct(design, r.values, m.values) for m in res.minima):
             res.minima.append(r)
     return res
+
+
+def _distinct(design: Design, a: dict, b: dict, tol: float = 1e-3) -> bool:
+    """Whether two designs differ by more than tol in the scaled variables; two steel springs
+    (alpha ~ 0) differ only by Kv, since l_hat then has no effect."""
+    names = design.names
+    if a["alpha"] < tol and b["alpha"] < tol:
+        names = tuple(n for n in names if n == "Kv")
+    return any(abs(a[n] - b[n]) / NLP_SCALE[n] > tol for n in names)
