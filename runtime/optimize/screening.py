@@ -29,9 +29,11 @@ from fstdyn.runtime.optimize.dynamic import _static_guard
 from fstdyn.runtime.optimize.frequency import DESIGN, TransmittedForce
 from fstdyn.runtime.optimize.ipopt import ipopt_options, violation
 
-#: Scaled starts (Kv / 1e7 N/m, alpha, l_hat) spread over the default design space.
-STARTS = ((1.0, 0.0, 0.6), (1.5, 0.8, 0.6), (2.5, 1.5, 0.5), (1.2, 0.4, 0.8), (2.0, 1.0, 0.4),
-          (3.0, 1.9, 0.7), (0.8, 0.2, 0.9))
+#: Scaled starts (Kv / 1e7 N/m, alpha, l_hat): the steel spring of case 1, the QZS isolators
+#: of cases 3, 4 and 5, then designs spread over the rest of the space that carry the train
+#: (stiffer designs with alpha >= 1 and a small l_hat snap through under it: no start there).
+STARTS = ((1.0, 0.0, 0.6), (1.5, 0.8, 0.6), (2.0, 1.1, 0.6), (1.0, 0.5, 0.6), (2.8, 0.5, 0.4),
+          (2.5, 0.8, 0.8), (1.2, 0.3, 0.9))
 
 
 class _Screen(ca.Callback):
