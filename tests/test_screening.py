@@ -55,3 +55,20 @@ def test_design_spec_errors_are_one_line(tmp_path, capsys):
     assert main(["design", str(spec)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "isolator" in err[0] and "qzs" in err[0]
+
+
+@pytest.mark.slow
+def test_qzs_multistart_lists_minima_and_beats_the_steel_spring(objective):
+    """Five starts in (Kv, alpha, l_hat): every converged start feasible, the distinct minima
+    listed in order, and the best no worse than the best steel spring (alpha = 0 is in the
+    space)."""
+    from fstdyn.runtime.optimize.frequency import DESIGN
+    steel = screen(objective, default_design("case1", ("Kv",)), limit=3 * MM, n_starts=1)
+    s = screen(objective, default_design("case4", DESIGN), limit=3 * MM, n_starts=5)
+    assert len(s.starts) == 5 and s.minima
+    assert [m.objective_dB for m in s.minima] == sorted(m.objective_dB for m in s.minima)
+    for r in s.starts:
+        if r.converged:
+            assert r.deflection_mm <= 3.0 + 1e-6
+            assert r.values["L"] * np.sqrt(1 - r.values["l_hat"] ** 2) >= 3 * MM - 1e-9
+    assert s.best.objective_dB <= steel.best.objective_dB + 1e-6
