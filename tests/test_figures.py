@@ -352,3 +352,36 @@ def test_checker_catches_a_wrong_size():
     fig = plt.figure(figsize=(13, 4))
     assert any("print width" in p for p in layout_problems(fig))
     plt.close(fig)
+
+
+def test_modes_and_frf_figures(checked, tmp_path):
+    """The natural frequency against load and the frequency-response figures, from synthetic
+    reports, in the same print layout with their metadata."""
+    from fstdyn.runtime.case.modal import FrequencyResponse, ModalReport
+    from fstdyn.runtime.core import frf
+    from fstdyn.runtime.report.frf_figures import frf_figure
+    from fstdyn.runtime.report.modes_figures import frequency_vs_load
+    meta = {"key": "case1 0123456789abcdef", "model": "4 cars; 43 slabs; 430 rail modes"}
+
+    def report(case, load, f):
+        return ModalReport(case=case, load_factor=load, x_front_m=60.0, wheel_load_kN=78.4 * load,
+                           slab_displacement_mm=2.0 * load, isolator_stiffness_kN_mm=10.0,
+                           eq5_hz=f + 0.5, fundamental={"f [Hz]": f, "zeta [%]": 2.9},
+                           band_hz=(f - 0.3, f + 6.0), band_count=43)
+    sweeps = {c: [report(c, x, f0 + 0.4 * x) for x in (0.0, 0.5, 1.0, 1.5)]
+              for c, f0 in (("case1", 9.6), ("case4", 8.5))}
+    frequency_vs_load(sweeps, tmp_path / "frequency_vs_load", meta)
+    f = np.geomspace(1.0, 200.0, 400)
+    outputs = ("rail", "slab", "invert_observed", "invert_all")
+    s = 2j * np.pi * f
+    h = 1.0 / (1e8 + 1e3 * s + 1e4 * s ** 2)           # one mass on a spring, m/N
+    H = np.stack([np.stack([h * k], axis=-1) for k in (1.0, 0.8, 1e7, 5e7)], axis=1)
+    bands = metrics.third_octave_bands(1.0, 200.0)
+    ms = frf.band_mean_square(f, np.abs(H) ** 2, bands)
+    r = FrequencyResponse(case="case4", load_factor=1.0, x_front_m=60.0, inputs=("force",),
+                          outputs=outputs, f_hz=f, H=H, H_ref=0.5 * H, bands=bands, band_ms=ms,
+                          band_ms_ref=0.25 * ms)
+    frf_figure(r, "force", tmp_path / "frf_force", meta)
+    assert_clean(checked, ["frequency_vs_load.png", "frf_force.png"])
+    for n in ("frequency_vs_load.png", "frf_force.png"):
+        assert_metadata(tmp_path / n, fields=("key", "model"))      # no irregularity: no seed

@@ -26,6 +26,7 @@ from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.provenance import provenance
 from fstdyn.runtime.report import frf as report_frf
 from fstdyn.runtime.report import modes as report_modes
+from fstdyn.runtime.study.tables import spec_summary
 
 from .cases import Case
 from .running import comparison_key
@@ -113,6 +114,14 @@ def modes_vs_load(cases: Iterable[Case | str], *, load_factors: Iterable[float] 
     return out
 
 
+def figure_meta(cases) -> dict:
+    """The caption and file metadata of a modes or frf figure: the cases' configuration keys,
+    seed (none: no irregularity enters) and model."""
+    cases = list(cases)
+    return {"key": ", ".join(f"{c.name} {c.key}" for c in cases),
+            "model": spec_summary(cases[0].config.spec)}
+
+
 def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalReport]],
                 cases: Iterable[Case], out: str | Path, figures: bool = True) -> Path:
     """Write the modes (CSV per case), the load sweep (CSV, Markdown) and, with figures, the
@@ -137,7 +146,7 @@ def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalRep
                                                       encoding="utf-8")
             if figures:
                 from fstdyn.runtime.report.modes_figures import frequency_vs_load
-                frequency_vs_load(sweeps, tmp / "frequency_vs_load")
+                frequency_vs_load(sweeps, tmp / "frequency_vs_load", figure_meta(cases))
         record = provenance({c.name: c.config.to_dict() for c in cases})
         record["key"] = key
         (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))
@@ -204,7 +213,7 @@ def write_frf(r: FrequencyResponse, case: Case, out: str | Path, figures: bool =
         if figures:
             from fstdyn.runtime.report.frf_figures import frf_figure
             for inp in r.inputs:
-                frf_figure(r, inp, tmp / f"frf_{inp}")
+                frf_figure(r, inp, tmp / f"frf_{inp}", figure_meta([case]))
         record = provenance({case.name: case.config.to_dict()})
         record.update(key=key, load_factor=r.load_factor, x_front_m=r.x_front_m)
         (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))

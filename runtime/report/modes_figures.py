@@ -7,20 +7,34 @@ estimate at the same isolator stiffness (dashed), the lowest mode of the band of
 from __future__ import annotations
 
 from pathlib import Path
-
-import matplotlib.pyplot as plt
+from typing import Mapping
 
 from fstdyn.runtime.case.modal import ModalReport, sweep_arrays
+from fstdyn.runtime.report.figures import (
+    DOUBLE_COLUMN_IN,
+    figure_legend,
+    line_style,
+    new_figure,
+    save_figure,
+    styled,
+)
 from fstdyn.runtime.report.modes import paper_frequency
 
+TITLE = "Fundamental slab mode of the loaded track (train standing, bogie over the slab)"
 
-def frequency_vs_load(sweeps: dict[str, list[ModalReport]], path: Path) -> list[Path]:
-    """One figure of every case's sweep; writes path.png and path.pdf, returns both."""
-    fig, ax = plt.subplots(figsize=(8, 5.2), constrained_layout=True)
-    for name, reports in sweeps.items():
+
+@styled
+def frequency_vs_load(sweeps: dict[str, list[ModalReport]], path: Path,
+                      meta: Mapping | None = None) -> list[Path]:
+    """One figure of every case's sweep, in the print layout of report/figures.py (legend
+    below, caption and metadata from `meta`); writes path.png and path.pdf, returns both."""
+    fig, axes = new_figure(1, 1, DOUBLE_COLUMN_IN, 4.2)
+    ax = axes[0, 0]
+    for i, (name, reports) in enumerate(sweeps.items()):
         a = sweep_arrays(reports)
-        line, = ax.plot(a["load"], a["coupled"], "o-", lw=1.6, label=f"{name}: coupled model")
-        c = line.get_color()
+        c = line_style(i)["color"]
+        ax.plot(a["load"], a["coupled"], "o-", color=c, lw=1.6, ms=3,
+                label=f"{name}: coupled model")
         ax.plot(a["load"], a["eq5"], "--", color=c, lw=1.2, label=f"{name}: Eq. 5, slab alone")
         ax.plot(a["load"], a["band_lo"], ":", color=c, lw=1.0,
                 label=f"{name}: lowest slab mode (band {a['band_lo'].min():.1f}-"
@@ -33,13 +47,7 @@ def frequency_vs_load(sweeps: dict[str, list[ModalReport]], path: Path) -> list[
                         capsize=4, mfc="white", label=f"{name}: paper, {printed} Hz")
     ax.set_xlabel("static wheel load / nominal P0 (-)   (0 = empty track)")
     ax.set_ylabel("natural frequency (Hz)")
-    ax.set_title("Fundamental slab mode of the loaded track (train standing, bogie over the slab)")
+    ax.set_title(TITLE)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    out = []
-    for ext in ("png", "pdf"):
-        p = path.with_suffix(f".{ext}")
-        fig.savefig(p, dpi=130)
-        out.append(p)
-    plt.close(fig)
-    return out
+    figure_legend(fig, axes)
+    return save_figure(fig, Path(path), {"title": TITLE, **(meta or {})})
