@@ -5,6 +5,10 @@ physical value is a runtime parameter of the generated graph (docs/model.md). Le
 Defaults reproduce the default run (docs/model.md, "The default run"): 43 slabs of 6 m
 (258 m of rail), 10 fasteners per slab at 0.6 m, 430 rail modes, 5 isolators per slab, four
 type A cars.
+
+The fastener layout of a slab is `slab.fastener_positions` (local x in m), either a list or
+the name of a shipped layout (FASTENER_LAYOUTS): "uniform" (the default, 0.6 m apart) or
+"table3" (Table 3's 0.625 m spacing, 0.375 m across each joint).
 """
 from __future__ import annotations
 
@@ -12,6 +16,8 @@ import math
 import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+
+import numpy as np
 
 try:
     import tomllib
@@ -29,6 +35,21 @@ class RailSpec:
     n_modes: int = 430             # Ritz modes kept (Eq. 11)
 
 
+#: The shipped fastener layouts of a 6 m slab: local positions (m) of its 10 fasteners.
+#: "uniform": (i + 1/2) 0.6 m, the default (equally spaced along the whole rail, 0.6 m across
+#: the joints too); "table3": Table 3's spacing of 0.625 m, 0.1875 + 0.625 i m, which leaves
+#: 0.375 m across each joint (0.625 m does not divide a 6 m slab).
+FASTENER_LAYOUTS = {
+    "uniform": tuple(round(0.3 + 0.6 * i, 12) for i in range(10)),
+    "table3": tuple(0.1875 + 0.625 * i for i in range(10)),
+}
+
+#: How the rail–fastener products are evaluated (the same numbers, to round-off):
+#: "factored" slab by slab (generator/fasteners.py, the default) or "dense" (the N × n_T
+#: matrix A = Phi^T S_f and, for an uneven layout, Phi^T Phi; kept for comparison).
+FASTENER_PRODUCTS = ("factored", "dense")
+
+
 @dataclass(frozen=True)
 class SlabSpec:
     """Floating slabs: independent free–free beams, laid end to end from x = 0."""
@@ -36,6 +57,7 @@ class SlabSpec:
     length: float = 6.0                                    # L_s (m)
     n_bending: int = 3                                     # free–free modes beyond bounce, pitch
     fasteners_per_slab: int = 10                           # at (i + 1/2) L_s / n, i.e. 0.6 m
+    fastener_positions: tuple[float, ...] = ()             # local x (m); () = uniform, as above
     isolator_positions: tuple[float, ...] = (0.5, 1.75, 3.0, 4.25, 5.5)   # local x (m)
 
 
@@ -70,6 +92,7 @@ class ModelSpec:
     irregularity: IrregularitySpec = field(default_factory=IrregularitySpec)
     output: OutputSpec = field(default_factory=OutputSpec)
     contact: str = "hertz"         # "hertz" (p = (dz/G)^1.5) or "linear" (p = k_H dz, tests)
+    fastener_products: str = "factored"   # FASTENER_PRODUCTS: "factored" or "dense"
 
     # --- derived layout (not part of the hash: it follows from the fields above) ---
     @property
@@ -81,8 +104,37 @@ class ModelSpec:
         return self.slab.n_slabs * self.slab.fasteners_per_slab
 
     @property
+    def fastener_local(self) -> tuple[float, ...]:
+        """Local positions (m) of the fasteners on each slab: slab.fastener_positions, or
+        (i + 1/2) L_s / n when it is empty."""
+        sl = self.slab
+        if sl.fastener_positions:
+            return tuple(sl.fastener_positions)
+        d = self.fastener_spacing
+        return tuple((i + 0.5) * d for i in range(sl.fasteners_per_slab))
+
+    @property
     def fastener_spacing(self) -> float:
+        """The mean fastener spacing L_s / n (m); the layout's shortest span is shortest_span."""
         return self.slab.length / self.slab.fasteners_per_slab
+
+    @property
+    def shortest_span(self) -> float:
+        """The shortest distance (m) between neighbouring fasteners along the rail, across the
+        slab joints included (0.6 m uniform, 0.375 m for "table3")."""
+        x = np.asarray(self.fastener_local)
+        gaps = list(np.diff(x))
+        if self.slab.n_slabs > 1:
+            gaps.append(self.slab.length - x[-1] + x[0])
+        return float(min(gaps)) if gaps else float(self.slab.length)
+
+    @property
+    def uniform_fasteners(self) -> bool:
+        """True if the fasteners are equally spaced along the whole rail at L_s / n, half a
+        spacing from each slab end: then Phi^T Phi is diagonal (discrete orthogonality)."""
+        d = self.fastener_spacing
+        return bool(np.allclose(self.fastener_local, (np.arange(self.slab.fasteners_per_slab) + 0.5) * d,
+                                rtol=0, atol=1e-12 * self.slab.length))
 
     @property
     def observed_slab(self) -> int:
@@ -97,6 +149,7 @@ class ModelSpec:
         """Canonical, JSON-ready dict of the structure: the only thing hashed into the key."""
         d = asdict(self)
         d["slab"]["isolator_positions"] = list(self.slab.isolator_positions)
+        d["slab"]["fastener_positions"] = list(self.slab.fastener_positions)
         d["output"]["slab_points"] = list(self.output.slab_points)
         return d
 
@@ -111,8 +164,10 @@ class ModelSpec:
         return -min(self.wheel_offsets()) if self.train.n_cars else 0.0
 
     def modes_needed(self) -> int:
-        """Rail modes for a half-wavelength down to the fastener spacing."""
-        return math.ceil(self.rail_length / self.fastener_spacing)
+        """Rail modes for a half-wavelength down to the shortest fastener span (the spacing,
+        for equally spaced fasteners): l_r / shortest_span, rounded up (to 1e-9, so that
+        258 / 0.6 gives 430)."""
+        return math.ceil(self.rail_length / self.shortest_span - 1e-9)
 
 
 def _positive(name: str, value, integer: bool = False, allow_zero: bool = False) -> None:
@@ -131,6 +186,21 @@ def validate(spec: ModelSpec) -> list[str]:
     _positive("slab.length", s.length)
     _positive("slab.n_bending", s.n_bending, integer=True, allow_zero=True)
     _positive("slab.fasteners_per_slab", s.fasteners_per_slab, integer=True)
+    if s.fastener_positions:
+        if len(s.fastener_positions) != s.fasteners_per_slab:
+            raise SpecError(f"slab.fastener_positions has {len(s.fastener_positions)} positions but "
+                            f"slab.fasteners_per_slab = {s.fasteners_per_slab}: set it to "
+                            f"{len(s.fastener_positions)}")
+        for i, xf in enumerate(s.fastener_positions):
+            if not 0.0 < xf < s.length:
+                raise SpecError(f"slab.fastener_positions[{i}] = {xf!r} m: outside the slab "
+                                f"(0, {s.length}) m")
+        if any(b <= a for a, b in zip(s.fastener_positions, s.fastener_positions[1:])):
+            raise SpecError(f"slab.fastener_positions = {list(s.fastener_positions)}: must "
+                            f"increase along the slab")
+    if spec.fastener_products not in FASTENER_PRODUCTS:
+        raise SpecError(f"fastener_products = {spec.fastener_products!r}: must be one of "
+                        f"{', '.join(repr(n) for n in FASTENER_PRODUCTS)}")
     if not s.isolator_positions:
         raise SpecError("slab.isolator_positions is empty: a slab needs at least one isolator")
     for i, xg in enumerate(s.isolator_positions):
@@ -159,9 +229,9 @@ def validate(spec: ModelSpec) -> list[str]:
     notes = []
     if r.n_modes < spec.modes_needed():
         notes.append(f"rail.n_modes = {r.n_modes} resolves half-wavelengths down to "
-                     f"{spec.rail_length / r.n_modes:.3f} m, longer than the fastener spacing "
-                     f"{spec.fastener_spacing:.3f} m: {spec.modes_needed()} modes are needed")
-    if r.n_modes > spec.n_fasteners:
+                     f"{spec.rail_length / r.n_modes:.3f} m, longer than the shortest fastener "
+                     f"span {spec.shortest_span:.3f} m: {spec.modes_needed()} modes are needed")
+    if r.n_modes > spec.n_fasteners and spec.uniform_fasteners:
         notes.append(f"rail.n_modes = {r.n_modes} exceeds the {spec.n_fasteners} fasteners: modes "
                      f"above it alias at the fasteners (the rail–fastener block is no longer diagonal)")
     return notes
@@ -228,6 +298,14 @@ def _field_value(name: str, value, default):
     return value
 
 
+def layout_positions(name: str) -> tuple[float, ...]:
+    """The local fastener positions (m) of a named layout (FASTENER_LAYOUTS)."""
+    if name not in FASTENER_LAYOUTS:
+        raise SpecError(f"slab.fastener_positions = {name!r}: not a shipped layout (known: "
+                        f"{', '.join(FASTENER_LAYOUTS)}; or give a list of positions in m)")
+    return FASTENER_LAYOUTS[name]
+
+
 def from_dict(d: dict) -> ModelSpec:
     """Build a ModelSpec from nested dicts (e.g. TOML); unknown keys and wrong types are errors."""
     if not isinstance(d, dict):
@@ -240,8 +318,14 @@ def from_dict(d: dict) -> ModelSpec:
                 raise SpecError(f"contact = {value!r}: must be 'hertz' or 'linear'")
             spec = replace(spec, contact=value)
             continue
+        if key == "fastener_products":
+            if not isinstance(value, str):
+                raise SpecError(f"fastener_products = {value!r}: must be one of "
+                                f"{', '.join(repr(n) for n in FASTENER_PRODUCTS)}")
+            spec = replace(spec, fastener_products=value)
+            continue
         if key not in _SECTIONS:
-            raise SpecError(f"unknown spec section '{key}' (known: {', '.join([*_SECTIONS, 'contact'])})")
+            raise SpecError(f"unknown spec section '{key}' (known: {', '.join([*_SECTIONS, 'contact', 'fastener_products'])})")
         cls = _SECTIONS[key]
         defaults = {f.name: getattr(cls(), f.name) for f in fields(cls)}
         if not isinstance(value, dict):
@@ -249,6 +333,8 @@ def from_dict(d: dict) -> ModelSpec:
         for k in value:
             if k not in defaults:
                 raise SpecError(f"unknown field '{key}.{k}' (known: {', '.join(sorted(defaults))})")
+        if key == "slab" and isinstance(value.get("fastener_positions"), str):
+            value = {**value, "fastener_positions": layout_positions(value["fastener_positions"])}
         vals = {k: _field_value(f"{key}.{k}", v, defaults[k]) for k, v in value.items()}
         spec = replace(spec, **{key: replace(getattr(spec, key), **vals)})
     return spec

@@ -12,9 +12,11 @@ slab couplings are constant matrices built here with NumPy (Eqs. 9–16):
 
 Rail shapes are Y_k = c_r sin(k pi x / l_r), c_r = sqrt(2 / (m_r l_r)) (Eq. 12). With the
 fastener matrix Phi = sin(k pi x_i / l_r) and the slab shapes at the fasteners S_f, the fastener
-terms need only G0 = Phi^T Phi (diagonal for equally spaced fasteners), A = Phi^T S_f (dense,
-rail × slab modes) and H = S_f^T S_f (block diagonal) — exact, and far cheaper than forming
-fastener forces one by one.
+terms need only G0 = Phi^T Phi (diagonal for equally spaced fasteners), A = Phi^T S_f (rail ×
+slab modes) and H = S_f^T S_f (block diagonal) — exact, and far cheaper than forming fastener
+forces one by one. The products with A and A^T (and with G0 for an uneven layout) are evaluated
+slab by slab (generator/fasteners.py) unless the spec asks for the dense matrices
+(fastener_products = "dense", kept for comparison).
 
 Every shape, position, frequency and modal stiffness is evaluated by generator/beams.py (the
 functions tests/test_beams.py checks against SymPy and mpmath); nothing here recomputes them.
@@ -27,7 +29,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from . import beams, contact, qzs, vehicle
+from . import beams, contact, fasteners, qzs, vehicle
 from fstdyn.generated.spec import ModelSpec, check
 from .symbolic import to_casadi
 
@@ -124,23 +126,51 @@ def parameter_size(spec: ModelSpec) -> int:
 
 @dataclass
 class TrackMatrices:
-    """Constant matrices of the rail–fastener–slab–isolator coupling (dimensionless shapes)."""
+    """Constant matrices of the rail–fastener–slab–isolator coupling (dimensionless shapes).
+
+    The rail–slab products use either the dense A = Phi^T S_f (fastener_products = "dense") or
+    its factored form slab by slab (generator/fasteners.py, the default). G0 = Phi^T Phi is
+    diagonal for equally spaced fasteners; for an uneven layout the factored path computes
+    G0 w as Phi^T (Phi w), and G0d (its diagonal) serves the Newton-matrix approximation."""
     kpi: np.ndarray          # k pi / l_r (1/m), k = 1..N
     G0: np.ndarray           # Phi^T Phi (N × N, sparse: diagonal for uniform fasteners)
     A: np.ndarray            # Phi^T S_f (N × nT, dense)
     H: np.ndarray            # S_f^T S_f (nT × nT, block diagonal)
     Sg: np.ndarray           # slab shapes at the isolators (S n_iso × nT, block diagonal)
+    factored: bool = False   # products through fA (and fPhi) instead of A (and G0)
+    fA: fasteners.SlabPeriodic | None = None       # A = Phi^T S_f slab by slab
+    fPhi: fasteners.SlabPeriodic | None = None     # Phi^T slab by slab (uneven layouts only)
 
     @property
     def AT(self) -> np.ndarray:
         return np.ascontiguousarray(self.A.T)
 
+    @property
+    def G0_diagonal(self) -> bool:
+        return bool(np.count_nonzero(self.G0 - np.diag(np.diag(self.G0))) == 0)
+
+    @property
+    def G0d(self) -> np.ndarray:
+        return np.diag(np.diag(self.G0))
+
+    def constant_names(self) -> tuple[str, ...]:
+        """The constant matrices the model's functions take (stored once, in npz)."""
+        names = ["H", "Sg"]
+        if self.factored:
+            names += ["F2", "F2T", "QA", "QAT"]
+            names += ["G0"] if self.G0_diagonal else ["QP", "QPT"]
+        else:
+            names += ["G0", "A", "AT"]
+        if not self.G0_diagonal:
+            names.append("G0d")
+        return tuple(names)
+
     def constants(self) -> dict[str, np.ndarray]:
         """The large matrices, passed to the emitted functions as inputs (stored once, in npz)."""
-        return {name: getattr(self, name) for name in CONSTANTS}
-
-
-CONSTANTS = ("G0", "A", "AT", "H", "Sg")
+        table = {"F2": lambda: self.fA.F2, "F2T": lambda: self.fA.F2T,
+                 "QA": lambda: self.fA.Q, "QAT": lambda: self.fA.QT,
+                 "QP": lambda: self.fPhi.Q, "QPT": lambda: self.fPhi.QT}
+        return {n: table[n]() if n in table else getattr(self, n) for n in self.constant_names()}
 
 
 def _mv_t(MT, v):
@@ -151,8 +181,8 @@ def _mv_t(MT, v):
 
 def track_matrices(spec: ModelSpec) -> TrackMatrices:
     lay, sl = layout(spec), spec.slab
-    d = spec.fastener_spacing
-    xf_local = beams.fastener_positions(sl.fasteners_per_slab, d)
+    xf_local = np.asarray(spec.fastener_local)
+    kpi = beams.rail_wavenumbers(lay.N, spec.rail_length)
     Phi = beams.rail_sines(lay.N, spec.rail_length,
                            beams.track_fastener_positions(lay.S, sl.length, xf_local))
     G0 = Phi.T @ Phi
@@ -162,8 +192,30 @@ def track_matrices(spec: ModelSpec) -> TrackMatrices:
     Sg_block = beams.slab_shapes(sl.n_bending, sl.length, np.asarray(sl.isolator_positions))
     H = Sf.T @ Sf
     H[np.abs(H) < 1e-14 * np.abs(H).max()] = 0.0
-    return TrackMatrices(kpi=beams.rail_wavenumbers(lay.N, spec.rail_length), G0=G0,
-                         A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block))
+    mats = TrackMatrices(kpi=kpi, G0=G0, A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block))
+    if spec.fastener_products == "factored":
+        mats.factored = True
+        mats.fA = fasteners.slab_periodic(kpi, lay.S, sl.length, xf_local, Sf_block)
+        if not mats.G0_diagonal:
+            mats.fPhi = fasteners.slab_periodic(kpi, lay.S, sl.length, xf_local, np.eye(len(xf_local)))
+    return mats
+
+
+def multiple_angle_sines(theta: ca.MX, n: int) -> tuple[ca.MX, ca.MX]:
+    """(sin(k theta), cos(k theta)) for k = 1..n as two columns, theta in rad.
+
+    By the addition theorem in blocks of b = ceil(sqrt(n)): k = i b + j gives
+    sin(k theta) = sin(i b theta) cos(j theta) + cos(i b theta) sin(j theta), so 2 (b + n / b)
+    sines and cosines (84 at n = 430) instead of 2n; each value is a sum of two products of
+    correctly rounded ones, within a few units of round-off of sin(k theta) itself."""
+    b = max(1, int(np.ceil(np.sqrt(n))))
+    nb = -(-(n + 1) // b)                                   # blocks covering k = 0..n
+    j = ca.DM(np.arange(b)).T * theta                       # 1 × b: j theta, j = 0..b-1
+    i = ca.DM(np.arange(nb) * b) * theta                    # nb × 1: i b theta
+    sj, cj, si, ci = ca.sin(j), ca.cos(j), ca.sin(i), ca.cos(i)
+    sin_k = ca.vec((ca.mtimes(si, cj) + ca.mtimes(ci, sj)).T)   # k = i b + j, j fastest
+    cos_k = ca.vec((ca.mtimes(ci, cj) - ca.mtimes(si, sj)).T)
+    return sin_k[1:n + 1], cos_k[1:n + 1]
 
 
 def _symbol_like(name: str, a: np.ndarray) -> ca.MX:
@@ -232,19 +284,23 @@ class ModelGraph:
         self.x_w = P["x_front0"] + ca.DM(a) + P["v"] * self.t
         self.x_load = P["x_load0"] + P["v"] * self.t
         self.x_ref = P["x_front0"] + P["v"] * self.t                   # first wheel (m)
-        kx = self.x_ref * ca.DM(mats.kpi)
-        self.sin_ref, self.cos_ref = ca.sin(kx), ca.cos(kx)             # N each
-        self.WT = self._wheel_sines(a)                                 # sin(k pi x_w / l_r), N × n_w
+        self.sin_ref, self.cos_ref = multiple_angle_sines(self.x_ref * np.pi / spec.rail_length, lay.N)
+        ang = np.outer(mats.kpi, a)
+        self.CS_w = ca.DM(np.vstack([np.cos(ang), np.sin(ang)]))      # 2N × n_w, constant
         self.W_load = ca.sin(ca.mtimes(self.x_load, ca.DM(mats.kpi).T))
 
-    def _wheel_sines(self, offsets: np.ndarray) -> ca.MX:
-        """sin(k pi (x_ref + a_j) / l_r) as an N × n_w matrix, by the addition theorem: 2N sines
-        and cosines of the reference position (sin_ref, cos_ref) instead of N n_w sines (the
-        offsets are constant)."""
-        ang = np.outer(self.mats.kpi, offsets)
-        s = ca.repmat(self.sin_ref, 1, len(offsets))
-        c = ca.repmat(self.cos_ref, 1, len(offsets))
-        return s * ca.DM(np.cos(ang)) + c * ca.DM(np.sin(ang))
+    # The wheels' rail sines sin(k pi (x_ref + a_j) / l_r) by the addition theorem: from the 2N
+    # sines and cosines of the first wheel's position (sin_ref, cos_ref) and the constant
+    # cos, sin(k pi a_j / l_r) of the offsets a_j (CS_w), never formed as an N × n_w matrix.
+    def rail_at_wheels(self, w: ca.MX) -> ca.MX:
+        """sum_k w_k sin(k pi x_wj / l_r) at each wheel j (n_w) for rail-mode values w (N)."""
+        return _mv_t(self.CS_w, ca.vertcat(w * self.sin_ref, w * self.cos_ref))
+
+    def wheels_on_rail(self, f: ca.MX) -> ca.MX:
+        """sum_j f_j sin(k pi x_wj / l_r) for each rail mode k (N) of wheel values f (n_w)."""
+        y = ca.mtimes(self.CS_w, f)
+        N = self.lay.N
+        return self.sin_ref * y[:N] + self.cos_ref * y[N:]
 
     # --- element pieces ---------------------------------------------------------------
     def eta(self) -> ca.MX:
@@ -256,7 +312,7 @@ class ModelGraph:
     def compression(self) -> ca.MX:
         """dz = Z_w − Z_r(x_w) − eta(x_w) (m), positive when the wheel presses on the rail."""
         Zw = ca.reshape(self.u, 10, self.lay.Nc)[6:, :]
-        Zr = self.c_r * _mv_t(self.WT, self.q)
+        Zr = self.c_r * self.rail_at_wheels(self.q)
         return ca.vec(Zw) - Zr - self.eta()
 
     def contact_force(self) -> ca.MX:
@@ -282,11 +338,11 @@ class ModelGraph:
         rail_mix = P["K_f"] * q + P["C_f"] * qd                  # rail side of Eq. 10
         slab_mix = P["K_f"] * T + P["C_f"] * Td                  # slab side of Eq. 10
         w_r = ca.sqrt(P["E_r"] * P["I_r"] / P["m_r"]) * ca.DM(self.mats.kpi ** 2)
-        rail_from_slab = _mv_t(m.AT, slab_mix) if coupled else 0
-        slab_from_rail = self.c_r * _mv_t(m.A, rail_mix) if coupled else 0
-        qdd = (-self.c_r * (self.c_r * ca.mtimes(m.G0, rail_mix) - rail_from_slab)
+        rail_from_slab = self._rail_from_slab(slab_mix) if coupled else 0
+        slab_from_rail = self.c_r * self._slab_from_rail(rail_mix) if coupled else 0
+        qdd = (-self.c_r * (self.c_r * self._rail_from_rail(rail_mix, coupled) - rail_from_slab)
                - self.omega2_r * q - 2 * P["zeta_r"] * w_r * qd
-               + self.c_r * ca.mtimes(self.WT, p_w))
+               + self.c_r * self.wheels_on_rail(p_w))
         if lay.Nl:
             qdd += self.c_r * ca.mtimes(self.W_load.T, P["P_load"])
         F_iso = self.isolator_force()
@@ -302,6 +358,32 @@ class ModelGraph:
             rhs = ca.repmat(f_g, 1, lay.Nc) - ca.mtimes(B, Pw) - ca.mtimes(C, Ud) - ca.mtimes(K, U)
             parts.append(ca.vec(rhs / ca.repmat(M_d, 1, lay.Nc)))
         return ca.vertcat(*parts)
+
+    # --- the rail–fastener products (dense or factored, spec.fastener_products) -----------
+    def _rail_from_slab(self, v: ca.MX) -> ca.MX:
+        """A v = Phi^T S_f v (N) for slab-mode values v (nT)."""
+        if not self.mats.factored:
+            return _mv_t(self.C.AT, v)
+        return fasteners.apply(self.C.F2, self.C.QA, v, self.lay.S, self.lay.Ms)
+
+    def _slab_from_rail(self, w: ca.MX) -> ca.MX:
+        """A^T w = S_f^T Phi w (nT) for rail-mode values w (N)."""
+        if not self.mats.factored:
+            return _mv_t(self.C.A, w)
+        return fasteners.apply_transpose(self.C.F2T, self.C.QAT, w, self.lay.S, self.lay.Ms)
+
+    def _rail_from_rail(self, w: ca.MX, coupled: bool = True) -> ca.MX:
+        """G0 w = Phi^T Phi w (N); its diagonal part only for coupled=False (the Newton-matrix
+        approximation keeps the rail block diagonal for an uneven layout too)."""
+        if self.mats.G0_diagonal:
+            return ca.mtimes(self.C.G0, w)
+        if not coupled:
+            return ca.mtimes(self.C.G0d, w)
+        if not self.mats.factored:
+            return ca.mtimes(self.C.G0, w)
+        n_f, S = self.mats.fPhi.c, self.lay.S
+        at_fasteners = fasteners.apply_transpose(self.C.F2T, self.C.QPT, w, S, n_f)
+        return fasteners.apply(self.C.F2, self.C.QP, at_fasteners, S, n_f)
 
     # --- model functions ---------------------------------------------------------------
     def ode(self) -> ca.MX:

@@ -67,7 +67,7 @@ def build_model(spec_dict: dict) -> Artefact:
         jacobian_nnz=JacobianNnz(ode_jac=functions["ode_jac"].sparsity_out(0).nnz(),
                                  dae_jac_ode=functions["dae_jac"].sparsity_out(0).nnz(),
                                  dae_jac_alg=functions["dae_jac"].sparsity_out(1).nnz()),
-        constants=tuple(assemble.CONSTANTS))
+        constants=tuple(graph.mats.constant_names()))
     constants = graph.mats.constants()
 
     def compile_hook(folder):

@@ -31,10 +31,11 @@ from __future__ import annotations
 import re
 
 import casadi as ca
+import numpy as np
 
 from fstdyn.generated.store import bind_constants
 
-from .assemble import ModelGraph
+from .assemble import ModelGraph, multiple_angle_sines
 from .compile import CPatch
 
 DYN_IN = ("t", "x", "z", "p", "u")          # casadi.dyn_in()
@@ -66,8 +67,8 @@ def wheel_sincos(graph: ModelGraph) -> ca.Function:
     and IDAS evaluates the residual (and the Newton matrix) about twice per step at the same
     time, so the compiled library caches the last value (WHEEL_SINCOS_CACHE)."""
     xr = ca.MX.sym("x_ref")
-    kx = xr * ca.DM(graph.mats.kpi)
-    return ca.Function(WHEEL_SINCOS, [xr], [ca.vertcat(ca.sin(kx), ca.cos(kx))], ["x_ref"], ["sc"])
+    sin_k, cos_k = multiple_angle_sines(xr * np.pi / graph.spec.rail_length, graph.lay.N)
+    return ca.Function(WHEEL_SINCOS, [xr], [ca.vertcat(sin_k, cos_k)], ["x_ref"], ["sc"])
 
 
 def idas_functions(graph: ModelGraph) -> dict[str, ca.Function]:
