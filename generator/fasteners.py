@@ -14,9 +14,12 @@ so for a local matrix B (n_f × c; the slab shapes at the fasteners, or the iden
 sin(s theta_k) and cos(s theta_k) repeat in k with period 2S, and k -> 2S - k only flips the
 sine's sign: every rail mode k folds onto one of S + 1 residues r (0..S) with a sign sigma_k.
 A product with the N × S c matrix then costs one short transform over the slabs,
-F2 = [sin; cos](s r pi / S) ((2S + 2) × S, applied to c columns), and one sparse spread back
-onto the N modes (Q, 2c nonzeros per mode): 2 (S + 1) S c + 2 N c multiply-adds instead of
-N S c. Exact (an identity of the sines), for any local positions x_j, so for uneven layouts too;
+Y[r] = sum_s V[s] e^(i pi s r / S) (its sine and cosine parts, r = 0..S, c columns), and one
+sparse spread back onto the N modes (Q, 2c nonzeros per mode). The transform halves while S is
+even (slabs split into even and odd ones, Y[r] = E[r] + e^(i pi r / S) O[r], the halves'
+transforms E and O reflected beyond r = S / 2), down to a dense F2 = [sin; cos](s r pi / S0)
+at the odd S0: 2 (S0 + 1) S c multiply-adds, plus 2 N c for the spread, instead of N S c.
+Exact (identities of the sines), for any local positions x_j, so for uneven layouts too;
 the products keep exact derivatives (they are linear CasADi graphs).
 
 Used by generator/assemble.py for A = Phi^T S_f (c = modes per slab) and, when Phi^T Phi is not
@@ -35,7 +38,7 @@ class SlabPeriodic:
     """Phi^T kron(I_S, B) in factored form: constant F2 and Q, and their transposes."""
     S: int                # slabs
     c: int                # columns of B (per slab)
-    F2: np.ndarray        # [sin; cos](s r pi / S), r = 0..S, s = 0..S-1: (2S + 2) × S
+    F2: np.ndarray        # [sin; cos](s r pi / S0), r = 0..S0, s = 0..S0-1, S0 = odd_part(S)
     Q: np.ndarray         # N × (2S + 2) c: sigma_k CB[k, m] and DB[k, m] at residue r_k
 
     @property
@@ -50,10 +53,27 @@ class SlabPeriodic:
         """The N × S c matrix this represents (for checks)."""
         S, c, R = self.S, self.c, self.S + 1
         out = np.zeros((self.Q.shape[0], S * c))
+        F2 = slab_transform_matrix(S)
         for m in range(c):
-            block = self.Q[:, m * 2 * R:(m + 1) * 2 * R] @ self.F2        # N × S
-            out[:, m::c] = block
+            out[:, m::c] = self.Q[:, m * 2 * R:(m + 1) * 2 * R] @ F2        # N × S
         return out
+
+
+def odd_part(S: int) -> int:
+    """S without its factors of 2 (the length of the dense transform at the bottom)."""
+    while S % 2 == 0:
+        S //= 2
+    return S
+
+
+def slab_transform_matrix(S: int) -> np.ndarray:
+    """[sin; cos](s r pi / S), r = 0..S (rows), s = 0..S-1: (2S + 2) × S, exact zeros where the
+    sine vanishes (r = 0 and r = S)."""
+    ang = np.outer(np.arange(S + 1), np.arange(S)) * np.pi / S
+    F2 = np.vstack([np.sin(ang), np.cos(ang)])
+    F2[0] = 0.0
+    F2[S] = 0.0                                                # sin(s pi) = 0, not 1e-16
+    return F2
 
 
 def fold(n_modes: int, S: int) -> tuple[np.ndarray, np.ndarray]:
@@ -72,10 +92,7 @@ def slab_periodic(kpi: np.ndarray, S: int, L_s: float, x_local, B: np.ndarray) -
     phi = np.outer(kpi, x_local)                               # N × n_f
     CB, DB = np.cos(phi) @ B, np.sin(phi) @ B                  # N × c
     r, sigma = fold(N, S)
-    ang = np.outer(np.arange(S + 1), np.arange(S)) * np.pi / S
-    F2 = np.vstack([np.sin(ang), np.cos(ang)])
-    F2[0] = 0.0                                                # sin(0) rows exactly
-    F2[S] = 0.0                                                # sin(s pi) = 0, not 1e-16
+    F2 = slab_transform_matrix(odd_part(S))
     R = S + 1
     Q = np.zeros((N, 2 * R * c))
     rows = np.arange(N)
@@ -85,13 +102,54 @@ def slab_periodic(kpi: np.ndarray, S: int, L_s: float, x_local, B: np.ndarray) -
     return SlabPeriodic(S=S, c=c, F2=F2, Q=Q)
 
 
+def _twiddles(S: int, c: int) -> tuple[ca.DM, ca.DM]:
+    """cos and sin(pi r / S), r = 0..S, repeated over c columns."""
+    ang = np.pi * np.arange(S + 1) / S
+    return ca.DM(np.tile(np.cos(ang)[:, None], (1, c))), ca.DM(np.tile(np.sin(ang)[:, None], (1, c)))
+
+
+def transform(F2: ca.MX, V: ca.MX, S: int) -> ca.MX:
+    """[sin; cos] parts of Y[r] = sum_s V[s] e^(i pi s r / S), r = 0..S, for V (S × c):
+    (2S + 2) × c. Even S: from the transforms of the even and the odd slabs (half length)."""
+    if S % 2:
+        return ca.mtimes(F2, V)
+    h, c = S // 2, V.size2()
+    E = transform(F2, V[0::2, :], h)
+    O = transform(F2, V[1::2, :], h)
+    back = list(range(h - 1, -1, -1))                  # rows r > h from h - (r - h) = S - r
+    def ext(X, sign):
+        return ca.vertcat(X, sign * X[back, :])
+    Es, Ec = ext(E[:h + 1, :], -1), ext(E[h + 1:, :], 1)
+    Os, Oc = ext(O[:h + 1, :], -1), ext(O[h + 1:, :], 1)
+    tc, ts = _twiddles(S, c)
+    return ca.vertcat(Es + ts * Oc + tc * Os, Ec + tc * Oc - ts * Os)
+
+
+def transform_transpose(F2T: ca.MX, U: ca.MX, S: int) -> ca.MX:
+    """The adjoint of transform: for U ((2S + 2) × c, sine rows first), S × c."""
+    if S % 2:
+        return ca.mtimes(F2T, U)
+    h, c = S // 2, U.size2()
+    Us, Uc = U[:S + 1, :], U[S + 1:, :]
+    tc, ts = _twiddles(S, c)
+    gOc, gOs = tc * Uc + ts * Us, tc * Us - ts * Uc
+    fwd = list(range(S, h, -1))                        # rows S - j, j = 0..h-1
+    zero = ca.MX(1, c)
+    def ext_t(G, sign):
+        return G[:h + 1, :] + sign * ca.vertcat(G[fwd, :], zero)
+    Ve = transform_transpose(F2T, ca.vertcat(ext_t(Us, -1), ext_t(Uc, 1)), h)
+    Vo = transform_transpose(F2T, ca.vertcat(ext_t(gOs, -1), ext_t(gOc, 1)), h)
+    order = [s // 2 if s % 2 == 0 else h + s // 2 for s in range(S)]
+    return ca.vertcat(Ve, Vo)[order, :]
+
+
 def apply(F2: ca.MX, Q: ca.MX, v: ca.MX, S: int, c: int) -> ca.MX:
     """(Phi^T kron(I_S, B)) v for v ordered slab by slab (index s c + m); N entries."""
     Vt = ca.reshape(v, c, S).T                                  # S × c
-    return ca.mtimes(Q, ca.vec(ca.mtimes(F2, Vt)))
+    return ca.mtimes(Q, ca.vec(transform(F2, Vt, S)))
 
 
 def apply_transpose(F2T: ca.MX, QT: ca.MX, w: ca.MX, S: int, c: int) -> ca.MX:
     """(Phi^T kron(I_S, B))^T w for w of N entries; S c entries ordered slab by slab."""
     U = ca.reshape(ca.mtimes(QT, w), 2 * (S + 1), c)
-    return ca.vec(ca.mtimes(F2T, U).T)
+    return ca.vec(transform_transpose(F2T, U, S).T)

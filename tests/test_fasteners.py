@@ -2,7 +2,8 @@
 
 The factored path is checked against the dense matrices it replaces (A = Phi^T S_f, Phi^T Phi)
 on random vectors, and the whole model (ode, dae, outputs) built both ways against each other
-on random states, at three mode counts (below, at and above the fastener count) and for both
+on random states, at three mode counts (below, at and above the fastener count), on 6 slabs (the slab transform
+halved once, as for 86 and 172 slabs) and for both
 shipped fastener layouts: every output within 1e-10 of its largest value.
 """
 from __future__ import annotations
@@ -19,8 +20,8 @@ from fstdyn.generated.store import bind_constants
 from fstdyn.generator import assemble, beams, fasteners
 
 REL = 1e-10
-N_SLABS = 5                                  # 50 fasteners
-MODE_COUNTS = (30, 50, 80)
+N_SLABS = 6                    # 60 fasteners; 6 = 2 · 3: one halving of the slab transform
+MODE_COUNTS = (40, 60, 96)
 LAYOUTS = ("uniform", "table3")
 
 
@@ -69,7 +70,7 @@ def _functions(spec: ModelSpec) -> dict[str, ca.Function]:
 @pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning",
                             "ignore:rail.n_modes = .* exceeds:UserWarning")
 @pytest.mark.parametrize("n_modes, layout, cars", [
-    (50, "table3", 0),             # fast: a moving load, no car (no SymPy derivation of the car)
+    (60, "table3", 0),             # fast: a moving load, no car (no SymPy derivation of the car)
     *[pytest.param(n, lay, 1, marks=pytest.mark.slow) for n in MODE_COUNTS for lay in LAYOUTS]])
 def test_factored_model_equals_the_dense_model(n_modes, layout, cars):
     """ode, dae and every output of the model built both ways, on random states."""
@@ -105,6 +106,22 @@ def test_multiple_angle_sines_match_libm():
             assert np.max(np.abs(c - np.cos(k * th))) < 1e-12
 
 
+@pytest.mark.parametrize("S", [1, 3, 8, 12])
+def test_slab_transform_and_its_adjoint(S):
+    """The halving transform equals the dense [sin; cos](s r pi / S), and its adjoint the
+    transposed matrix, for odd S, a power of two and S = 4 · 3."""
+    F2 = fasteners.slab_transform_matrix(fasteners.odd_part(S))
+    dense = fasteners.slab_transform_matrix(S)
+    V, U = ca.MX.sym("V", S, 2), ca.MX.sym("U", 2 * S + 2, 2)
+    f = ca.Function("f", [V, U], [fasteners.transform(ca.DM(F2), V, S),
+                                  fasteners.transform_transpose(ca.DM(F2.T), U, S)])
+    rng = np.random.default_rng(S)
+    vv, uu = rng.standard_normal((S, 2)), rng.standard_normal((2 * S + 2, 2))
+    y, x = (np.array(o) for o in f(vv, uu))
+    assert np.max(np.abs(y - dense @ vv)) < 1e-12 * S
+    assert np.max(np.abs(x - dense.T @ uu)) < 1e-12 * S
+
+
 def test_fold_maps_every_mode_to_a_residue_with_the_sine_sign():
     S = 7
     r, sigma = fasteners.fold(100, S)
@@ -134,7 +151,7 @@ def test_layouts_by_name_and_the_modes_rule():
 def test_uneven_layout_has_a_full_rail_block():
     """Phi^T Phi is diagonal only for equally spaced fasteners: the factored path then computes
     it slab by slab too (QP), and the Newton-matrix approximation keeps its diagonal (G0d)."""
-    m_u = assemble.track_matrices(_spec(50, "uniform"))
-    m_t = assemble.track_matrices(_spec(50, "table3"))
+    m_u = assemble.track_matrices(_spec(60, "uniform"))
+    m_t = assemble.track_matrices(_spec(60, "table3"))
     assert m_u.G0_diagonal and "QP" not in m_u.constant_names()
     assert not m_t.G0_diagonal and {"QP", "QPT", "G0d"} <= set(m_t.constant_names())
