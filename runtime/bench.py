@@ -31,6 +31,7 @@ from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import integrate, metrics, statics
+from fstdyn.runtime.core.buffers import BufferCall
 from fstdyn.runtime.core.model import Model
 
 
@@ -244,6 +245,21 @@ def targets(report: dict) -> dict:
         out["twice_the_rail_modes_implicit_faster_1s_window"] = faster(twice[0])
     if "twice_the_rail_modes_full_run" in report:
         out["twice_the_rail_modes_implicit_faster"] = faster(report["twice_the_rail_modes_full_run"])
+    out.update(rhs_targets(report.get("right_hand_side")))
+    return out
+
+
+def rhs_targets(r: dict | None) -> dict:
+    """The right-hand side's targets: 2× cheaper than the dense products at the default, and
+    along the track at most 2.5× and 6× the 43-slab cost at 86 and 172 slabs."""
+    if not r:
+        return {}
+    out = {"rhs_dense_over_factored": {"value": r["dense_over_factored_default"], "limit": 2.0,
+                                       "met": r["dense_over_factored_default"] >= 2.0}}
+    for key, limit in (("x2", 2.5), ("x4", 6.0)):
+        if key in r["along_the_track"]:
+            v = r["along_the_track"][key]
+            out[f"rhs_track_{key}"] = {"value": v, "limit": limit, "met": v <= limit}
     return out
 
 
@@ -267,6 +283,91 @@ def faster(r: dict) -> dict:
             "met": met}
 
 
+# ================================================================ the right-hand side
+#: The track grown at the default's mode density (10 rail modes per 6 m slab): 43, 86, 172 slabs.
+RHS_SLABS = (43, 86, 172)
+
+
+def _rhs_call(spec: ModelSpec):
+    """The compiled ode of `spec` bound to a zero-copy buffer at the static equilibrium of case 4
+    (t = 0), and its model."""
+    m, p, x0, _ = case_setup(spec)
+    return BufferCall(m.fast("ode"), [np.zeros(1), x0, p]), m
+
+
+def _cpu_seconds_per_call(call, n: int) -> float:
+    """CPU seconds per call over n calls: process time, so that the other processes of a
+    shared machine do not count (they still share its caches)."""
+    t0 = time.process_time()
+    for _ in range(n):
+        call()
+    return (time.process_time() - t0) / n
+
+
+def rail_slab_product_flops(n_modes: int, n_slabs: int, per_slab: int, factored: bool) -> int:
+    """Floating-point operations (multiplies and adds) of the products A v and A^T w with
+    A = Phi^T S_f (n_modes × n_slabs per_slab), dense or slab by slab (generator/fasteners.py:
+    halving transforms down to the odd part of the slab count, twiddles, and the sparse spread
+    of 2 per_slab entries per mode)."""
+    if not factored:
+        return 2 * 2 * n_modes * n_slabs * per_slab
+    S, c, flops = n_slabs, per_slab, 2 * 2 * 2 * n_modes * per_slab       # spread, both ways
+    levels = 1
+    while S % 2 == 0:
+        flops += 2 * levels * 8 * (S + 1) * c        # twiddles and sums, both ways
+        S //= 2
+        levels *= 2
+    return flops + 2 * levels * 2 * 2 * (S + 1) * S * c
+
+
+def peak_flops() -> float | None:
+    """One core's peak in flop/s: its clock (/proc/cpuinfo) × 16 (two 4-wide fused multiply-
+    adds per cycle, AVX2); None when the clock is not known."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("cpu MHz"):
+                return float(line.split(":")[1]) * 1e6 * 16
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def bench_rhs(slabs=RHS_SLABS, rounds: int = 9) -> dict:
+    """Cost of one evaluation of the compiled right-hand side (CPU µs, medians of `rounds`, all
+    models taking turns): the default model with its rail–slab products slab by slab and with
+    the dense matrices (fastener_products = "dense"), and along the track at the default's mode
+    density. Each model is generated on a miss."""
+    default = ModelSpec()
+    specs = {"dense": replace(default, fastener_products="dense")}
+    for S in slabs:
+        specs[str(S)] = replace(default, rail=replace(default.rail, n_modes=10 * S),
+                                slab=replace(default.slab, n_slabs=S))
+    calls = {k: _rhs_call(s) for k, s in specs.items()}
+    times = {k: [] for k in calls}
+    for _ in range(rounds):
+        for k, (call, m) in calls.items():
+            times[k].append(_cpu_seconds_per_call(call, max(50, 40_000 // m.layout.n_rail_modes)) * 1e6)
+    peak = peak_flops()
+    out = {"rounds": rounds, "peak_flops_per_core": peak, "load_average": list(__import__("os").getloadavg()),
+           "models": {}}
+    for k, (call, m) in calls.items():
+        lay = m.layout
+        flops = rail_slab_product_flops(lay.n_rail_modes, lay.n_slabs, lay.modes_per_slab, k != "dense")
+        us = statistics.median(times[k])
+        out["models"][k] = {"slabs": lay.n_slabs, "rail_modes": lay.n_rail_modes,
+                            "fastener_products": specs[k].fastener_products, "us_per_call": us,
+                            "us_repeats": times[k], "product_flops": flops,
+                            "product_flop_rate": flops / (us * 1e-6),
+                            "product_share_of_peak": flops / (us * 1e-6) / peak if peak else None}
+    base = out["models"][str(slabs[0])]["us_per_call"]
+    out["dense_over_factored_default"] = out["models"]["dense"]["us_per_call"] / base
+    out["along_the_track"] = {k: out["models"][str(S)]["us_per_call"] / base for k, S in
+                              zip(("x2", "x4"), slabs[1:])}
+    print(f"  right-hand side: {json.dumps({k: round(v['us_per_call'], 1) for k, v in out['models'].items()})} us",
+          flush=True)
+    return out
+
+
 # ================================================================ the Markdown page
 #: First line of a rendered page: docs/performance.md is written by this module, not by hand.
 GENERATED = "<!-- generated by fstdyn.runtime.bench (performance_markdown); do not edit by hand -->"
@@ -279,6 +380,9 @@ TARGET_NAMES = {
         "twice the rail modes, 1 s window: an accurate implicit integrator beats Zhai",
     "twice_the_rail_modes_implicit_faster":
         "twice the rail modes, whole run: an accurate implicit integrator beats Zhai",
+    "rhs_dense_over_factored": "right-hand side at the default: dense products / slab by slab (≥)",
+    "rhs_track_x2": "right-hand side, 86 slabs and 860 modes / 43 slabs (≤)",
+    "rhs_track_x4": "right-hand side, 172 slabs and 1720 modes / 43 slabs (≤)",
 }
 
 
@@ -402,6 +506,26 @@ def _scan_section(scan: list[dict]) -> list[str]:
     return out + [""]
 
 
+def _rhs_section(r: dict) -> list[str]:
+    peak = r.get("peak_flops_per_core")
+    rows = [[f"{v['slabs']} slabs, {v['rail_modes']} modes, {v['fastener_products']}",
+             _fmt(v["us_per_call"], ".1f", "µs"), f"{v['product_flops']:,}",
+             _fmt(v["product_flop_rate"] / 1e9, ".2f", "Gflop/s"),
+             _pct(v.get("product_share_of_peak"))] for v in r["models"].values()]
+    load = ", ".join(f"{x:.1f}" for x in r.get("load_average", []))
+    return ["## Right-hand side", "",
+            "One evaluation of the compiled ODE right-hand side, CPU time, median of "
+            f"{r.get('rounds')} rounds with the models taking turns (load average {load}). The "
+            "flops are those of the rail–slab products A v and Aᵀ w, dense or slab by slab "
+            "(docs/model.md); their rate is counted against the whole evaluation, a lower bound"
+            + (f", and against one core's peak of {peak / 1e9:.0f} Gflop/s." if peak else "."), ""] + \
+        _md_table(["model", "per evaluation", "product flops", "product rate", "of peak"], rows) + \
+        ["", f"Dense / slab by slab at the default: {_fmt(r['dense_over_factored_default'], '.2f')}; "
+         "along the track, against 43 slabs: " + ", ".join(
+             f"{k.replace('x', '×')} the track {_fmt(v, '.2f')}" for k, v in r["along_the_track"].items())
+         + ".", ""]
+
+
 def _target_row(key: str, t: dict) -> list[str]:
     value = t.get("value", t.get("ratio", t.get("explicit_over_implicit")))
     limit = t.get("limit")
@@ -465,6 +589,8 @@ def performance_markdown(report: dict, source: str = "") -> str:
         out += _twice_section(report["twice_the_rail_modes_full_run"])
     if report.get("rail_modes_scan"):
         out += _scan_section(report["rail_modes_scan"])
+    if report.get("right_hand_side"):
+        out += _rhs_section(report["right_hand_side"])
     if report.get("targets"):
         out += _targets_section(report["targets"])
     out += _footer(report)
@@ -495,6 +621,9 @@ def run_bench(a) -> dict:
     report["twice_the_rail_modes_full_run"] = fresh(bench_twice_full,
         report["default_run_case4"]["model"]["rail_modes"], a.duration, a.twice_repeats)
     report["rail_modes_scan"] = bench_modes([int(c) for c in a.modes.split(",")], a.modes_duration)
+    slabs = tuple(int(c) for c in a.rhs_slabs.split(",")) if a.rhs_slabs else ()
+    if slabs:
+        report["right_hand_side"] = fresh(bench_rhs, slabs)
     report["targets"] = targets(report)
     print(json.dumps(report["targets"], indent=1), flush=True)
     report["peak_memory_MB"] = max(resource.getrusage(w).ru_maxrss for w in
@@ -513,6 +642,9 @@ def main(argv=None) -> int:
                     help="repeats of the whole run at twice the rail modes (medians)")
     ap.add_argument("--modes-duration", type=float, default=1.0,
                     help="s per scan run: >= 1 s puts two FFT bins in the 10 Hz band")
+    ap.add_argument("--rhs-slabs", default=",".join(map(str, RHS_SLABS)),
+                    help="slab counts of the right-hand-side scaling (10 rail modes per slab; "
+                         "the first is the reference); empty: skip that section")
     ap.add_argument("--markdown", default=None, metavar="PATH",
                     help="also write the report as a Markdown page (e.g. docs/performance.md)")
     ap.add_argument("--from", default=None, dest="from_json", metavar="JSON",
