@@ -348,8 +348,8 @@ def bench_rhs(slabs=RHS_SLABS, rounds: int = 9) -> dict:
         for k, (call, m) in calls.items():
             times[k].append(_cpu_seconds_per_call(call, max(50, 40_000 // m.layout.n_rail_modes)) * 1e6)
     peak = peak_flops()
-    out = {"rounds": rounds, "peak_flops_per_core": peak, "load_average": list(__import__("os").getloadavg()),
-           "models": {}}
+    out = {"date": time.strftime("%Y-%m-%d"), "rounds": rounds, "peak_flops_per_core": peak,
+           "load_average": list(__import__("os").getloadavg()), "models": {}}
     for k, (call, m) in calls.items():
         lay = m.layout
         flops = rail_slab_product_flops(lay.n_rail_modes, lay.n_slabs, lay.modes_per_slab, k != "dense")
@@ -513,8 +513,9 @@ def _rhs_section(r: dict) -> list[str]:
              _fmt(v["product_flop_rate"] / 1e9, ".2f", "Gflop/s"),
              _pct(v.get("product_share_of_peak"))] for v in r["models"].values()]
     load = ", ".join(f"{x:.1f}" for x in r.get("load_average", []))
+    when = f"Measured on {r['date']}: one" if r.get("date") else "One"
     return ["## Right-hand side", "",
-            "One evaluation of the compiled ODE right-hand side, CPU time, median of "
+            f"{when} evaluation of the compiled ODE right-hand side, CPU time, median of "
             f"{r.get('rounds')} rounds with the models taking turns (load average {load}). The "
             "flops are those of the rail–slab products A v and Aᵀ w, dense or slab by slab "
             "(docs/model.md); their rate is counted against the whole evaluation, a lower bound"
