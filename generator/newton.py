@@ -6,8 +6,9 @@ through the fasteners (A = Phi^T S_f) and, in ODE form, to every other rail mode
 contact. Factorising it costs about 1 s on the default model.
 
 In DAE form (contact forces p_w algebraic) and without the rail–slab fastener coupling, J is
-sparse: diagonal for the rail (G0 = Phi^T Phi is diagonal), 5×5 blocks per slab, 10×10 per
-car, and 16 dense contact rows and columns. A sparse LU of it is cheap. The dropped coupling
+sparse: diagonal for the rail (G0 = Phi^T Phi is diagonal for equally spaced fasteners; for an
+uneven layout the approximation keeps its diagonal), 5×5 blocks per slab, 10×10 per car, and
+16 dense contact rows and columns. A sparse LU of it is cheap. The dropped coupling
 is weak at BDF step sizes: scaled by the Newton matrix's diagonal, the fastener block is
 K_f |A| / (cj^2 sqrt(m_q M_s)) ~ 3e-3 at h = 1e-4 s, and the modified Newton iteration takes
 1.65 residuals per step on the default run (make bench). Only the iteration matrix is
