@@ -44,10 +44,12 @@ FASTENER_LAYOUTS = {
     "table3": tuple(0.1875 + 0.625 * i for i in range(10)),
 }
 
-#: How the rail–fastener products are evaluated (the same numbers, to round-off):
-#: "factored" slab by slab (generator/fasteners.py, the default) or "dense" (the N × n_T
-#: matrix A = Phi^T S_f and, for an uneven layout, Phi^T Phi; kept for comparison).
-FASTENER_PRODUCTS = ("factored", "dense")
+#: How the right-hand side's products with the rail modes are evaluated (the same numbers, to
+#: round-off): "factored" (the default) — with the fasteners slab by slab
+#: (generator/fasteners.py), with the wheels from blocked multiple-angle sines — or "dense",
+#: the formulation before it, kept for comparison: the N × n_T matrix A = Phi^T S_f (and
+#: Phi^T Phi for an uneven layout), the wheels' N × n_w sine matrix from 2N sines and cosines.
+RAIL_PRODUCTS = ("factored", "dense")
 
 
 @dataclass(frozen=True)
@@ -92,7 +94,7 @@ class ModelSpec:
     irregularity: IrregularitySpec = field(default_factory=IrregularitySpec)
     output: OutputSpec = field(default_factory=OutputSpec)
     contact: str = "hertz"         # "hertz" (p = (dz/G)^1.5) or "linear" (p = k_H dz, tests)
-    fastener_products: str = "factored"   # FASTENER_PRODUCTS: "factored" or "dense"
+    rail_products: str = "factored"   # RAIL_PRODUCTS: "factored" or "dense"
 
     # --- derived layout (not part of the hash: it follows from the fields above) ---
     @property
@@ -198,9 +200,9 @@ def validate(spec: ModelSpec) -> list[str]:
         if any(b <= a for a, b in zip(s.fastener_positions, s.fastener_positions[1:])):
             raise SpecError(f"slab.fastener_positions = {list(s.fastener_positions)}: must "
                             f"increase along the slab")
-    if spec.fastener_products not in FASTENER_PRODUCTS:
-        raise SpecError(f"fastener_products = {spec.fastener_products!r}: must be one of "
-                        f"{', '.join(repr(n) for n in FASTENER_PRODUCTS)}")
+    if spec.rail_products not in RAIL_PRODUCTS:
+        raise SpecError(f"rail_products = {spec.rail_products!r}: must be one of "
+                        f"{', '.join(repr(n) for n in RAIL_PRODUCTS)}")
     if not s.isolator_positions:
         raise SpecError("slab.isolator_positions is empty: a slab needs at least one isolator")
     for i, xg in enumerate(s.isolator_positions):
@@ -318,14 +320,14 @@ def from_dict(d: dict) -> ModelSpec:
                 raise SpecError(f"contact = {value!r}: must be 'hertz' or 'linear'")
             spec = replace(spec, contact=value)
             continue
-        if key == "fastener_products":
+        if key == "rail_products":
             if not isinstance(value, str):
-                raise SpecError(f"fastener_products = {value!r}: must be one of "
-                                f"{', '.join(repr(n) for n in FASTENER_PRODUCTS)}")
-            spec = replace(spec, fastener_products=value)
+                raise SpecError(f"rail_products = {value!r}: must be one of "
+                                f"{', '.join(repr(n) for n in RAIL_PRODUCTS)}")
+            spec = replace(spec, rail_products=value)
             continue
         if key not in _SECTIONS:
-            raise SpecError(f"unknown spec section '{key}' (known: {', '.join([*_SECTIONS, 'contact', 'fastener_products'])})")
+            raise SpecError(f"unknown spec section '{key}' (known: {', '.join([*_SECTIONS, 'contact', 'rail_products'])})")
         cls = _SECTIONS[key]
         defaults = {f.name: getattr(cls(), f.name) for f in fields(cls)}
         if not isinstance(value, dict):

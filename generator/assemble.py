@@ -16,7 +16,7 @@ terms need only G0 = Phi^T Phi (diagonal for equally spaced fasteners), A = Phi^
 slab modes) and H = S_f^T S_f (block diagonal) — exact, and far cheaper than forming fastener
 forces one by one. The products with A and A^T (and with G0 for an uneven layout) are evaluated
 slab by slab (generator/fasteners.py) unless the spec asks for the dense matrices
-(fastener_products = "dense", kept for comparison).
+(rail_products = "dense": the formulation before, kept for comparison).
 
 Every shape, position, frequency and modal stiffness is evaluated by generator/beams.py (the
 functions tests/test_beams.py checks against SymPy and mpmath); nothing here recomputes them.
@@ -128,7 +128,7 @@ def parameter_size(spec: ModelSpec) -> int:
 class TrackMatrices:
     """Constant matrices of the rail–fastener–slab–isolator coupling (dimensionless shapes).
 
-    The rail–slab products use either the dense A = Phi^T S_f (fastener_products = "dense") or
+    The rail–slab products use either the dense A = Phi^T S_f (rail_products = "dense") or
     its factored form slab by slab (generator/fasteners.py, the default). G0 = Phi^T Phi is
     diagonal for equally spaced fasteners; for an uneven layout the factored path computes
     G0 w as Phi^T (Phi w), and G0d (its diagonal) serves the Newton-matrix approximation."""
@@ -193,7 +193,7 @@ def track_matrices(spec: ModelSpec) -> TrackMatrices:
     H = Sf.T @ Sf
     H[np.abs(H) < 1e-14 * np.abs(H).max()] = 0.0
     mats = TrackMatrices(kpi=kpi, G0=G0, A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block))
-    if spec.fastener_products == "factored":
+    if spec.rail_products == "factored":
         mats.factored = True
         mats.fA = fasteners.slab_periodic(kpi, lay.S, sl.length, xf_local, Sf_block)
         if not mats.G0_diagonal:
@@ -216,6 +216,15 @@ def multiple_angle_sines(theta: ca.MX, n: int) -> tuple[ca.MX, ca.MX]:
     sin_k = ca.vec((ca.mtimes(si, cj) + ca.mtimes(ci, sj)).T)   # k = i b + j, j fastest
     cos_k = ca.vec((ca.mtimes(ci, cj) - ca.mtimes(si, sj)).T)
     return sin_k[1:n + 1], cos_k[1:n + 1]
+
+
+def rail_sincos(x: ca.MX, kpi: np.ndarray, spec: ModelSpec) -> tuple[ca.MX, ca.MX]:
+    """(sin, cos)(k pi x / l_r), k = 1..N, at a rail position x (m): blocked multiple-angle sines
+    (multiple_angle_sines), or 2N sines and cosines for rail_products = "dense"."""
+    if spec.rail_products == "dense":
+        kx = x * ca.DM(kpi)
+        return ca.sin(kx), ca.cos(kx)
+    return multiple_angle_sines(x * np.pi / spec.rail_length, len(kpi))
 
 
 def _symbol_like(name: str, a: np.ndarray) -> ca.MX:
@@ -284,20 +293,28 @@ class ModelGraph:
         self.x_w = P["x_front0"] + ca.DM(a) + P["v"] * self.t
         self.x_load = P["x_load0"] + P["v"] * self.t
         self.x_ref = P["x_front0"] + P["v"] * self.t                   # first wheel (m)
-        self.sin_ref, self.cos_ref = multiple_angle_sines(self.x_ref * np.pi / spec.rail_length, lay.N)
+        self.sin_ref, self.cos_ref = rail_sincos(self.x_ref, mats.kpi, spec)
         ang = np.outer(mats.kpi, a)
         self.CS_w = ca.DM(np.vstack([np.cos(ang), np.sin(ang)]))      # 2N × n_w, constant
+        if not mats.factored:                                          # the N × n_w sines
+            self.WT = (ca.repmat(self.sin_ref, 1, len(a)) * ca.DM(np.cos(ang))
+                       + ca.repmat(self.cos_ref, 1, len(a)) * ca.DM(np.sin(ang)))
         self.W_load = ca.sin(ca.mtimes(self.x_load, ca.DM(mats.kpi).T))
 
     # The wheels' rail sines sin(k pi (x_ref + a_j) / l_r) by the addition theorem: from the 2N
     # sines and cosines of the first wheel's position (sin_ref, cos_ref) and the constant
     # cos, sin(k pi a_j / l_r) of the offsets a_j (CS_w), never formed as an N × n_w matrix.
+    # (rail_products = "dense": through the N × n_w matrix WT, as before.)
     def rail_at_wheels(self, w: ca.MX) -> ca.MX:
         """sum_k w_k sin(k pi x_wj / l_r) at each wheel j (n_w) for rail-mode values w (N)."""
+        if not self.mats.factored:
+            return _mv_t(self.WT, w)
         return _mv_t(self.CS_w, ca.vertcat(w * self.sin_ref, w * self.cos_ref))
 
     def wheels_on_rail(self, f: ca.MX) -> ca.MX:
         """sum_j f_j sin(k pi x_wj / l_r) for each rail mode k (N) of wheel values f (n_w)."""
+        if not self.mats.factored:
+            return ca.mtimes(self.WT, f)
         y = ca.mtimes(self.CS_w, f)
         N = self.lay.N
         return self.sin_ref * y[:N] + self.cos_ref * y[N:]
@@ -359,7 +376,7 @@ class ModelGraph:
             parts.append(ca.vec(rhs / ca.repmat(M_d, 1, lay.Nc)))
         return ca.vertcat(*parts)
 
-    # --- the rail–fastener products (dense or factored, spec.fastener_products) -----------
+    # --- the rail–fastener products (dense or factored, spec.rail_products) -----------
     def _rail_from_slab(self, v: ca.MX) -> ca.MX:
         """A v = Phi^T S_f v (N) for slab-mode values v (nT)."""
         if not self.mats.factored:

@@ -32,11 +32,10 @@ from __future__ import annotations
 import re
 
 import casadi as ca
-import numpy as np
 
 from fstdyn.generated.store import bind_constants
 
-from .assemble import ModelGraph, multiple_angle_sines
+from .assemble import ModelGraph, rail_sincos
 from .compile import CPatch
 
 DYN_IN = ("t", "x", "z", "p", "u")          # casadi.dyn_in()
@@ -68,7 +67,7 @@ def wheel_sincos(graph: ModelGraph) -> ca.Function:
     and IDAS evaluates the residual (and the Newton matrix) about twice per step at the same
     time, so the compiled library caches the last value (WHEEL_SINCOS_CACHE)."""
     xr = ca.MX.sym("x_ref")
-    sin_k, cos_k = multiple_angle_sines(xr * np.pi / graph.spec.rail_length, graph.lay.N)
+    sin_k, cos_k = rail_sincos(xr, graph.mats.kpi, graph.spec)
     return ca.Function(WHEEL_SINCOS, [xr], [ca.vertcat(sin_k, cos_k)], ["x_ref"], ["sc"])
 
 

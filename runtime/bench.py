@@ -335,10 +335,10 @@ def peak_flops() -> float | None:
 def bench_rhs(slabs=RHS_SLABS, rounds: int = 9) -> dict:
     """Cost of one evaluation of the compiled right-hand side (CPU µs, medians of `rounds`, all
     models taking turns): the default model with its rail–slab products slab by slab and with
-    the dense matrices (fastener_products = "dense"), and along the track at the default's mode
+    the dense matrices (rail_products = "dense"), and along the track at the default's mode
     density. Each model is generated on a miss."""
     default = ModelSpec()
-    specs = {"dense": replace(default, fastener_products="dense")}
+    specs = {"dense": replace(default, rail_products="dense")}
     for S in slabs:
         specs[str(S)] = replace(default, rail=replace(default.rail, n_modes=10 * S),
                                 slab=replace(default.slab, n_slabs=S))
@@ -355,7 +355,7 @@ def bench_rhs(slabs=RHS_SLABS, rounds: int = 9) -> dict:
         flops = rail_slab_product_flops(lay.n_rail_modes, lay.n_slabs, lay.modes_per_slab, k != "dense")
         us = statistics.median(times[k])
         out["models"][k] = {"slabs": lay.n_slabs, "rail_modes": lay.n_rail_modes,
-                            "fastener_products": specs[k].fastener_products, "us_per_call": us,
+                            "rail_products": specs[k].rail_products, "us_per_call": us,
                             "us_repeats": times[k], "product_flops": flops,
                             "product_flop_rate": flops / (us * 1e-6),
                             "product_share_of_peak": flops / (us * 1e-6) / peak if peak else None}
@@ -508,7 +508,7 @@ def _scan_section(scan: list[dict]) -> list[str]:
 
 def _rhs_section(r: dict) -> list[str]:
     peak = r.get("peak_flops_per_core")
-    rows = [[f"{v['slabs']} slabs, {v['rail_modes']} modes, {v['fastener_products']}",
+    rows = [[f"{v['slabs']} slabs, {v['rail_modes']} modes, {v['rail_products']}",
              _fmt(v["us_per_call"], ".1f", "µs"), f"{v['product_flops']:,}",
              _fmt(v["product_flop_rate"] / 1e9, ".2f", "Gflop/s"),
              _pct(v.get("product_share_of_peak"))] for v in r["models"].values()]

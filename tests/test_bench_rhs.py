@@ -18,7 +18,7 @@ def _record(dense, t43, t86, t172):
     for key, S, us in (("dense", 43, dense), ("43", 43, t43), ("86", 86, t86), ("172", 172, t172)):
         flops = bench.rail_slab_product_flops(10 * S, S, 5, key != "dense")
         models[key] = {"slabs": S, "rail_modes": 10 * S, "us_per_call": us, "product_flops": flops,
-                       "fastener_products": "dense" if key == "dense" else "factored",
+                       "rail_products": "dense" if key == "dense" else "factored",
                        "product_flop_rate": flops / (us * 1e-6), "product_share_of_peak": None}
     return {"rounds": 3, "load_average": [1.0, 1.0, 1.0], "models": models,
             "dense_over_factored_default": dense / t43,

@@ -29,7 +29,7 @@ def _spec(n_modes: int, layout: str, products: str = "factored", cars: int = 1) 
     slab = SlabSpec(n_slabs=N_SLABS, fastener_positions=FASTENER_LAYOUTS[layout])
     train = TrainSpec(n_cars=cars, n_moving_loads=0 if cars else 1)
     return ModelSpec(rail=RailSpec(n_modes=n_modes), slab=slab, train=train,
-                     fastener_products=products)
+                     rail_products=products)
 
 
 def _dense_phi(spec: ModelSpec) -> np.ndarray:
@@ -75,7 +75,7 @@ def _functions(spec: ModelSpec) -> dict[str, ca.Function]:
 def test_factored_model_equals_the_dense_model(n_modes, layout, cars):
     """ode, dae and every output of the model built both ways, on random states."""
     spec = _spec(n_modes, layout, cars=cars)
-    fast, dense = _functions(spec), _functions(replace(spec, fastener_products="dense"))
+    fast, dense = _functions(spec), _functions(replace(spec, rail_products="dense"))
     lay = assemble.layout(spec)
     from fstdyn.runtime.core.model import default_values
     vals = {**default_values(), "x_front0": 25.0, "x_load0": 12.0, "P_load": 1e5}
@@ -144,8 +144,8 @@ def test_layouts_by_name_and_the_modes_rule():
         from_dict({"slab": {"fastener_positions": "sparse"}})
     with pytest.raises(SpecError, match="fasteners_per_slab = 10: set it to 3"):
         validate(replace(uniform, slab=replace(uniform.slab, fastener_positions=(1.0, 3.0, 5.0))))
-    with pytest.raises(SpecError, match="fastener_products = 'fft'"):
-        validate(replace(uniform, fastener_products="fft"))
+    with pytest.raises(SpecError, match="rail_products = 'fft'"):
+        validate(replace(uniform, rail_products="fft"))
 
 
 def test_uneven_layout_has_a_full_rail_block():
