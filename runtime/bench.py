@@ -506,6 +506,17 @@ def _scan_section(scan: list[dict]) -> list[str]:
     return out + [""]
 
 
+def _round_ratios(r: dict) -> str:
+    """The dense / slab-by-slab ratio round by round (the models took turns): its spread."""
+    m = r["models"]
+    first = next((k for k in m if k != "dense"), None)
+    if "dense" not in m or first is None or not m["dense"].get("us_repeats"):
+        return ""
+    q = sorted(a / b for a, b in zip(m["dense"]["us_repeats"], m[first]["us_repeats"]))
+    return (f" (the ratio of the medians; round by round {q[0]:.2f}–{q[-1]:.2f}, "
+            f"median {statistics.median(q):.2f})")
+
+
 def _rhs_section(r: dict) -> list[str]:
     peak = r.get("peak_flops_per_core")
     rows = [[f"{v['slabs']} slabs, {v['rail_modes']} modes, {v['rail_products']}",
@@ -521,7 +532,8 @@ def _rhs_section(r: dict) -> list[str]:
             "(docs/model.md); their rate is counted against the whole evaluation, a lower bound"
             + (f", and against one core's peak of {peak / 1e9:.0f} Gflop/s." if peak else "."), ""] + \
         _md_table(["model", "per evaluation", "product flops", "product rate", "of peak"], rows) + \
-        ["", f"Dense / slab by slab at the default: {_fmt(r['dense_over_factored_default'], '.2f')}; "
+        ["", f"Dense / slab by slab at the default: {_fmt(r['dense_over_factored_default'], '.2f')}"
+         f"{_round_ratios(r)}; "
          "along the track, against 43 slabs: " + ", ".join(
              f"{k.replace('x', '×')} the track {_fmt(v, '.2f')}" for k, v in r["along_the_track"].items())
          + ".", ""]
