@@ -25,12 +25,18 @@ def _record(dense, t43, t86, t172):
             "along_the_track": {"x2": t86 / t43, "x4": t172 / t43}}
 
 
+def _rhs_targets(record):
+    return {k: v for k, v in bench.issue_targets({"right_hand_side": record}).items()
+            if k.startswith("rhs_")}
+
+
 def test_rhs_targets_and_section():
-    good = bench.rhs_targets(_record(120.0, 55.0, 110.0, 240.0))
+    good = _rhs_targets(_record(120.0, 55.0, 110.0, 240.0))
     assert all(t["met"] for t in good.values()) and len(good) == 3
-    bad = bench.rhs_targets(_record(90.0, 55.0, 150.0, 400.0))
-    assert not any(t["met"] for t in bad.values())
-    assert bench.rhs_targets(None) == {}
+    bad = _rhs_targets(_record(90.0, 55.0, 150.0, 400.0))
+    assert not any(t["met"] for t in bad.values()) and len(bad) == 3
+    assert _rhs_targets({"dense_over_factored_default": 2.5, "along_the_track": {}}).keys() == \
+        {"rhs_factored_over_dense"}
     page = bench.performance_markdown({"right_hand_side": _record(120.0, 55.0, 110.0, 240.0),
                                        "targets": good})
     assert "## Right-hand side" in page and "172 slabs, 1720 modes, factored" in page
