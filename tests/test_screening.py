@@ -72,3 +72,7 @@ def test_qzs_multistart_lists_minima_and_beats_the_steel_spring(objective):
             assert r.deflection_mm <= 3.0 + 1e-6
             assert r.values["L"] * np.sqrt(1 - r.values["l_hat"] ** 2) >= 3 * MM - 1e-9
     assert s.best.objective_dB <= steel.best.objective_dB + 1e-6
+
+
+def test_design_is_public_with_an_example():
+    assert ">>>" in (fstdyn.design.__doc__ or "") and "limit_mm" in fstdyn.design.__doc__
