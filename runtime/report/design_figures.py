@@ -21,7 +21,12 @@ def tradeoff_figure(rows: list[dict], path: Path) -> list[Path]:
         x = [r["static_limit_mm"] for r in rs]
         a.plot(x, [r["screening"]["best"]["objective_dB"] for r in rs], "-" + mk, color=col,
                label=kind)
-        b.plot(x, [r["properties"]["f_natural_hz"] for r in rs], "-" + mk, color=col, label=kind)
+        # a coupled fundamental far from Eq. 5 is not one clear slab bounce mode: not drawn
+        f = [p["f_natural_hz"] if p["f_natural_hz"] < 2 * p["f_eq5_hz"] else float("nan")
+             for p in (r["properties"] for r in rs)]
+        b.plot(x, f, "-" + mk, color=col, label=f"{kind}, coupled")
+        b.plot(x, [r["properties"]["f_eq5_hz"] for r in rs], ":" + mk, color=col, mfc="none",
+               label=f"{kind}, Eq. 5")
         for k, r in enumerate(rs):
             p = r["properties"]
             c.semilogx(p["bands_hz"], p["insertion_loss_dB"], "-" + mk, color=col, ms=3,
@@ -38,6 +43,8 @@ def tradeoff_figure(rows: list[dict], path: Path) -> list[Path]:
         ax.set_xticks(limits)
         ax.grid(alpha=0.3)
         ax.legend()
+    c.set_xticks([5, 10, 20, 40, 80], ["5", "10", "20", "40", "80"])
+    c.xaxis.set_minor_formatter(plt.NullFormatter())
     c.grid(alpha=0.3, which="both")
     c.legend(fontsize=6, ncol=2)
     out = []
