@@ -8,8 +8,11 @@ structural spec, a hash of the source folders that make an artefact (generator/ 
 package), and the SymPy and CasADi versions — one recipe, in `artefact_key`.
 
 The runtime reaches the generator only through `load`, on a miss. An artefact whose manifest
-or files do not match, or whose manifest is of another schema or malformed, is refused
-(`StaleArtefactError`), never silently reused.
+or files do not match, or whose manifest is of another schema or malformed, is never silently
+reused: `load` moves it aside (``<folder>.damaged-<time>``, kept for inspection) and generates
+it again, with a note; without generation allowed (a study worker) it is refused
+(`StaleArtefactError`). Folders are written atomically (generated/atomic.py), and the hidden
+temporary folders of interrupted generations are removed by the next generation.
 """
 from __future__ import annotations
 
@@ -18,8 +21,7 @@ import hashlib
 import json
 import os
 import platform
-import shutil
-import tempfile
+import sys
 import time
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -29,6 +31,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from . import atomic
 from .manifest import CompiledLibrary, IsolatorInfo, Manifest, ManifestError, ModelInfo
 
 #: Bump when the layout of manifest.json changes (2: typed manifest, knot vector, C patches).
@@ -146,8 +149,8 @@ def _sha256_file(p: Path) -> str:
 
 def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final: Path) -> None:
     """Write into a temporary folder beside `final`, then rename it into place (atomic)."""
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+    atomic.clean_stale_temporaries(final.parent)
+    tmp = atomic.make_temporary(final)
     try:
         files = {}
         for name, fn in art.functions.items():
@@ -170,12 +173,10 @@ def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final
             model=art.info if isinstance(art.info, ModelInfo) else None,
             isolator=art.info if isinstance(art.info, IsolatorInfo) else None, library=library)
         (tmp / MANIFEST).write_text(manifest.to_json())
-        try:
-            os.rename(tmp, final)
-        except OSError:                       # another process won the race: keep theirs
-            shutil.rmtree(tmp, ignore_errors=True)
+        os.chmod(tmp, 0o755)
+        atomic.publish(tmp, final)            # another process won the race: keep theirs
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        atomic.remove(tmp)
         raise
 
 
@@ -220,18 +221,41 @@ def _check(path: Path, kind: str, spec: dict, key: str) -> Manifest:
     return manifest
 
 
-def load(kind: str, spec: dict, generate: bool = True) -> Artefact:
-    """Load the artefact for (kind, spec); generate it on a miss (unless generate=False)."""
+def note_stderr(message: str) -> None:
+    """The default way the store tells the user what it did: a `note:` line on stderr."""
+    print(f"note: {message}", file=sys.stderr, flush=True)
+
+
+def _generate(kind: str, spec: dict, key: str, path: Path) -> None:
+    from fstdyn.generator.emit import build  # the runtime's only door into the generator
+    t0 = time.perf_counter()
+    art = build(kind, spec)
+    _write(art, kind, spec, key, time.perf_counter() - t0, path)
+
+
+def load(kind: str, spec: dict, generate: bool = True,
+         note: Callable[[str], None] = note_stderr) -> Artefact:
+    """Load the artefact for (kind, spec); generate it on a miss (unless generate=False).
+
+    A damaged or stale artefact (StaleArtefactError) is moved aside and generated again, with
+    a `note`; with generate=False it is raised."""
     key = artefact_key(kind, spec)
     path = store_dir() / f"{kind}-{key[:16]}"
     if not path.exists():
         if not generate:
             raise FileNotFoundError(f"no generated {kind} artefact for this spec at {path}")
-        from fstdyn.generator.emit import build  # the runtime's only door into the generator
-        t0 = time.perf_counter()
-        art = build(kind, spec)
-        _write(art, kind, spec, key, time.perf_counter() - t0, path)
-    manifest = _check(path, kind, spec, key)
+        _generate(kind, spec, key, path)
+    try:
+        manifest = _check(path, kind, spec, key)
+    except StaleArtefactError as exc:
+        if not generate:
+            raise
+        moved = atomic.set_aside(path, "damaged")
+        note(f"{' '.join(str(exc).split()).removesuffix('; delete the folder to regenerate it')}"
+             f"; moved aside to {moved.name if moved else '(gone)'} and generated again")
+        if not path.exists():
+            _generate(kind, spec, key, path)
+        manifest = _check(path, kind, spec, key)
     functions = {n: _read_function(path / f"{n}{FUNCTION_SUFFIX}") for n in manifest.functions}
     arrays = {}
     if (path / "constants.npz").exists():
@@ -261,7 +285,8 @@ def list_artefacts() -> list[StoredArtefact]:
     if not root.is_dir():
         return out
     now = {"generator": generator_hash(), **versions()}
-    for path in sorted(p for p in root.iterdir() if p.is_dir() and (p / MANIFEST).exists()):
+    for path in sorted(p for p in root.iterdir() if p.is_dir() and (p / MANIFEST).exists()
+                       and "." not in p.name):       # not those moved aside
         try:
             m = read_manifest(path)
         except StaleArtefactError as exc:

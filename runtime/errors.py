@@ -8,8 +8,10 @@ exits with status 2. Nothing the user can get wrong should reach them as a trace
 with which exit status; `fstdyn.runtime.cli.main` uses it:
 
     InputError, FileInputError, a model SpecError     2   bad input
+    OutputError (an unusable results folder)           2   names the folder and the cause
     RunError, OptimizeError (any FstdynError)          1   the run or optimisation failed
     StaleArtefactError (a stale or damaged artefact)   1   names the folder and what to do
+    OSError (a full disk, a folder that vanished)      1   names the path and the cause
     KeyboardInterrupt                                  130
     anything else                                      None: a bug, its traceback shows
 
@@ -93,6 +95,25 @@ class FileInputError(FstdynError, ValueError):
         return self.message
 
 
+class OutputError(FstdynError):
+    """The results folder cannot be used: it cannot be created, is a file, is not writable or
+    lacks the free space the results need. Raised before any work starts."""
+
+    exit_status = EXIT_INPUT
+
+    def __init__(self, path, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(self.message)
+
+    @property
+    def message(self) -> str:
+        return " ".join(f"results folder {self.path!r}: {self.problem}".split())
+
+    def __str__(self) -> str:
+        return self.message
+
+
 # ------------------------------------------------------------------------------ mapping
 def one_line(text: str) -> str:
     return " ".join(str(text).split())
@@ -112,6 +133,14 @@ def _stale_artefact(exc: BaseException) -> str:
     return f"{text} (a stale or damaged artefact: {STALE_ARTEFACT_HINT})"
 
 
+def os_error_line(exc: OSError) -> str:
+    """An OS error as one line naming the path(s) and the cause, e.g. "'/r/case1/x.npz': No
+    space left on device"."""
+    cause = exc.strerror or one_line(exc) or type(exc).__name__
+    paths = " -> ".join(repr(str(p)) for p in (exc.filename, exc.filename2) if p is not None)
+    return one_line(f"{paths}: {cause}" if paths else cause)
+
+
 def describe(exc: BaseException) -> tuple[str, int] | None:
     """(one-line message, exit status) of an exception the user can act on; None for any
     other (a bug: let its traceback show)."""
@@ -123,4 +152,6 @@ def describe(exc: BaseException) -> tuple[str, int] | None:
         return one_line(exc), EXIT_INPUT
     if is_a(exc, STALE_ARTEFACT_ERROR):
         return _stale_artefact(exc), EXIT_FAILURE
+    if isinstance(exc, OSError):
+        return os_error_line(exc), EXIT_FAILURE
     return None

@@ -8,12 +8,14 @@ import contextlib
 import io
 import json
 import shutil
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
 import pytest
 
-from fstdyn.generated import store
+from fstdyn.generated import atomic, store
 from fstdyn.generated.spec import SpecError
 from fstdyn.runtime import cli, errors
 from fstdyn.runtime.case.config import RunError
@@ -82,13 +84,13 @@ def tiny_store(tmp_path_factory):
     return root
 
 
-@pytest.mark.parametrize("damage, words", [
+@pytest.mark.parametrize("damage, words", [       # each regenerates the tiny model (~7 s)
     ("function", "ode.casadi.gz is missing or was modified"),
-    ("manifest", "malformed manifest"),
-    ("stale", "does not match"),
+    pytest.param("manifest", "malformed manifest", marks=pytest.mark.slow),
+    pytest.param("stale", "does not match", marks=pytest.mark.slow),
 ])
-def test_a_stale_or_damaged_artefact_is_one_line_naming_the_folder(damage, words, tiny_store,
-                                                                   tmp_path, monkeypatch):
+def test_a_damaged_artefact_is_moved_aside_and_generated_again_with_a_note(
+        damage, words, tiny_store, tmp_path, monkeypatch):
     store_dir = tmp_path / "store"
     shutil.copytree(tiny_store / "store", store_dir)
     monkeypatch.setenv("FSTDYN_GENERATED", str(store_dir))
@@ -102,13 +104,45 @@ def test_a_stale_or_damaged_artefact_is_one_line_naming_the_folder(damage, words
         manifest = json.loads((folder / "manifest.json").read_text())
         manifest["key"] = "0" * 64
         (folder / "manifest.json").write_text(json.dumps(manifest))
+    spec = store.read_manifest(tiny_store / "store" / folder.name).spec
+    with pytest.raises(store.StaleArtefactError) as info:    # a study worker never generates
+        store.load("model", spec, generate=False)
+    message, status = describe(info.value)
+    assert status == 1 and str(folder) in message and words in message, message
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rc, _, err = run_cli(["generate", tiny_store / "tiny.toml"])
-    line = one_line(err)
-    assert rc == 1, line
-    assert line.startswith("fstdyn generate: error: ") and str(folder) in line, line
-    assert words in line and "delete the folder or run `fstdyn generate`" in line, line
+    notes = [ln for ln in err.splitlines() if ln.startswith("note:")]
+    assert rc == 0 and "Traceback" not in err and len(notes) == 1, err
+    assert str(folder) in notes[0] and words in notes[0] and "generated again" in notes[0]
+    (aside,) = [p for p in store_dir.iterdir() if p.name.startswith(folder.name + ".damaged-")]
+    assert aside.name in notes[0]
+    store.load("model", spec, generate=False)          # whole again
+    assert [a.path.name for a in store.list_artefacts() if a.path.name.startswith("model-")] \
+        == [folder.name]
+
+
+def test_an_interrupted_generation_leaves_nothing_a_later_one_keeps(tiny_store, tmp_path,
+                                                                     monkeypatch):
+    """The temporary folder of a generation whose process is gone is removed by the next
+    generation; one of a live process (writing now) is left alone."""
+    store_dir = tmp_path / "store"
+    shutil.copytree(tiny_store / "store", store_dir)
+    monkeypatch.setenv("FSTDYN_GENERATED", str(store_dir))
+    (folder,) = [p for p in store_dir.iterdir() if p.name.startswith("model-")]
+    shutil.rmtree(folder)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    stale = store_dir / f"{atomic.temporary_prefix(folder).rsplit('-', 2)[0]}-{dead}-x1"
+    live = Path(str(atomic.make_temporary(folder)))
+    stale.mkdir()
+    (stale / "ode.casadi.gz").write_bytes(b"half")
+    assert atomic.is_stale_temporary(stale) and not atomic.is_stale_temporary(live)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc, _, err = run_cli(["generate", tiny_store / "tiny.toml"])
+    assert rc == 0 and "Traceback" not in err, err
+    assert not stale.exists() and live.exists() and folder.is_dir()
 
 
 # ------------------------------------------------------------------------------ each class

@@ -174,7 +174,7 @@ class Result:
     # ---------------------------------------------------------------- files
     def save(self, folder: str | Path) -> Path:
         """Write summary.json, timeseries.npz and the CSV tables into `folder`, atomically (a
-        folder already there is replaced only once the new one is complete); returns it.
+        folder already there is replaced only once the new one is whole); returns it.
 
         >>> r.save("results/case4-mine")          # doctest: +SKIP
         """
@@ -236,8 +236,8 @@ def load(folder: str | Path) -> Result:
     folder = Path(folder)
     if not (folder / "summary.json").is_file() and (folder / "latest").exists():
         folder = (folder / "latest").resolve()
-    raw = case_results.load_saved(folder)
+    raw, problem = case_results.check_saved(folder)
     if raw is None:
-        raise FileInputError(folder, "no complete saved result here (summary.json and "
-                             "timeseries.npz)")
+        raise FileInputError(folder, f"a damaged saved result ({problem})" if problem else
+                             "no complete saved result here (summary.json and timeseries.npz)")
     return Result(raw, folder)

@@ -27,12 +27,17 @@ def stderr_log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def saved(case: Case, out: str | Path) -> Result | None:
+def saved(case: Case, out: str | Path, note: Log | None = None) -> Result | None:
     """The result of `case` saved under `out` by an earlier run with the same configuration
-    key (``out/<case>/<key>/``), or None."""
+    key (``out/<case>/<key>/``), or None. A damaged one (a file that cannot be read, or of
+    another key) is None too, and `note` (default: a line on stderr) is told why: it is then
+    simulated again and replaced."""
     folder = case_results.tagged_folder(Path(out), case.name, case.key)
-    raw = case_results.load_saved(folder)
-    if raw is None or raw.summary.get("key") != case.key or not raw.complete:
+    raw, problem = case_results.check_saved(folder, case.key)
+    if problem is not None:
+        (note or stderr_log)(f"note: {case.name}: the saved result in {folder} is damaged "
+                             f"({problem}); simulating it again")
+    if raw is None or not raw.complete:
         return None
     return Result(raw, folder)
 
@@ -77,6 +82,9 @@ def simulate(case: Case | str, *, method: str | None = None, out: str | Path | N
         found = saved(case, out)
         if found is not None:
             return found
+    if out is not None:
+        case_results.check_output(Path(out) / case.name, case_results.expected_case_bytes(
+            case.config))
     cfg = replace(case.config, integrator=replace(case.config.integrator, progress=progress))
     raw = case_run.run_case(cfg, model=model, log=log)
     result = Result(raw)
@@ -136,6 +144,12 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
                 else "case1" if "case1" in by_name else next(iter(by_name)))
     check_comparable(by_name, ref_name)
     order = [ref_name] + [n for n in by_name if n != ref_name]
+    if out is not None:
+        for name in order:
+            case_results.check_output(Path(out) / name, case_results.expected_case_bytes(
+                by_name[name].config) * len(order))
+        case_results.check_output(Path(out) / ("compare_" + "_".join(order)),
+                                  case_results.FIGURE_BYTES * 4)
     results: dict[str, Result] = {}
     model = None
     for name in order:

@@ -151,6 +151,7 @@ def ensemble(cases, seeds: int = 12, seed0: int = irregularity.DEFAULT_SEED, bas
     folder = study_folder(out, "ensemble_" + "_".join(configs),
                           {"cases": {n: c.key() for n, c in configs.items()}, "baseline": base,
                            "seeds": seed_list})
+    check_study_output(folder, len(configs) * len(seed_list))
     res = study_ensemble.run_ensemble(
         configs, base, seed_list, folder, backend,
         max_runs=max_runs, retry_failed=retry_failed, precision_db=precision_dB,
@@ -168,6 +169,18 @@ def study_folder(out: str | Path, name: str, identity) -> Path:
     ``out/<name>/latest`` links to the last one (made by :func:`mark_latest`)."""
     key = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:16]
     return case_results.tagged_folder(Path(out), name, key)
+
+
+#: What one run's record in runs/ and its rows in the tables take on disk, at most (B), and the
+#: figures and summaries of a study or an optimisation.
+RUN_RECORD_BYTES = 100_000
+STUDY_FILES_BYTES = 20_000_000
+
+
+def check_study_output(folder: Path, runs: int = 0) -> None:
+    """OutputError before a study or an optimisation starts if `folder` cannot take its files
+    (see fstdyn.runtime.case.results.check_output)."""
+    case_results.check_output(folder, runs * RUN_RECORD_BYTES + STUDY_FILES_BYTES)
 
 
 def mark_latest(folder: Path) -> None:
@@ -216,6 +229,7 @@ def sweep(path: str | Path | Sweep, out: str | Path = "results", workers: int = 
     folder = study_folder(out, f"sweep_{sw.name}",
                           {"points": [t.key for t in points], "baselines": [t.key for t in bases],
                            "plot": sw.plot})
+    check_study_output(folder, len(points) + len(bases))
     result = study_sweep.run_sweep(sw, folder, backend, max_runs=max_runs,
                                    retry_failed=retry_failed,
                                    log=log_stderr if progress else None)
@@ -285,6 +299,7 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
     iterations = _err if progress else None
     config = optimize_results.configuration(kind, name, prob, extras)
     folder = study_folder(out, name, {k: v for k, v in config.items() if k != "file"})
+    check_study_output(folder)
     if kind == "static":
         res = optimize_static.solve_static(prob, progress=iterations, log=_err)
         text = report_optimize.static_report(res)
@@ -348,6 +363,7 @@ def gradient_check(path: str | Path, out: str | Path = "results") -> dict:
     >>> gradient_check("runtime/data/optimize_dynamic_tiny.toml")["max_relative_error"]  # doctest: +SKIP
     """
     kind, name, prob, extras = _load(path, None)
+    check_study_output(study_folder(out, name + "_gradient_check", {}))
     if kind != "dynamic":
         raise InputError("kind", kind, "\"dynamic\" for a sensitivity check (a static "
                          "optimisation simulates nothing)", f"file {str(path)!r}")

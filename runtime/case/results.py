@@ -1,11 +1,13 @@
 """Saved case results: `summary.json`, `timeseries.npz` and the CSV tables, written and read.
 
 A case folder is written once and atomically: the files go into a temporary folder beside the
-target, which is then renamed into place, so a folder is either a complete result or absent.
-Results of the command line are key-tagged, ``DIR/<case>/<key>/`` with ``DIR/<case>/latest``
-pointing at the last one written (:func:`save_tagged`), so a run with another seed, model or
-integrator never replaces another's result. Every file carries the configuration key, and
-`summary.json` the provenance (fstdyn version, commit, dependency versions, time).
+target, which is then renamed into place, so a folder is either a complete result or absent
+(generated/atomic.py). Results of the command line are key-tagged, ``DIR/<case>/<key>/`` with
+``DIR/<case>/latest`` pointing at the last complete one written (:func:`save_tagged`), so a
+run with another seed, model or integrator never replaces another's result, and a key's folder,
+once written, is never replaced; an incomplete run goes beside it, ``<key>.failed/``. Every
+file carries the configuration key, so :func:`check_saved` tells a whole folder from a damaged
+one, and `summary.json` the provenance (fstdyn version, commit, dependency versions, time).
 """
 from __future__ import annotations
 
@@ -13,13 +15,14 @@ import csv
 import json
 import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from fstdyn.generated import atomic
 from fstdyn.runtime.case.config import ARRAY_DESCRIPTIONS, ARRAY_UNITS, SCALARS, CaseResult
 from fstdyn.runtime.core import metrics
+from fstdyn.runtime.errors import OutputError, one_line
 from fstdyn.runtime.provenance import provenance
 
 
@@ -82,29 +85,93 @@ def write_files(result: CaseResult, folder: Path) -> None:
                 wr.writerow([_fmt(v) for v in row] + [key])
 
 
-def save(result: CaseResult, folder: Path) -> Path:
-    """Write the result's files into `folder`, atomically: into a temporary folder beside it,
-    then renamed into place (a folder already there is replaced only once the new one is whole).
+#: The suffix of the folder that keeps an incomplete run (a failed integration) beside the
+#: key's folder: ``DIR/<case>/<key>.failed/``. It may be replaced; the key's folder never is.
+FAILED_SUFFIX = ".failed"
 
-    >>> save(result, Path("results/case4/mine"))          # doctest: +SKIP
+
+def save(result: CaseResult, folder: Path, replace: bool = True) -> Path:
+    """Write the result's files into `folder`, atomically: into a temporary folder beside it,
+    then renamed into place, so `folder` is either absent or whole.
+
+    With replace=True a folder already there is replaced once the new one is whole (the user
+    named the folder). With replace=False (the key-tagged folders of the command line) a
+    complete result already there is kept and the new one dropped: the same key is the same
+    configuration, so it is the same result (two runs of one case at the same time); only a
+    damaged one is replaced. Returns `folder`.
+
+    >>> save(result, Path("results/case4-mine"))          # doctest: +SKIP
     """
     folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    atomic.clean_stale_temporaries(folder.parent)
+    tmp = atomic.make_temporary(folder)
     try:
         write_files(result, tmp)
         os.chmod(tmp, 0o755)
-        if folder.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
-            os.replace(folder, old / folder.name)
-            os.replace(tmp, folder)
-            shutil.rmtree(old, ignore_errors=True)
+        key = str(result.summary.get("key", ""))
+        if folder.exists() and (replace or check_saved(folder, key)[0] is None):
+            _swap(tmp, folder)
         else:
-            os.replace(tmp, folder)
+            atomic.publish(tmp, folder)              # another run came first: theirs is kept
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        atomic.remove(tmp)
         raise
     return folder
+
+
+def _swap(tmp: Path, folder: Path) -> None:
+    """Put the whole folder `tmp` in the place of `folder` (moved away under a temporary name
+    of this process first, removed after)."""
+    old = atomic.make_temporary(folder)
+    try:
+        os.replace(folder, old / folder.name)
+    except FileNotFoundError:
+        pass
+    atomic.publish(tmp, folder)
+    atomic.remove(old)
+
+
+# ------------------------------------------------------------------------------ the output
+#: What the figures of one case take on disk, at most (B): ten PNG and PDF files.
+FIGURE_BYTES = 4_000_000
+
+
+def expected_case_bytes(cfg) -> int:
+    """An upper estimate of one case folder's size (B): its time series uncompressed (the
+    slab points, isolators and wheels of the observed slab, about 45 + 12 per car columns of
+    8-byte floats at every output step) plus the figures."""
+    samples = cfg.run.duration / cfg.integrator.dt_out + 1
+    columns = 45 + 12 * max(1, cfg.spec.train.n_cars)
+    return int(8 * samples * columns) + FIGURE_BYTES
+
+
+def check_output(folder: Path, need_bytes: int = 0) -> None:
+    """Refuse a results folder that cannot be used, before any work starts (OutputError, one
+    line naming the folder and the cause): it, or the nearest of its parents that exists, must
+    be a folder this process can write into, on a disk with `need_bytes` free. Nothing is
+    created here.
+
+    >>> check_output(Path("results/case1"), 20_000_000)      # doctest: +SKIP
+    """
+    folder = Path(folder)
+    there = folder
+    while not there.exists() and there != there.parent:
+        if there.is_symlink():
+            raise OutputError(folder, f"{there} is a broken symbolic link")
+        there = there.parent
+    if not there.is_dir():
+        raise OutputError(folder, "it is a file, not a folder" if there == folder else
+                          f"{there} is a file, not a folder")
+    if not os.access(there, os.W_OK | os.X_OK):
+        raise OutputError(folder, "cannot write into it (permission denied)" if there == folder
+                          else f"cannot create it: cannot write into {there} (permission denied)")
+    try:
+        free = shutil.disk_usage(there).free
+    except OSError as exc:
+        raise OutputError(folder, f"cannot read its free space ({exc.strerror})") from None
+    if free < need_bytes:
+        raise OutputError(folder, f"needs about {need_bytes / 1e6:.1f} MB, only "
+                          f"{free / 1e6:.1f} MB free on its disk")
 
 
 def tagged_folder(root: Path, name: str, key: str) -> Path:
@@ -112,10 +179,20 @@ def tagged_folder(root: Path, name: str, key: str) -> Path:
     return Path(root) / name / key
 
 
+def failed_folder(root: Path, name: str, key: str) -> Path:
+    """Where an incomplete run of that key is kept: ``root/<name>/<key>.failed/``."""
+    return Path(root) / name / f"{key}{FAILED_SUFFIX}"
+
+
 def save_tagged(result: CaseResult, root: Path) -> Path:
-    """Save into ``root/<case>/<key>/`` and point ``root/<case>/latest`` at it; the folder."""
+    """Save a complete result into ``root/<case>/<key>/`` (written once, never replaced) and
+    point ``root/<case>/latest`` at it; an incomplete one (a failed integration) into
+    ``root/<case>/<key>.failed/``, which leaves the key's folder and `latest` alone. The
+    folder."""
     name, key = str(result.config.get("case", "case")), str(result.summary["key"])
-    folder = save(result, tagged_folder(root, name, key))
+    if not result.complete:
+        return save(result, failed_folder(root, name, key), replace=True)
+    folder = save(result, tagged_folder(root, name, key), replace=False)
     point_latest(folder)
     return folder
 
@@ -123,7 +200,7 @@ def save_tagged(result: CaseResult, root: Path) -> Path:
 def point_latest(folder: Path) -> None:
     """Make ``<folder>/../latest`` a symbolic link to `folder` (replaced atomically)."""
     link = folder.parent / "latest"
-    tmp = folder.parent / f".latest.{os.getpid()}"
+    tmp = folder.parent / f"{atomic.temporary_prefix(link)}link"
     try:
         if tmp.is_symlink() or tmp.exists():
             tmp.unlink()
@@ -134,18 +211,47 @@ def point_latest(folder: Path) -> None:
 
 
 def load_saved(folder: Path) -> CaseResult | None:
-    """A saved case (summary and time series), or None if absent or incomplete."""
+    """A saved case (summary and time series), or None if absent, incomplete or damaged."""
+    return check_saved(folder)[0]
+
+
+def _csv_keys(path: Path) -> set[str]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or rows[0][-1:] != ["key"] or any(len(r) != len(rows[0]) for r in rows):
+        raise ValueError("not a whole table with a key column")
+    return {r[-1] for r in rows[1:]}
+
+
+def check_saved(folder: Path, key: str | None = None) -> tuple[CaseResult | None, str | None]:
+    """(the saved case, None) if `folder` holds a whole result (of `key`, when given);
+    (None, None) if there is none; (None, what is wrong) if it is damaged: a file that cannot
+    be read, or whose key is not the folder's (each file carries the key)."""
     folder = Path(folder)
+    if not (folder / "summary.json").exists() and not (folder / "timeseries.npz").exists():
+        return None, None
+    where = "summary.json"
     try:
         d = json.loads((folder / "summary.json").read_text())
+        want = str(d.get("key", "")) if key is None else key
+        if d.get("key") != want:
+            raise ValueError(f"key {d.get('key')!r}, not {want!r}")
+        where = "timeseries.npz"
         with np.load(folder / "timeseries.npz") as z:
+            if str(z["key"]) != want:
+                raise ValueError(f"key {str(z['key'])!r}, not {want!r}")
             meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
-            names = meta.get("output_names") or [k for k in z.files if k not in ("t", "units", "meta")]
+            names = meta.get("output_names") or [k for k in z.files
+                                                 if k not in ("t", "units", "meta", "key")]
             extra = meta.get("extra_names", [])
             outputs = {k: z[k] for k in names}
             arrays = {k: z[k] for k in extra if k in z.files}
             t = z["t"]
-    except (OSError, ValueError, KeyError, EOFError):
-        return None
+        for where in ("bands.csv", "summary.csv", "maxima.csv"):
+            if (folder / where).exists() and _csv_keys(folder / where) - {want}:
+                raise ValueError(f"rows of another key than {want!r}")
+    except Exception as exc:                 # any damage: truncated, zip or JSON errors, keys
+        return None, one_line(f"{where}: {type(exc).__name__}: {exc}")
     config = d.pop("config", {})
-    return CaseResult(config=config, t=t, outputs=outputs, summary=d, arrays=arrays, meta=meta)
+    return CaseResult(config=config, t=t, outputs=outputs, summary=d, arrays=arrays,
+                      meta=meta), None

@@ -12,6 +12,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from fstdyn.generated import atomic
 from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime import provenance
 from fstdyn.runtime.core import metrics
@@ -62,9 +63,8 @@ def configuration(kind: str, name: str, prob: StaticProblem | DynamicProblem,
 
 
 def _write_json(path: Path, obj: dict) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(metrics.jsonable(obj), indent=2, allow_nan=False))
-    return path
+    """JSON written atomically: a reader never sees half of it."""
+    return atomic.write_file(path, json.dumps(metrics.jsonable(obj), indent=2, allow_nan=False))
 
 
 def write_result(folder: Path, res, config: dict, report: str) -> list[Path]:
@@ -72,7 +72,7 @@ def write_result(folder: Path, res, config: dict, report: str) -> list[Path]:
     folder = Path(folder)
     out = [_write_json(folder / "result.json",
                        {**res.to_dict(), "provenance": provenance.provenance(config)})]
-    (folder / "report.txt").write_text(report + "\n")
+    atomic.write_file(folder / "report.txt", report + "\n")
     return out + [folder / "report.txt"]
 
 

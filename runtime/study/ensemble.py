@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fstdyn.generated import atomic
 from fstdyn.runtime import provenance
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.case.config import CaseConfig
@@ -275,7 +276,7 @@ def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
                           f"{fmt_number(d['std'])} | [{fmt_number(d['ci_low'])}, {fmt_number(d['ci_high'])}] |")
         md.append("")
     md += [f"- {line}" for line in precision_lines(res)]
-    (folder / "summary.md").write_text("\n".join(md) + "\n")
+    atomic.write_file(folder / "summary.md", "\n".join(md) + "\n")
     paths.append(folder / "summary.md")
     return paths
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fstdyn.generated import atomic
 from fstdyn.runtime.case.run import log_stderr
 from fstdyn.runtime.core.model import store_location
 from fstdyn.runtime.errors import InputError
@@ -196,6 +197,7 @@ def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
     A KeyboardInterrupt stops the study; what finished is on disk (Outcome.interrupted)."""
     log = log or (lambda m: None)
     runs = Path(folder) / "runs"
+    atomic.clean_stale_temporaries(runs)          # records a killed study left half written
     tasks = unique_tasks(tasks)
     records, pending = {}, []
     for t in tasks:

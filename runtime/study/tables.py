@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from fstdyn.generated import atomic
 from fstdyn.generated import spec as model_spec
 from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime.case import config as case_config
@@ -121,21 +123,19 @@ def _cell(v) -> str:
 
 
 def write_table(path: Path, rows: list[dict], columns: list[str]) -> Path:
-    """CSV of rows (floats in full precision, NaN and missing as empty cells)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(columns)
-        for r in rows:
-            w.writerow([_cell(r.get(c)) for c in columns])
-    return path
+    """CSV of rows (floats in full precision, NaN and missing as empty cells), written
+    atomically (a reader never sees half a table)."""
+    f = io.StringIO(newline="")
+    w = csv.writer(f)
+    w.writerow(columns)
+    for r in rows:
+        w.writerow([_cell(r.get(c)) for c in columns])
+    return atomic.write_file(path, f.getvalue())
 
 
 def write_json(path: Path, obj) -> Path:
-    """JSON of obj (NumPy values and NaN made JSON-ready), indented."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(metrics.jsonable(obj), indent=1, allow_nan=False))
-    return path
+    """JSON of obj (NumPy values and NaN made JSON-ready), indented, written atomically."""
+    return atomic.write_file(path, json.dumps(metrics.jsonable(obj), indent=1, allow_nan=False))
 
 
 def provenance_lines(prov: dict, configs: dict) -> list[str]:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import socket
-import tempfile
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fstdyn.generated import atomic
 from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime import provenance
 from fstdyn.runtime.case import config as case_config
@@ -133,17 +133,7 @@ def failed_record(task: RunTask, exc: BaseException, tb: str = "") -> dict:
 # ================================================================================ run files
 def write_record(path: Path, rec: dict) -> None:
     """Write a run record atomically: a temporary file in the same folder, then rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(rec, f, indent=1, allow_nan=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic.write_file(path, json.dumps(rec, indent=1, allow_nan=False))
 
 
 def read_record(path: Path, key: str) -> dict | None:
