@@ -12,7 +12,8 @@ from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
 # generation of that model); every other file is a group of its own (`make test` runs pytest
 # with -n 2 --dist loadgroup).
 SHARED_MODEL = {**dict.fromkeys(("test_api.py", "test_examples.py", "test_simulate_cli.py",
-                                  "test_integrators.py", "test_study.py"), "reduced-model"),
+                                  "test_integrators.py", "test_study.py",
+                                  "test_reliability.py"), "reduced-model"),
                 **dict.fromkeys(("test_compile.py", "test_compiled.py", "test_model_dynamics.py",
                                   "test_model_statics.py", "test_newton.py"), "one-car-model")}
 

@@ -109,8 +109,11 @@ def test_reuse_force_and_same_seed_identical(simulated, work):
     assert (folder / "summary.json").stat().st_mtime_ns == mtime
     rc, out, err = run(["simulate", "case1", *opts(work), "--force", "--no-plots"])
     assert rc == 0 and "reusing" not in out
-    assert (folder / "summary.json").stat().st_mtime_ns != mtime
-    with np.load(folder / "timeseries.npz") as z:
+    assert (folder / "summary.json").stat().st_mtime_ns == mtime    # a key's folder: written once
+    rc, out, err = run(["simulate", "case1", *opts(work), "--force", "--no-plots",
+                        "--out", work / "again"])
+    assert rc == 0 and "reusing" not in out
+    with np.load(work / "again" / "case1" / "latest" / "timeseries.npz") as z:
         for k, v in before.items():
             assert np.array_equal(z[k], v), k           # same seed: bit-identical
     rc, out, err = run(["simulate", "case1", *opts(work), "--seed", "7", "--no-plots",
@@ -191,9 +194,11 @@ def test_integration_failure_is_kept_and_reported(work, tmp_path):
     rc, out, err = run(["simulate", "case1", *opts(work, tmp_path), "--dt", "5e-4", "--no-plots"])
     assert rc == 1 and "Traceback" not in err
     assert "incomplete" in err and "zhai failed" in err
-    s = json.loads((tmp_path / "case1" / "latest" / "summary.json").read_text())
+    (failed,) = (tmp_path / "case1").iterdir()           # beside the key's folder, not in it
+    s = json.loads((failed / "summary.json").read_text())
+    assert failed.name == s["key"] + ".failed" and f"{failed}" in out
     assert s["complete"] is False and "diverged" in s["integrator"]["failure"].lower()
-    assert (tmp_path / "case1" / "latest" / "timeseries.npz").is_file()
+    assert (failed / "timeseries.npz").is_file()
 
 
 def test_case_file(tmp_path):

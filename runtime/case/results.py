@@ -237,7 +237,8 @@ def check_saved(folder: Path, key: str | None = None) -> tuple[CaseResult | None
         if d.get("key") != want:
             raise ValueError(f"key {d.get('key')!r}, not {want!r}")
         where = "timeseries.npz"
-        with np.load(folder / "timeseries.npz") as z:
+        # opened here: np.load leaves the file open when it is not a whole zip
+        with open(folder / "timeseries.npz", "rb") as fh, np.load(fh) as z:
             if str(z["key"]) != want:
                 raise ValueError(f"key {str(z['key'])!r}, not {want!r}")
             meta = json.loads(str(z["meta"])) if "meta" in z.files else {}

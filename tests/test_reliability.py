@@ -1,0 +1,267 @@
+"""Nothing lost, nothing cryptic, on the reduced model (1 car, 13 slabs, 130 rail modes,
+1.75 s, Zhai's method): a saved result is never replaced by a failed or half-written one, a
+damaged one is simulated again with a note, an unusable results folder is refused before
+the work, and an OS error is one line naming the path and the cause."""
+from __future__ import annotations
+
+import contextlib
+import errno
+import io
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fstdyn.runtime.case import results as case_results
+from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.cli import main
+
+SPEC = "[model.rail]\nn_modes = 130\n[model.slab]\nn_slabs = 13\n[model.train]\nn_cars = 1\n"
+
+
+def run(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()
+
+
+def one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def opts(work: Path, out: Path, *extra) -> list:
+    return ["--spec", work / "reduced.toml", "--duration", "1.75", "--method", "zhai",
+            "--out", out, "--quiet", "--no-plots", *extra]
+
+
+def temporaries(folder: Path) -> list[Path]:
+    """Hidden files or folders anywhere below `folder` (an interrupted write's leftovers)."""
+    return [p for p in Path(folder).rglob(".*")]
+
+
+def files_of(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir())}
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """A folder with the reduced spec and one complete saved result of case1 (res/)."""
+    d = tmp_path_factory.mktemp("reliability")
+    (d / "reduced.toml").write_text(SPEC)
+    rc, _, err = run(["simulate", "case1", *opts(d, d / "res")])
+    assert rc == 0, err
+    return d
+
+
+def saved_copy(work: Path, tmp_path: Path) -> tuple[Path, Path]:
+    """A copy of the saved results (out, the case1 key folder)."""
+    out = tmp_path / "res"
+    shutil.copytree(work / "res", out, symlinks=True)
+    return out, (out / "case1" / "latest").resolve()
+
+
+# ------------------------------------------------------------------------------ class 1
+def _truncate(folder: Path) -> str:
+    with open(folder / "timeseries.npz", "r+b") as f:
+        f.truncate(1000)
+    return "timeseries.npz"
+
+
+def _cut_summary(folder: Path) -> str:
+    (folder / "summary.json").write_text((folder / "summary.json").read_text()[:200])
+    return "summary.json"
+
+
+def _other_key(folder: Path) -> str:
+    text = (folder / "maxima.csv").read_text()
+    (folder / "maxima.csv").write_text(text.replace(folder.name, "0" * 16))
+    return "maxima.csv"
+
+
+@pytest.mark.parametrize("damage", [_truncate, pytest.param(_cut_summary, marks=pytest.mark.slow),
+                                    pytest.param(_other_key, marks=pytest.mark.slow)],
+                         ids=["truncated", "cut", "other-key"])
+def test_a_damaged_saved_result_is_simulated_again_with_a_note(damage, work, tmp_path):
+    out, folder = saved_copy(work, tmp_path)
+    with np.load(folder / "timeseries.npz") as z:
+        before = z["Z_s"].copy()
+    bad = damage(folder)
+    rc, stdout, err = run(["simulate", "case1", *opts(work, out)])
+    notes = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 0 and "Traceback" not in err and len(notes) == 1, err
+    assert notes[0].startswith("note: case1: the saved result in ") and str(folder) in notes[0]
+    assert "damaged" in notes[0] and bad in notes[0] and "simulating it again" in notes[0]
+    raw, problem = case_results.check_saved(folder, folder.name)
+    assert problem is None and np.array_equal(raw.outputs["Z_s"], before)
+    assert "reusing" not in stdout and not temporaries(out)
+    rc, stdout, err = run(["simulate", "case1", *opts(work, out)])
+    assert rc == 0 and "reusing the saved result" in stdout and not err.strip(), err
+
+
+def test_a_write_that_fails_keeps_the_complete_result(work, tmp_path, monkeypatch):
+    """A full disk half way through a re-run: one line naming the file and the cause, the
+    saved result as it was, no temporary left."""
+    out, folder = saved_copy(work, tmp_path)
+    before = files_of(folder)
+
+    def disk_full(result, tmp):
+        (tmp / "summary.json").write_text("{")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp / "timeseries.npz"))
+    monkeypatch.setattr(case_results, "write_files", disk_full)
+    rc, _, err = run(["simulate", "case1", *opts(work, out, "--force")])
+    line = one_line(err)
+    assert rc == 1 and line.startswith("fstdyn simulate: error: '") and \
+        line.endswith("timeseries.npz': No space left on device"), line
+    assert files_of(folder) == before and not temporaries(out)
+
+
+def test_an_incomplete_run_goes_beside_and_leaves_latest_alone(work, tmp_path):
+    out, folder = saved_copy(work, tmp_path)
+    rc, _, err = run(["simulate", "case1", *opts(work, out, "--dt", "5e-4")])
+    assert rc == 1 and "incomplete" in err and "Traceback" not in err
+    failed = [p for p in (out / "case1").iterdir() if p.name.endswith(".failed")]
+    assert len(failed) == 1 and (out / "case1" / "latest").resolve() == folder
+    assert json.loads((failed[0] / "summary.json").read_text())["complete"] is False
+
+
+# ------------------------------------------------------------------------------ class 2
+def _a_file(out: Path) -> tuple[Path, list[str]]:
+    out.write_text("not a folder")
+    return out, [f"'{out}/case1'", f"{out} is a file, not a folder"]
+
+
+def _case_folder_a_file(out: Path) -> tuple[Path, list[str]]:
+    out.mkdir()
+    (out / "case1").write_text("not a folder")
+    return out, [f"'{out}/case1'", "it is a file, not a folder"]
+
+
+def _no_space(out: Path, monkeypatch) -> tuple[Path, list[str]]:
+    monkeypatch.setattr(case_results, "FIGURE_BYTES", 10 ** 18)
+    return out, [f"'{out}/case1'", "needs about", "MB free on its disk"]
+
+
+def _unwritable(out: Path) -> tuple[Path, list[str]]:
+    if os.geteuid() == 0:
+        pytest.skip("root may write anywhere")
+    out.mkdir(mode=0o500)
+    return out / "sub", [f"cannot write into {out} (permission denied)"]
+
+
+@pytest.mark.parametrize("make", [_a_file, _case_folder_a_file, _no_space, _unwritable],
+                         ids=["out-a-file", "case-folder-a-file", "no-space", "unwritable"])
+def test_an_unusable_results_folder_is_refused_before_the_work(make, work, tmp_path, monkeypatch):
+    def never(*a, **k):
+        raise AssertionError("simulated although the results folder cannot be used")
+    monkeypatch.setattr(case_run, "run_case", never)
+    args = (tmp_path / "out", monkeypatch) if make is _no_space else (tmp_path / "out",)
+    out, needles = make(*args)
+    rc, _, err = run(["simulate", "case1", *opts(work, out)])
+    line = one_line(err)
+    assert rc == 2 and line.startswith("fstdyn simulate: error: results folder "), line
+    for n in needles:
+        assert n in line, (n, line)
+
+
+@pytest.mark.parametrize("argv", [
+    ["ensemble", "case1", "case4", "--seeds", "2", "--serial"],
+    ["optimize", "runtime/data/optimize_static_light.toml"],
+], ids=["ensemble", "optimize"])
+def test_studies_and_optimisations_refuse_a_file_for_a_folder(argv, work, tmp_path):
+    root = Path(__file__).resolve().parent.parent
+    argv = [str(root / a) if a.startswith("runtime/") else a for a in argv]
+    out = tmp_path / "file"
+    out.write_text("x")
+    extra = ["--spec", work / "reduced.toml", "--duration", "1.75", "--method", "zhai"] \
+        if argv[0] == "ensemble" else []
+    rc, _, err = run([*argv, *extra, "--out", out, "--quiet", "--no-plots"])
+    line = one_line(err)
+    assert rc == 2 and f"{out} is a file, not a folder" in line, line
+
+
+# ------------------------------------------------------------------------------ slow
+def _cli(work: Path, out: Path, *extra) -> list[str]:
+    return [sys.executable, "-m", "fstdyn.runtime.cli", "simulate", "case1",
+            *map(str, opts(work, out, *extra))]
+
+
+@pytest.mark.slow
+def test_concurrent_runs_into_one_folder_leave_consistent_results(work, tmp_path):
+    """Four runs at once into one --out, two of them of the same configuration: every key
+    folder whole, `latest` at one of them, nothing hidden left."""
+    out = tmp_path / "res"
+    seeds = ["1981", "1981", "7", "8"]
+    procs = [subprocess.Popen(_cli(work, out, "--seed", s), stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for s in seeds]
+    for p in procs:
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 0 and "Traceback" not in err, err
+    folders = [p for p in (out / "case1").iterdir() if not p.is_symlink()]
+    assert len(folders) == 3 and not temporaries(out)
+    for f in folders:
+        raw, problem = case_results.check_saved(f, f.name)
+        assert problem is None and raw.complete, (f, problem)
+    assert (out / "case1" / "latest").resolve() in [f.resolve() for f in folders]
+
+
+FULL_DISK = textwrap.dedent("""
+    import errno, json, os, shutil, subprocess, sys
+    mnt, work, res, size_before = sys.argv[1], sys.argv[2], sys.argv[3], None
+    os.makedirs(f"{mnt}/res/case1", exist_ok=True)
+    shutil.copytree(res, f"{mnt}/res", symlinks=True, dirs_exist_ok=True)
+    folder = os.path.realpath(f"{mnt}/res/case1/latest")
+    before = {n: open(f"{folder}/{n}", "rb").read() for n in sorted(os.listdir(folder))}
+    base = [sys.executable, "-c", "import sys; from fstdyn.runtime.case import results as r; "
+            "from fstdyn.runtime import cli; r.expected_case_bytes = lambda cfg: EXPECT; "
+            "sys.exit(cli.main(sys.argv[1:]))", "simulate", "case1", "--spec",
+            f"{work}/reduced.toml", "--duration", "1.75", "--method", "zhai", "--quiet",
+            "--out", f"{mnt}/res", "--force"]
+    found = {}
+    # 1: the pre-check refuses (the estimate exceeds the free space)
+    p = subprocess.run([a.replace("EXPECT", "10**12") for a in base], capture_output=True, text=True)
+    found["refused"] = [p.returncode, p.stderr]
+    # 2: the disk fills while writing (the estimate said it would fit)
+    free = shutil.disk_usage(mnt).free
+    with open(f"{mnt}/filler", "wb") as f:
+        f.write(b"0" * (free - 200_000))
+    p = subprocess.run([a.replace("EXPECT", "0") for a in base], capture_output=True, text=True)
+    found["full"] = [p.returncode, p.stderr]
+    found["kept"] = before == {n: open(f"{folder}/{n}", "rb").read()
+                               for n in sorted(os.listdir(folder))}
+    found["hidden"] = [os.path.join(d, n) for d, ds, fs in os.walk(f"{mnt}/res")
+                       for n in ds + fs if n.startswith(".")]
+    print(json.dumps(found))
+""")
+
+
+@pytest.mark.slow
+def test_a_full_disk_is_one_line_and_keeps_the_saved_result(work, tmp_path):
+    """On a 4 MB tmpfs in a user namespace (no root needed): refused before the work when the
+    estimate does not fit, one line (exit 1) when the disk fills while writing; the saved
+    result untouched either way. Skips where user namespaces are not allowed."""
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    (tmp_path / "full_disk.py").write_text(FULL_DISK)
+    probe = subprocess.run(["unshare", "-r", "-m", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip("unshare -r -m is not allowed here")
+    p = subprocess.run(["unshare", "-r", "-m", "sh", "-c",
+                        f'mount -t tmpfs -o size=4m tmpfs "{mnt}" && exec "{sys.executable}" '
+                        f'"{tmp_path / "full_disk.py"}" "{mnt}" "{work}" "{work / "res"}"'],
+                       capture_output=True, text=True, env={**os.environ}, timeout=900)
+    assert p.returncode == 0, p.stderr
+    found = json.loads(p.stdout.strip().splitlines()[-1])
+    rc, err = found["refused"]
+    assert rc == 2 and "needs about" in one_line(err) and "MB free on its disk" in err, err
+    rc, err = found["full"]
+    assert rc == 1 and one_line(err).endswith("No space left on device"), err
+    assert found["kept"] and found["hidden"] == []
