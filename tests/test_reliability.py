@@ -265,3 +265,112 @@ def test_a_full_disk_is_one_line_and_keeps_the_saved_result(work, tmp_path):
     rc, err = found["full"]
     assert rc == 1 and one_line(err).endswith("No space left on device"), err
     assert found["kept"] and found["hidden"] == []
+
+
+# ------------------------------------------------------------------------------ class 6
+def _tasks(n: int):
+    from dataclasses import replace as _replace
+
+    from conftest import reduced_run
+    from fstdyn.runtime.case.config import CaseConfig
+    from fstdyn.runtime.core import integrate
+    from fstdyn.runtime.study import ensemble as study_ensemble
+    spec, run_spec = reduced_run()
+    cfg = _replace(CaseConfig(case="case1", spec=spec, run=run_spec),
+                   integrator=integrate.Options(method="zhai", progress=False))
+    return study_ensemble.ensemble_tasks({"case1": cfg}, list(range(31, 31 + n)))
+
+
+class _LosingBackend:
+    """Finishes the first run, then loses the scheduler: the rest come back without record."""
+
+    lost = None
+
+    def __init__(self):
+        self.calls = 0
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def describe(self):
+        return "a cluster that goes away"
+
+    def run(self, tasks, log=None):
+        for i, t in enumerate(tasks):
+            self.calls += 1
+            yield t, ({"record_version": 1, "key": t.key, "case": t.cfg.case,
+                       "seed": t.cfg.seed, "status": "ok", "metrics": {}, "bands": {}}
+                      if i == 0 else None)
+        self.lost = "CommClosedError: in <TCP (closed)>: Stream is closed"
+
+
+def test_runs_lost_with_the_scheduler_are_not_run_and_a_plain_rerun_does_them(tmp_path, work):
+    from fstdyn.runtime.study import execution as study_execution
+    tasks = _tasks(3)
+    lines = []
+    out = study_execution.run_study(tasks, tmp_path, _LosingBackend(), log=lines.append)
+    assert out.executed == 1 and out.remaining == 2 and out.failed == 0 and out.lost
+    assert [f.name for f in (tmp_path / "runs").iterdir()] == [tasks[0].filename]
+    assert any("connection to the Dask scheduler was lost" in ln and "2 runs not run" in ln
+               for ln in lines), lines
+    again = _LosingBackend()
+    out = study_execution.run_study(tasks, tmp_path, again, log=None)
+    assert again.calls == 2 and out.reused == 1               # only the two not run
+
+
+def test_a_lost_or_cancelled_run_has_no_record_and_a_killed_worker_is_a_failure():
+    from fstdyn.runtime.study import execution as study_execution
+    (task,) = _tasks(1)
+
+    class Fut:
+        def __init__(self, status, exc=None):
+            self.status, self._exc = status, exc
+
+        def exception(self):
+            return self._exc
+
+        def traceback(self):
+            return None
+
+    killed = type("KilledWorker", (Exception,), {})("attempted to run task 3 times")
+    assert study_execution.DaskBackend._record(Fut("cancelled"), task) is None
+    assert study_execution.DaskBackend._record(Fut("lost"), task) is None
+    assert study_execution.DaskBackend._record(Fut("error", OSError("closed")), task) is None
+    rec = study_execution.DaskBackend._record(Fut("error", killed), task)
+    assert rec["status"] == "failed" and "KilledWorker" in rec["error"]
+
+
+@pytest.mark.parametrize("address", ["foo", "tcp://host", "http://h:1", "tcp://h:99999",
+                                     "tcp://h:80:1"])
+def test_a_malformed_scheduler_address_is_one_line_exit_2(address, work, tmp_path):
+    rc, _, err = run(["ensemble", "case1", "--seeds", "2", "--scheduler", address,
+                      *opts(work, tmp_path)[:-1]])
+    line = one_line(err)
+    assert rc == 2 and f"--scheduler = '{address}'" in line and "host:port" in line, line
+
+
+def test_no_live_workers_for_a_while_gives_a_message(work, tmp_path, monkeypatch):
+    """A cluster without workers: the study says so after NO_WORKERS_WAIT, and Ctrl-C then
+    stops it with what finished kept (nothing here)."""
+    import _thread
+
+    from distributed import LocalCluster
+
+    from fstdyn.runtime.study import execution as study_execution
+    monkeypatch.setattr(study_execution, "NO_WORKERS_WAIT", 1.0)
+    monkeypatch.setattr(study_execution, "WORKER_POLL", 0.2)
+    lines = []
+
+    def log(msg):
+        lines.append(msg)
+        if "no live Dask workers" in msg:
+            _thread.interrupt_main()                  # as Ctrl-C would
+    with LocalCluster(n_workers=0, processes=False, protocol="tcp://", dashboard_address=":0",
+                      silence_logs=40) as cluster:
+        backend = study_execution.DaskBackend(scheduler=cluster.scheduler_address)
+        out = study_execution.run_study(_tasks(1), tmp_path, backend, log=log)
+    assert out.interrupted and out.executed == 0 and out.remaining == 1
+    assert any("no live Dask workers for 1 s" in ln and "Ctrl-C" in ln for ln in lines), lines

@@ -29,9 +29,10 @@ import sys
 from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.commands import options as commands_options
 from fstdyn.runtime.core import irregularity
-from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.errors import EXIT_INTERRUPTED, InputError
 from fstdyn.runtime.report.study_figures import SAFETY
 from fstdyn.runtime.study import ensemble as study_ensemble
+from fstdyn.runtime.study import execution as study_execution
 from fstdyn.runtime.study import sweep as study_sweep
 
 
@@ -90,6 +91,8 @@ def _api():
 
 
 def _check_study_args(args) -> None:
+    if args.scheduler is not None:
+        study_execution.check_scheduler_address(args.scheduler)
     if args.workers is not None and args.workers < 1:
         raise InputError("--workers", args.workers, "an integer >= 1")
     if args.max_runs is not None and args.max_runs < 0:
@@ -111,10 +114,17 @@ def _config(case: str, args):
     return cfg
 
 
+def _interrupted(command: str, done: int, folder) -> int:
+    """What Ctrl-C prints: one line, and exit status 130."""
+    print(f"fstdyn {command}: interrupted; {done} finished runs are kept in {folder}/runs/: "
+          "run the same command again to resume", file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
 def _status(interrupted: bool, missing: int, failed: int, folder) -> int:
     """0 every run ok; 1 some failed or missing (said why); 130 interrupted."""
     if interrupted:
-        return 130
+        return EXIT_INTERRUPTED
     if missing:
         print(f"\n{missing} runs not simulated yet: run the same command again to continue")
     if failed:
@@ -141,6 +151,8 @@ def run_ensemble(args) -> int:
     res = _api().ensemble(cases, seeds=args.seeds, seed0=seed0, baseline=baseline, out=args.out,
                           precision_dB=args.precision, precision_pct=args.precision_force,
                           **_execution(args))
+    if res.interrupted:
+        return _interrupted("ensemble", res.runs - res.missing, res.folder)
     print()
     print(study_ensemble.ensemble_text(res))
     print(f"\nensemble in {_written(res.folder, res.files, res.runs - res.missing)}")
@@ -173,6 +185,8 @@ def run_sweep(args) -> int:
     _check_study_args(args)
     sw = study_sweep.read_sweep(args.sweep_file, args)       # the run flags on top of the file
     result = _api().sweep(sw, out=args.out, **_execution(args))
+    if result["interrupted"]:
+        return _interrupted("sweep", result["runs"] - result["missing"], result["folder"])
     print()
     print(sweep_text(sw, result))
     done = result["runs"] - result["missing"]

@@ -5,6 +5,9 @@ every run already done (:func:`run_study`).
 from __future__ import annotations
 
 import logging
+import re
+import signal
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -15,7 +18,7 @@ import numpy as np
 from fstdyn.generated import atomic
 from fstdyn.runtime.case.run import log_stderr
 from fstdyn.runtime.core.model import store_location
-from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.errors import InputError, one_line
 from fstdyn.runtime.study.tasks import (
     RunTask,
     execute,
@@ -90,9 +93,52 @@ class SerialBackend:
     def describe(self) -> str:
         return "this process (serial)"
 
-    def run(self, tasks):
+    def run(self, tasks, log=None):
         for t in tasks:
             yield t, execute(t.cfg)
+
+
+#: The schemes of a Dask scheduler address that --scheduler accepts.
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+_ADDRESS = re.compile(r"(?:(?P<scheme>[a-z]+)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)"
+                      r":(?P<port>\d{1,5})/?")
+#: How long (s) a study waits without a live worker before saying so (and again each time).
+NO_WORKERS_WAIT = 60.0
+#: How often (s) the number of live workers is asked for.
+WORKER_POLL = 2.0
+
+
+def check_scheduler_address(address: str) -> str:
+    """The address of a Dask scheduler, as given (InputError, exit 2, unless it reads
+    ``[scheme://]host:port`` with a scheme of SCHEDULER_SCHEMES and a port 1-65535).
+
+    >>> check_scheduler_address("tcp://10.0.0.5:8786")
+    'tcp://10.0.0.5:8786'
+    """
+    m = _ADDRESS.fullmatch(str(address).strip())
+    if m is None or (m["scheme"] or "tcp") not in SCHEDULER_SCHEMES \
+            or not 0 < int(m["port"]) < 65536:
+        raise InputError("--scheduler", address, "the address of a Dask scheduler, "
+                         "[scheme://]host:port such as tcp://10.0.0.5:8786 (scheme "
+                         f"{', '.join(SCHEDULER_SCHEMES)}; port 1-65535)")
+    return str(address).strip()
+
+
+class _ignoring_interrupts:
+    """SIGINT ignored while worker processes start, so that they inherit it ignored: Ctrl-C
+    at the terminal reaches the whole process group, and only this process must act on it
+    (it cancels the work and closes the cluster) rather than every worker printing its
+    traceback."""
+
+    def __enter__(self):
+        in_main = threading.current_thread() is threading.main_thread()
+        self.old = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
+        return self
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        return False
 
 
 class DaskBackend:
@@ -107,20 +153,23 @@ class DaskBackend:
     def __enter__(self):
         from distributed import Client, LocalCluster
         if self.scheduler:
+            check_scheduler_address(self.scheduler)
             try:
                 self.client = Client(self.scheduler, timeout="20s")
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise InputError("--scheduler", self.scheduler, "the address of a running "
-                                 f"Dask scheduler (cannot connect: {exc})") from None
+                                 f"Dask scheduler (cannot connect: {one_line(exc)})") from None
         else:
             # workers see the same artefact store; one BLAS thread each (one task per core)
             env = {"FSTDYN_GENERATED": str(store_location()), "OMP_NUM_THREADS": "1",
                    "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-            self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
-                                        # any free port: the scheduler's HTTP server starts
-                                        # even without a dashboard, and a fixed one may be taken
-                                        processes=True, dashboard_address=":0",
-                                        silence_logs=logging.ERROR, env=env)
+            with _ignoring_interrupts():
+                self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
+                                            # any free port: the scheduler's HTTP server starts
+                                            # even without a dashboard, and a fixed one may be
+                                            # taken
+                                            processes=True, dashboard_address=":0",
+                                            silence_logs=logging.ERROR, env=env)
             self.client = Client(self.cluster)
         return self
 
@@ -137,24 +186,62 @@ class DaskBackend:
             return f"the Dask cluster at {self.scheduler} ({n} workers)"
         return f"a local Dask cluster ({self.n_workers} worker processes, 1 thread each)"
 
-    def run(self, tasks):
+    def run(self, tasks, log=None):
+        """(task, record) as runs finish. A run whose worker it killed (KilledWorker, after
+        Dask's retries) is "failed"; one lost with the scheduler or the connection is
+        yielded with the record None: not run, so a plain re-run does it."""
         from distributed import as_completed
         futures = {self.client.submit(execute, t.cfg, key=f"fstdyn-run-{t.key}", pure=False): t
                    for t in tasks}
+        stop = threading.Event()
+        watcher = threading.Thread(target=self._watch_workers, args=(stop, log), daemon=True)
+        watcher.start()
         try:
             for fut in as_completed(list(futures)):
                 task = futures[fut]
-                if fut.status == "finished":
-                    rec = fut.result()
-                else:                             # the task itself did not return
-                    exc = fut.exception()
-                    rec = failed_record(task, exc, "".join(traceback.format_tb(fut.traceback())))
+                yield task, self._record(fut, task)
                 fut.release()
-                yield task, rec
+        except (OSError, TimeoutError, RuntimeError) as exc:   # the scheduler is gone
+            self.lost = one_line(f"{type(exc).__name__}: {exc}")
         finally:
+            stop.set()
             pending = [f for f in futures if not f.done()]
             if pending:
-                self.client.cancel(pending)
+                try:
+                    self.client.cancel(pending)
+                except Exception:                 # nothing left to cancel them on
+                    pass
+
+    lost: str | None = None           # why the connection to the scheduler ended, if it did
+
+    @staticmethod
+    def _record(fut, task) -> dict | None:
+        if fut.status == "finished":
+            return fut.result()
+        if fut.status == "error":
+            exc = fut.exception()
+            if type(exc).__name__ == "KilledWorker":     # the run killed its worker(s)
+                return failed_record(task, exc, "".join(traceback.format_tb(fut.traceback())))
+        return None                                       # cancelled or lost: not run
+
+    def _watch_workers(self, stop: threading.Event, log) -> None:
+        """Say so, every NO_WORKERS_WAIT seconds, while the cluster has no live worker."""
+        since = None
+        while not stop.wait(WORKER_POLL):
+            try:
+                n = len(self.client.nthreads())
+            except Exception:                     # the scheduler itself is gone
+                return
+            if n:
+                since = None
+            elif since is None:
+                since = time.monotonic()
+            elif time.monotonic() - since >= NO_WORKERS_WAIT:
+                if log:
+                    log(f"study: no live Dask workers for {NO_WORKERS_WAIT:.0f} s; the runs "
+                        "wait for workers (start some for the scheduler, or press Ctrl-C: "
+                        "finished runs are kept)")
+                since = time.monotonic()
 
 
 def backend_for(serial: bool = False, scheduler: str | None = None, workers: int = 2):
@@ -169,6 +256,7 @@ class Outcome:
     reused: int = 0                   # runs found on disk
     remaining: int = 0                # runs neither on disk nor simulated (max_runs, interrupt)
     interrupted: bool = False
+    lost: str | None = None           # why the scheduler was lost, if it was (runs not run)
 
     @property
     def failed(self) -> int:
@@ -218,9 +306,11 @@ def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
         log(f"study: {len(tasks)} runs, {len(records)} on disk, {len(todo)} to simulate on "
             f"{be.describe()}; results in {runs}/")
         t0 = time.perf_counter()
-        finished = be.run(todo)
+        finished = be.run(todo, log)
         try:
             for task, rec in finished:
+                if rec is None:                   # lost with the scheduler: not run
+                    continue
                 write_record(runs / task.filename, rec)
                 records[task.key] = rec
                 out.executed += 1
@@ -235,8 +325,10 @@ def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
                 log(msg)
         except KeyboardInterrupt:
             out.interrupted = True
-            log(f"study interrupted: {len(records)} finished runs are on disk in {runs}; "
-                "run the same command again to resume")
         finally:
             finished.close()                      # cancels what is still queued
+        out.lost = getattr(be, "lost", None)
+        if out.lost:
+            log(f"study: the connection to the Dask scheduler was lost ({out.lost}); "
+                f"{out.remaining} runs not run: run the same command again to do them")
     return out
