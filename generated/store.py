@@ -241,6 +241,7 @@ def load(kind: str, spec: dict, generate: bool = True,
     a `note`; with generate=False it is raised."""
     key = artefact_key(kind, spec)
     path = store_dir() / f"{kind}-{key[:16]}"
+    atomic.clean_stale_temporaries(path.parent)      # what interrupted generations left
     if not path.exists():
         if not generate:
             raise FileNotFoundError(f"no generated {kind} artefact for this spec at {path}")

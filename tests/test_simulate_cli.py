@@ -219,7 +219,7 @@ def test_case_file(tmp_path):
         case_config.CaseConfig())["contact"]
 
 
-def _bad_files(d: Path) -> dict[str, Path]:
+def bad_files(d: Path) -> dict[str, Path]:
     files = {"malformed": "[isolator\nKv_kN_per_mm = 1\n",
              "no_isolator": "[run]\nspeed_kmh = 80\n",
              "l_hat": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0.5\nL_mm = 10\nl_hat = 1.2\n",
@@ -264,7 +264,7 @@ BAD = [
 
 @pytest.mark.parametrize("argv, needles", BAD, ids=[" ".join(a[1:]) for a, _ in BAD])
 def test_bad_input_one_line_exit_2(argv, needles, work, tmp_path):
-    files = _bad_files(tmp_path)
+    files = bad_files(tmp_path)
     args = []
     for a in argv:
         if a.startswith("{") and a.endswith("}"):

@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterable
 
+from fstdyn.generated import atomic
 from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.errors import InputError
@@ -33,6 +34,7 @@ def saved(case: Case, out: str | Path, note: Log | None = None) -> Result | None
     another key) is None too, and `note` (default: a line on stderr) is told why: it is then
     simulated again and replaced."""
     folder = case_results.tagged_folder(Path(out), case.name, case.key)
+    atomic.clean_stale_temporaries(folder.parent)       # what killed runs left
     raw, problem = case_results.check_saved(folder, case.key)
     if problem is not None:
         (note or stderr_log)(f"note: {case.name}: the saved result in {folder} is damaged "

@@ -86,6 +86,26 @@ ISOLATOR_RULES = {"Kv_kN_per_mm": ("Kv_kN_per_mm > 0 kN/mm", lambda v: v > 0),
                   "L_mm": ("L_mm > 0 mm", lambda v: v > 0),
                   "l_hat": ("0 < l_hat < 1 (open interval)", lambda v: 0 < v < 1)}
 
+#: Plausibility: the values beyond which a physical input is refused as a unit mistake rather
+#: than computed (docs/user-guide.md, "Plausible inputs", says where each bound comes from):
+#: name -> (least, largest, the mistake it most likely is).
+PLAUSIBLE = {
+    "Kv_kN_per_mm": (0.01, 1000.0, "a stiffness in N/m or kN/m where kN/mm is asked"),
+    "L_mm": (0.1, 1000.0, "a length in m where mm is asked, or in µm"),
+    "speed_kmh": (1.0, 600.0, "a speed in m/s or km/h mistyped; no wheel-rail vehicle "
+                              "has run faster than 575 km/h"),
+}
+
+
+def plausible(key: str, v: float, label: str, where: str | None = None) -> float:
+    """`v` if within PLAUSIBLE[key]; else InputError naming the range and the likely mistake."""
+    lo, hi, mistake = PLAUSIBLE[key]
+    if not lo <= v <= hi:
+        unit = {"Kv_kN_per_mm": " kN/mm", "L_mm": " mm", "speed_kmh": " km/h"}[key]
+        raise InputError(label, v, f"{lo:g}{unit} <= {label} <= {hi:g}{unit} (a plausible "
+                         f"value: is it {mistake}?)", where)
+    return v
+
 
 def parameter_names() -> list[str]:
     names = [k for k in default_values() if k not in _ELSEWHERE]
@@ -182,7 +202,7 @@ def isolator_value(key: str, value, where: str | None = None, label: str | None 
     v = float(value)
     if not (math.isfinite(v) and ok(v)):
         raise InputError(label, v, rule, where)
-    return v
+    return plausible(key, v, label, where) if key in PLAUSIBLE else v
 
 
 def parameter_value(name: str, value, where: str, label: str | None = None) -> float:
@@ -279,7 +299,8 @@ def read_run(table, where: str) -> dict:
     t = check_table("[run]", table, RUN_KEYS, where)
     out = {}
     if "speed_kmh" in t:
-        out["speed_kmh"] = positive("[run] speed_kmh", t["speed_kmh"], where, "km/h")
+        out["speed_kmh"] = plausible("speed_kmh", positive("[run] speed_kmh", t["speed_kmh"],
+                                                           where, "km/h"), "[run] speed_kmh", where)
     if "duration_s" in t:
         out["duration_s"] = positive("[run] duration_s", t["duration_s"], where, "s")
     if "margin_m" in t:
@@ -386,7 +407,8 @@ def apply_flags(s: Settings, args) -> Settings:
     s = replace(s, model=dict(s.model), integrator=dict(s.integrator),
                 parameters=dict(s.parameters))
     if getattr(args, "speed", None) is not None:
-        s.speed_kmh = positive("--speed", args.speed, unit="km/h")
+        s.speed_kmh = plausible("speed_kmh", positive("--speed", args.speed, unit="km/h"),
+                                "--speed")
     if getattr(args, "duration", None) is not None:
         s.duration_s = positive("--duration", args.duration, unit="s")
     cls, sd, prof = getattr(args, "track_class", None), getattr(args, "seed", None), \

@@ -200,6 +200,7 @@ def save_tagged(result: CaseResult, root: Path) -> Path:
 def point_latest(folder: Path) -> None:
     """Make ``<folder>/../latest`` a symbolic link to `folder` (replaced atomically)."""
     link = folder.parent / "latest"
+    atomic.clean_stale_temporaries(folder.parent)
     tmp = folder.parent / f"{atomic.temporary_prefix(link)}link"
     try:
         if tmp.is_symlink() or tmp.exists():

@@ -273,13 +273,43 @@ def sample(x, track_class: int = 5, seed: int | None = DEFAULT_SEED, band=DEFAUL
 # ----------------------------------------------------------------------------------------------
 CSV_HEADER = "x_m,eta_mm"
 _SPLIT = re.compile(r"[,;\s]+")
+#: Length units a profile header may name, in m: "x_mm", "eta (m)", "eta[um]" are honoured.
+LENGTH_UNITS = {"nm": 1e-9, "um": 1e-6, "µm": 1e-6, "mm": 1e-3, "cm": 1e-2, "m": 1.0,
+                "km": 1e3}
+#: Unit words that are lengths but not SI: refused rather than guessed.
+FOREIGN_UNITS = ("in", "inch", "inches", "ft", "feet", "mil", "mils", "yd")
+_UNIT_WORD = re.compile(r"(?:[_\s]|^)\(?\[?(?P<unit>[A-Za-zµ]+)\]?\)?$|\((?P<p>[A-Za-zµ]+)\)$"
+                        r"|\[(?P<b>[A-Za-zµ]+)\]$")
+
+
+def header_scales(path, lineno: int, line: str) -> tuple[float, float]:
+    """(m per unit of x, m per unit of eta) from a profile's header line: a column whose name
+    ends in a length unit ("x_mm", "eta (m)", "eta[um]") is read in it; one without a unit is x
+    in m and eta in mm; a non-SI unit (inch, ft) is refused (FileInputError)."""
+    cols = [c.strip() for c in re.split(r"[,;\t]", line) if c.strip()]
+    if len(cols) != 2:
+        cols = [c for c in re.split(r"\s+", line) if c]
+    if len(cols) != 2:
+        return 1.0, 1e-3                              # free text: the default units
+    scales = []
+    for col, default, what in zip(cols, (1.0, 1e-3), ("x (position)", "eta (irregularity)")):
+        m = _UNIT_WORD.search(col)
+        unit = next((g for g in (m.group("unit"), m.group("p"), m.group("b")) if g), None) \
+            if m else None
+        if unit is not None and unit.lower() in FOREIGN_UNITS:
+            raise FileInputError(path, f"line {lineno}: the header gives {what} in {unit!r}: "
+                                       f"use a metric length unit ({', '.join(LENGTH_UNITS)})")
+        scales.append(LENGTH_UNITS.get(unit, LENGTH_UNITS.get((unit or "").lower(), default))
+                      if unit else default)
+    return scales[0], scales[1]
 
 
 def load_csv(path):
     """Read a measured profile -> (x_m, eta_m), both float arrays in metres.
 
     Format: a text file, first non-blank line a header (any text that is not two numbers, e.g.
-    ``x_m,eta_mm``), then one point per line: position x (m) and irregularity eta (mm, positive
+    ``x_m,eta_mm``; a column name ending in a length unit, ``x_mm`` or ``eta (m)``, is read in
+    that unit, see `header_scales`), then one point per line: position x (m) and irregularity eta (mm, positive
     **downward**: the rail surface that far below nominal; flip the sign of an upward
     "elevation"), separated by a comma, semicolon or white space. Blank lines and lines starting
     with '#' are skipped. Positions strictly increasing, at least 4 points, all values finite.
@@ -309,6 +339,7 @@ def load_csv(path):
             if numeric:
                 raise FileInputError(p, f"line {lineno}: expected a header line such as "
                                         f"'{CSV_HEADER}', got numbers {line!r}")
+            sx, se = header_scales(p, lineno, line)
             continue
         if len(fields) != 2:
             raise FileInputError(p, f"line {lineno}: expected 2 columns (x in m, eta in mm), "
@@ -330,7 +361,7 @@ def load_csv(path):
     if len(xs) < 4:
         where = f" (last data line {last_line})" if last_line else ""
         raise FileInputError(p, f"only {len(xs)} data points{where}: at least 4 needed")
-    return np.array(xs), np.array(es) * 1e-3
+    return np.array(xs) * sx, np.array(es) * se
 
 
 def save_csv(path, x, eta) -> Path:

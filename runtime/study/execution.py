@@ -285,7 +285,8 @@ def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
     A KeyboardInterrupt stops the study; what finished is on disk (Outcome.interrupted)."""
     log = log or (lambda m: None)
     runs = Path(folder) / "runs"
-    atomic.clean_stale_temporaries(runs)          # records a killed study left half written
+    for where in (runs, Path(folder)):            # what a killed study left half written
+        atomic.clean_stale_temporaries(where)
     tasks = unique_tasks(tasks)
     records, pending = {}, []
     for t in tasks:
