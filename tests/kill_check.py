@@ -1,10 +1,12 @@
 """Kill `fstdyn simulate`, `fstdyn ensemble` and `fstdyn generate` with SIGKILL at random
 moments, N times each, and check that nothing a later run trips on is left behind.
 
-After every kill, every folder written is whole (a case folder passes check_saved, an
-artefact folder loads) or absent. After the N kills, one run to the end must succeed
-(exit 0, no traceback) and leave no hidden temporary file or folder anywhere below the results
-folder or the artefact store.
+Each pair of kills runs one configuration (a new irregularity seed per pair), so half the
+runs start afresh and half meet what the killed one before them left. After every kill, every
+folder written is whole (a case folder passes check_saved, a study's run records parse, an
+artefact folder loads) or absent. After the N kills, a run of each configuration to the end
+must succeed (exit 0, no traceback) and leave no hidden temporary file or folder anywhere below
+the results folder or the artefact store.
 
     python tests/kill_check.py WORKDIR [--n 20] [--only simulate,ensemble,generate]
 
@@ -96,10 +98,14 @@ def check(work: Path, what: str, n: int, seconds: float, rng: random.Random) -> 
     argv = commands(work)[what]
     reset(work, what)
     found, landed = [], 0
-    for _ in range(n):
+    for i in range(n):
         if what == "generate":
             reset(work, what)                       # every kill lands in a generation
-        p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        # a new seed every other kill: half the runs start afresh, half meet what the
+        # killed one before them left
+        seed = [] if what == "generate" else \
+            ["--seed" if what == "simulate" else "--seed0", str(100 + 10 * (i // 2))]
+        p = subprocess.Popen(argv + seed, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              start_new_session=True)
         time.sleep(rng.uniform(0.0, seconds))
         if p.poll() is None:
@@ -110,9 +116,14 @@ def check(work: Path, what: str, n: int, seconds: float, rng: random.Random) -> 
             pass
         p.wait()
         found += problems(work, what)
-    done = subprocess.run(argv, capture_output=True, text=True)
-    if done.returncode != 0 or "Traceback" in done.stderr:
-        found.append(f"the later run: exit {done.returncode}: {done.stderr.strip()[-300:]}")
+    for j in range(0, n, 2):                        # a later run of each: ends whole
+        seed = [] if what == "generate" else \
+            ["--seed" if what == "simulate" else "--seed0", str(100 + 10 * (j // 2))]
+        done = subprocess.run(argv + seed, capture_output=True, text=True)
+        if done.returncode != 0 or "Traceback" in done.stderr:
+            found.append(f"the later run: exit {done.returncode}: {done.stderr.strip()[-300:]}")
+        if what == "generate":
+            break
     found += problems(work, what)
     roots = [Path(os.environ["FSTDYN_GENERATED"])] if what == "generate" else [work / "res"]
     found += [f"left behind: {h}" for r in roots for h in hidden(r)]

@@ -284,3 +284,26 @@ def test_plot_profile_writes_png_and_pdf(tmp_path):
     paths = figures.plot_profile(x, ir.sample(x), tmp_path / "fig7.class5", title="test")
     assert [p.name for p in paths] == ["fig7.class5.png", "fig7.class5.pdf"]
     assert all(p.stat().st_size > 1000 for p in paths)
+
+
+@pytest.mark.parametrize("header, sx, se", [
+    ("x_m,eta_mm", 1.0, 1e-3), ("x_mm,eta_mm", 1e-3, 1e-3), ("x_m,eta_m", 1.0, 1.0),
+    ("x (m); eta (um)", 1.0, 1e-6), ("x[km]\teta[mm]", 1e3, 1e-3),
+    ("position irregularity", 1.0, 1e-3),
+])
+def test_a_profile_header_unit_is_honoured(header, sx, se, tmp_path):
+    p = tmp_path / "p.csv"
+    sep = ";" if ";" in header else "\t" if "\t" in header else ","
+    p.write_text(header + "\n" + "".join(f"{i}{sep}{0.5 * (i % 2)}\n" for i in range(1, 6)))
+    x, eta = ir.load_csv(p)
+    assert np.allclose(x, np.arange(1, 6) * sx) and np.allclose(eta, 0.5 * (np.arange(1, 6) % 2) * se)
+
+
+@pytest.mark.parametrize("header, words", [("x_ft,eta_mm", ["x (position)", "'ft'"]),
+                                           ("x_m,eta_in", ["eta (irregularity)", "'in'"])])
+def test_a_non_metric_profile_header_unit_is_refused(header, words, tmp_path):
+    p = tmp_path / "p.csv"
+    p.write_text(header + "\n" + "".join(f"{i},0.1\n" for i in range(1, 6)))
+    with pytest.raises(ir.FileInputError) as info:
+        ir.load_csv(p)
+    assert all(w in str(info.value) for w in words + ["line 1", "metric"]), str(info.value)

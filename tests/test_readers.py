@@ -311,3 +311,55 @@ def test_a_spec_file_without_model_reads_its_top_level():
     spec = model_spec.from_dict(model_spec.spec_tables({"rail": {"n_modes": 80}}, "here"))
     assert spec.rail.n_modes == 80
     assert model_spec.spec_tables({"model": {"rail": {}}}, "here") == {"rail": {}}
+
+
+def tables(d: dict, path=()):
+    """The path of every table of a document, the top level included."""
+    yield path
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from tables(v, path + (k,))
+
+
+@pytest.mark.parametrize("kind", list(DOCS))
+def test_an_unknown_key_in_any_table_is_refused_naming_it(kind, tmp_path):
+    """Every table but [solver.ipopt], which passes Ipopt's own options on (Ipopt checks them)."""
+    (tmp_path / "profile.csv").write_text("x_m,eta_mm\n" + "".join(
+        f"{0.5 * i},{0.1 * (i % 3)}\n" for i in range(300)))
+    path = tmp_path / "f.toml"
+    missed = []
+    for where in tables(DOCS[kind]):
+        if where == ("solver", "ipopt"):
+            continue
+        doc = copy.deepcopy(DOCS[kind])
+        parent = doc
+        for k in where:
+            parent = parent[k]
+        parent["bogus_key"] = 1.0
+        path.write_text(toml(doc))
+        try:
+            READ[kind](path)
+            missed.append(".".join(where) or "(top level)")
+        except (InputError, FileInputError, model_spec.SpecError) as exc:
+            assert "bogus_key" in str(exc) and "\n" not in str(exc), (where, str(exc))
+    assert missed == []
+
+
+@pytest.mark.parametrize("kind, change, words", [
+    ("dynamic", lambda d: d["objective"].update(bands_hz=[250.0]), ["bands_hz", "250",
+                                                                    "within 1-200 Hz"]),
+    ("dynamic", lambda d: d["objective"].update(bands_hz=[0.8]), ["bands_hz", "0.8"]),
+    ("static", lambda d: d["operating_point"].update(
+        F_op_kN="model", model={"slab": {"n_slabs": 4}, "train": {"n_cars": 2}}),
+     ["[operating_point.model]", "train spans", "track has 24.0 m"]),
+])
+def test_optimisation_geometry_and_bands_are_checked_before_the_work(kind, change, words,
+                                                                     tmp_path):
+    doc = copy.deepcopy(DOCS[kind])
+    change(doc)
+    path = tmp_path / "o.toml"
+    path.write_text(toml(doc))
+    with pytest.raises(InputError) as info:
+        READ[kind](path)
+    for w in words:
+        assert w in str(info.value), (w, str(info.value))

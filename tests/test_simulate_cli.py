@@ -225,12 +225,15 @@ def bad_files(d: Path) -> dict[str, Path]:
              "l_hat": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0.5\nL_mm = 10\nl_hat = 1.2\n",
              "unknown": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0\n[irregularity]\ngrade = 5\n",
              "param": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0\n[parameters]\nKv = 1e7\n",
-             "badspec": "[model.rail]\nn_modes = 0\n"}
+             "badspec": "[model.rail]\nn_modes = 0\n",
+             "kv_in_n_per_m": "[isolator]\nKv_kN_per_mm = 1e7\nalpha = 0\n",
+             "l_in_m": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0.5\nL_mm = 0.01\nl_hat = 0.6\n"}
     out = {}
     for k, text in files.items():
         out[k] = d / f"{k}.toml"
         out[k].write_text(text)
     (d / "short.csv").write_text("x_m,eta_mm\n0,0\n1,0.5\n")
+    (d / "feet.csv").write_text("x_ft,eta_mm\n0,0\n1,0.5\n2,0\n3,0.1\n")
     return out
 
 
@@ -257,6 +260,10 @@ BAD = [
     (["simulate", "case1", "--profile", "{short.csv}"], ["short.csv", "only 2 data points"]),
     (["simulate", "case1", "--profile", "nope.csv"], ["nope.csv", "cannot read"]),
     (["simulate", "case1", "--rtol", "abc"], ["--rtol", "'abc'"]),
+    (["simulate", "case1", "--speed", "1000"], ["--speed", "1000", "<= 600 km/h", "575 km/h"]),
+    (["simulate", "{kv_in_n_per_m}"], ["Kv_kN_per_mm", "1e+07", "<= 1000 kN/mm", "N/m"]),
+    (["simulate", "{l_in_m}"], ["L_mm", "0.01", "0.1 mm <=", "in m where mm"]),
+    (["simulate", "case1", "--profile", "{feet.csv}"], ["feet.csv", "'ft'", "metric"]),
     (["compare", "case1"], ["at least two"]),
     (["compare", "case1", "case4", "--baseline", "nothing"], ["nothing"]),
 ]

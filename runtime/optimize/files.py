@@ -237,6 +237,22 @@ def _cases(d: dict, where: str, default) -> tuple:
     return tuple(out)
 
 
+#: The 1/3-octave bands a case is analysed in (Hz): an objective band must be one of them.
+ANALYSIS_RANGE_HZ = (1.0, 200.0)
+
+
+def check_train_fits(spec: model_spec.ModelSpec, where: str) -> None:
+    """InputError unless the train, at its start position, stands on the modelled rail with
+    the default margin at both ends (the design load's static solve needs every wheel on it)."""
+    need = spec.train_span() + 2 * model_spec.RunSpec().margin
+    if need > spec.rail_length:
+        raise InputError("[operating_point.model]", f"{spec.slab.n_slabs} slabs",
+                         f"a track longer than the train: the train spans "
+                         f"{spec.train_span():.1f} m and needs {need:.1f} m of rail with the "
+                         f"margins, the track has {spec.rail_length:.1f} m (raise "
+                         "slab.n_slabs or lower train.n_cars)", where)
+
+
 def load(path) -> tuple[str, str, object, dict]:
     """(kind, name, problem, extras) of an optimisation spec file (validated, SI)."""
     p = Path(path)
@@ -278,6 +294,8 @@ def load(path) -> tuple[str, str, object, dict]:
             model = case_files.read_model(op["model"], where, "[operating_point.model]")
             kw["F_op_spec"], notes = case_files.build_spec(model)
             extras["notes"] = notes
+            if F == "model":                      # the design load stands the train on it
+                check_train_fits(kw["F_op_spec"], where)
         kw["compare"] = _cases(d, where, optimize_static.StaticProblem().compare)
         prob = optimize_static.StaticProblem(**kw)
         prob.check()
@@ -316,13 +334,15 @@ def load(path) -> tuple[str, str, object, dict]:
         if not isinstance(bl, list) or not bl:
             raise InputError("[objective] bands_hz", bl, "a non-empty list of 1/3-octave "
                              "band labels (Hz)", where)
-        allb = metrics.third_octave_bands(0.5, 500.0)
+        allb = metrics.third_octave_bands(*ANALYSIS_RANGE_HZ)
         for b in bl:
             try:
                 allb.index(_num("[objective] bands_hz", b, where))
             except ValueError:
                 raise InputError("[objective] bands_hz", b, "a nominal 1/3-octave band label "
-                                 "(e.g. 8, 10, 12.5)", where) from None
+                                 f"within {ANALYSIS_RANGE_HZ[0]:g}-{ANALYSIS_RANGE_HZ[1]:g} Hz, "
+                                 "the bands every case is analysed in (e.g. 8, 10, 12.5)",
+                                 where) from None
         kw["bands"] = tuple(float(b) for b in bl)
     if "point" in obj:
         kw["point"] = _int("[objective] point", obj["point"], where, 0)
