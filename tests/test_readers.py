@@ -352,6 +352,8 @@ def test_an_unknown_key_in_any_table_is_refused_naming_it(kind, tmp_path):
     ("static", lambda d: d["operating_point"].update(
         F_op_kN="model", model={"slab": {"n_slabs": 4}, "train": {"n_cars": 2}}),
      ["[operating_point.model]", "train spans", "track has 24.0 m"]),
+    ("static", lambda d: d["constraints"].update(limit_mm=9.8),   # L_max 10 mm, l_hat >= 0.3
+     ["[constraints] limit_mm = 9.8", "<= 9.539 mm", "L sqrt(1 - l_hat^2)"]),
 ])
 def test_optimisation_geometry_and_bands_are_checked_before_the_work(kind, change, words,
                                                                      tmp_path):

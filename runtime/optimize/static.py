@@ -86,7 +86,24 @@ class StaticProblem:
         if "L" in self.design.free and self.design.free["L"][0] > self.L_max * (1 + 1e-12):
             raise InputError("L_mm min", self.design.free["L"][0] / MM,
                              f"<= L_max = {self.L_max / MM:g} mm (installation limit)")
+        stroke = self.largest_stroke()
+        if self.limit > stroke * (1 + 1e-12):
+            raise InputError("[constraints] limit_mm", self.limit / MM, f"<= {stroke / MM:.4g} mm, the largest "
+                             "stroke over which the NSEs of any design within the bounds stay "
+                             "compressed, L sqrt(1 - l_hat^2) with the largest L and the least "
+                             "l_hat allowed (beyond it the law describes a spring in tension)")
         return self
+
+    def largest_stroke(self) -> float:
+        """The largest L sqrt(1 - l_hat^2) (m) of the designs within the bounds (L <= L_max):
+        how far the slab may move before every design's negative-stiffness elements reach
+        their free length; infinite when every design is a linear spring (alpha = 0)."""
+        d = self.design
+        if d.fixed.get("alpha", None) == 0.0:
+            return math.inf
+        L = min(self.L_max, d.free["L"][1] if "L" in d.free else d.fixed["L"])
+        l_hat = d.free["l_hat"][0] if "l_hat" in d.free else d.fixed["l_hat"]
+        return L * math.sqrt(max(0.0, 1.0 - l_hat * l_hat))
 
     def grid_points(self) -> np.ndarray:
         n = self.grid | 1                                # odd: x = 0 is a grid point
