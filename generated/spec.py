@@ -147,6 +147,11 @@ def validate(spec: ModelSpec) -> list[str]:
     if t.bogie_spacing + t.wheelbase > t.car_length:
         raise SpecError(f"train.bogie_spacing + wheelbase = {t.bogie_spacing + t.wheelbase} m: "
                         f"longer than car_length = {t.car_length} m")
+    if t.n_cars and spec.train_span() >= spec.rail_length:
+        raise SpecError(f"the train is longer than the track: its wheels span "
+                        f"{spec.train_span():.1f} m, the modelled rail is {spec.rail_length:.1f} "
+                        f"m (slab.n_slabs x slab.length); raise slab.n_slabs or lower "
+                        f"train.n_cars")
     _positive("irregularity.knot_spacing", spec.irregularity.knot_spacing)
     if spec.contact not in ("hertz", "linear"):
         raise SpecError(f"contact = {spec.contact!r}: must be 'hertz' or 'linear'")

@@ -10,8 +10,9 @@ the results folder or the artefact store.
 
     python tests/kill_check.py WORKDIR [--n 20] [--only simulate,ensemble,generate]
 
-It prints one line per command: kills, how many landed while the command still ran, the
-problems found (none expected). The reduced model is used for simulate and ensemble, a tiny
+It prints one line per command: kills, how many landed while the command still ran (the
+moments are uniform over one uninterrupted run's duration, measured first), the problems found
+(none expected). The reduced model is used for simulate and ensemble, a tiny
 one (4 rail modes, 2 slabs, one moving load) for generate; WORKDIR holds the store and the
 results.
 """
@@ -94,8 +95,17 @@ def reset(work: Path, what: str) -> None:
         shutil.rmtree(work / "res", ignore_errors=True)
 
 
-def check(work: Path, what: str, n: int, seconds: float, rng: random.Random) -> dict:
+def duration(argv: list[str]) -> float:
+    """Seconds one uninterrupted run of `argv` takes (the range of the random kill moments)."""
+    t0 = time.perf_counter()
+    subprocess.run(argv, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def check(work: Path, what: str, n: int, rng: random.Random) -> dict:
     argv = commands(work)[what]
+    reset(work, what)
+    seconds = duration(argv + (["--out", str(work / "timing")] if what != "generate" else []))
     reset(work, what)
     found, landed = [], 0
     for i in range(n):
@@ -127,11 +137,8 @@ def check(work: Path, what: str, n: int, seconds: float, rng: random.Random) -> 
     found += problems(work, what)
     roots = [Path(os.environ["FSTDYN_GENERATED"])] if what == "generate" else [work / "res"]
     found += [f"left behind: {h}" for r in roots for h in hidden(r)]
-    return {"command": what, "kills": n, "while_running": landed, "problems": found}
-
-
-#: Longest random moment of the kill per command (s): about the command's run time here.
-SECONDS = {"simulate": 14.0, "ensemble": 30.0, "generate": 12.0}
+    return {"command": what, "kills": n, "while_running": landed,
+            "run_seconds": round(seconds, 1), "problems": found}
 
 
 def main(argv=None) -> int:
@@ -151,7 +158,7 @@ def main(argv=None) -> int:
     rng = random.Random(a.seed)
     bad = 0
     for what in a.only.split(","):
-        r = check(work, what, a.n, SECONDS[what], rng)
+        r = check(work, what, a.n, rng)
         print(json.dumps(r), flush=True)
         bad += len(r["problems"])
     return 1 if bad else 0

@@ -172,6 +172,25 @@ def test_an_unusable_results_folder_is_refused_before_the_work(make, work, tmp_p
         assert n in line, (n, line)
 
 
+def test_a_train_longer_than_the_track_is_refused_by_generate(tmp_path):
+    (tmp_path / "short.toml").write_text("[slab]\nn_slabs = 4\n[train]\nn_cars = 4\n")
+    rc, _, err = run(["generate", tmp_path / "short.toml"])
+    line = one_line(err)
+    assert rc == 2 and "the train is longer than the track" in line and "24.0 m" in line, line
+
+
+def test_a_partial_profile_and_unusual_values_are_noted_not_refused(tmp_path):
+    from fstdyn.runtime.case import files as case_files
+    (tmp_path / "p.csv").write_text("x_m,eta_mm\n" + "".join(
+        f"{30 + 0.5 * i},{0.1 * (i % 3)}\n" for i in range(40)))
+    (tmp_path / "c.toml").write_text('[isolator]\nKv_kN_per_mm = 200\nalpha = 0\n[run]\n'
+                                     'speed_kmh = 400\n[irregularity]\nprofile = "p.csv"\n')
+    cfg, notes = case_files.to_config(case_files.from_file(str(tmp_path / "c.toml")))
+    assert cfg.run.speed == pytest.approx(400 / 3.6) and len(notes) == 3, notes
+    assert "covers 30.0-49.5 m, 2 % of the wheels' path" in notes[0]
+    assert "speed_kmh = 400 km/h" in notes[1] and "Kv_kN_per_mm = 200 kN/mm" in notes[2]
+
+
 @pytest.mark.parametrize("argv", [
     ["ensemble", "case1", "case4", "--seeds", "2", "--serial"],
     ["optimize", "runtime/data/optimize_static_light.toml"],

@@ -202,7 +202,7 @@ def test_integration_failure_is_kept_and_reported(work, tmp_path):
 
 
 def test_case_file(tmp_path):
-    (tmp_path / "p.csv").write_text("x_m,eta_mm\n0,0\n1,0.1\n2,0\n3,-0.1\n")
+    (tmp_path / "p.csv").write_text("x_m,eta_mm\n0,0\n100,0.1\n200,0\n300,-0.1\n")
     f = tmp_path / "soft.toml"
     f.write_text('name = "soft one"\n[isolator]\nKv_kN_per_mm = 12.0\nalpha = 0.7\nL_mm = 10\n'
                  'l_hat = 0.6\n[run]\nspeed_kmh = 72\n[irregularity]\nprofile = "p.csv"\n'
@@ -234,6 +234,7 @@ def bad_files(d: Path) -> dict[str, Path]:
         out[k].write_text(text)
     (d / "short.csv").write_text("x_m,eta_mm\n0,0\n1,0.5\n")
     (d / "feet.csv").write_text("x_ft,eta_mm\n0,0\n1,0.5\n2,0\n3,0.1\n")
+    (d / "far.csv").write_text("x_m,eta_mm\n0,0\n1,0.5\n2,0\n3,0.1\n")
     return out
 
 
@@ -264,6 +265,8 @@ BAD = [
     (["simulate", "{kv_in_n_per_m}"], ["Kv_kN_per_mm", "1e+07", "<= 1000 kN/mm", "N/m"]),
     (["simulate", "{l_in_m}"], ["L_mm", "0.01", "0.1 mm <=", "in m where mm"]),
     (["simulate", "case1", "--profile", "{feet.csv}"], ["feet.csv", "'ft'", "metric"]),
+    (["simulate", "case1", "--profile", "{far.csv}"], ["far.csv", "wheels' path", "covers 0.0-3.0 m",
+                                                        "no irregularity"]),
     (["compare", "case1"], ["at least two"]),
     (["compare", "case1", "case4", "--baseline", "nothing"], ["nothing"]),
 ]

@@ -58,6 +58,7 @@ from pathlib import Path
 from fstdyn.generated import spec as model_spec
 from fstdyn.runtime.case.config import CaseConfig
 from fstdyn.runtime.core import groups, integrate, irregularity
+from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.isolator import PARAMETERS
 from fstdyn.runtime.core.model import default_values
 from fstdyn.runtime.errors import FileInputError, InputError
@@ -95,6 +96,48 @@ PLAUSIBLE = {
     "speed_kmh": (1.0, 600.0, "a speed in m/s or km/h mistyped; no wheel-rail vehicle "
                               "has run faster than 575 km/h"),
 }
+
+
+#: Legal and computed, but beyond the usual: a note says so (name -> (least, largest, why)).
+USUAL = {
+    "Kv_kN_per_mm": (1.0, 100.0, "steel-spring isolators of floating slab tracks are a few to "
+                                 "a few tens of kN/mm"),
+    "L_mm": (2.0, 100.0, "the negative-stiffness elements of Table 4 are 10 mm long"),
+    "speed_kmh": (10.0, 350.0, "no scheduled service runs faster than 350 km/h"),
+}
+_UNITS = {"Kv_kN_per_mm": "kN/mm", "L_mm": "mm", "speed_kmh": "km/h"}
+
+
+def unusual(values: dict) -> list[str]:
+    """Notes on values (user units, keys of USUAL) outside the usual ranges."""
+    out = []
+    for key, v in values.items():
+        lo, hi, why = USUAL[key]
+        if v is not None and not lo <= v <= hi:
+            out.append(f"{key} = {v:g} {_UNITS[key]} is outside the usual {lo:g}-{hi:g} "
+                       f"{_UNITS[key]} ({why}): computed as given")
+    return out
+
+
+def profile_coverage(path, spec: model_spec.ModelSpec, run: model_spec.RunSpec,
+                     label: str = "profile") -> list[str]:
+    """Notes on a measured profile that covers only part of the wheels' path (the irregularity
+    is 0 outside it); InputError if it misses the path altogether."""
+    xs, _ = irregularity.load_csv(path)
+    x0 = model_spec.run_start(spec, run)
+    back, front = x0 - spec.train_span(), x0 + run.speed * run.duration
+    lo, hi = max(back, float(xs[0])), min(front, float(xs[-1]))
+    if hi <= lo:
+        raise InputError(label, str(path), f"a profile over the wheels' path, {back:.1f}-"
+                         f"{front:.1f} m along the rail (it covers {xs[0]:.1f}-{xs[-1]:.1f} m: "
+                         "the run would see no irregularity; x is in m unless the header says "
+                         "otherwise)")
+    share = (hi - lo) / max(front - back, 1e-12)
+    if share < 0.999:
+        return [f"the profile {str(path)!r} covers {xs[0]:.1f}-{xs[-1]:.1f} m, {100 * share:.0f} "
+                f"% of the wheels' path {back:.1f}-{front:.1f} m; elsewhere the irregularity "
+                "is 0"]
+    return []
 
 
 def plausible(key: str, v: float, label: str, where: str | None = None) -> float:
@@ -469,8 +512,12 @@ def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]
         opt.check()
     except ValueError as exc:
         raise InputError("integrator", opt.method, str(exc)) from None
-    if s.profile is not None:
-        irregularity.load_csv(s.profile)          # a bad profile fails here, before any work
+    if s.profile is not None:                     # a bad profile fails here, before any work
+        notes += profile_coverage(s.profile, spec, run)
+    usual = {"speed_kmh": run.speed * 3.6}
+    if s.isolator is not None:                    # a shipped group is usual by definition
+        usual.update(Kv_kN_per_mm=s.isolator["Kv"] / KN_PER_MM, L_mm=s.isolator["L"] / MM)
+    notes += unusual(usual)
     # the isolator settled in SI here, once: a shipped group is not looked up again per use
     iso = s.isolator if s.isolator is not None else dict(zip(PARAMETERS, groups.shipped().get(
         s.group or s.name).params))
