@@ -350,8 +350,8 @@ def test_an_unknown_key_in_any_table_is_refused_naming_it(kind, tmp_path):
                                                                     "within 1-200 Hz"]),
     ("dynamic", lambda d: d["objective"].update(bands_hz=[0.8]), ["bands_hz", "0.8"]),
     ("static", lambda d: d["operating_point"].update(
-        F_op_kN="model", model={"slab": {"n_slabs": 4}, "train": {"n_cars": 2}}),
-     ["[operating_point.model]", "train spans", "track has 24.0 m"]),
+        F_op_kN="model", model={"slab": {"n_slabs": 6}, "train": {"n_cars": 1}}),
+     ["[operating_point.model]", "train spans 18.2 m", "track has 36.0 m"]),
     ("static", lambda d: d["constraints"].update(limit_mm=9.8),   # L_max 10 mm, l_hat >= 0.3
      ["[constraints] limit_mm = 9.8", "<= 9.539 mm", "L sqrt(1 - l_hat^2)"]),
 ])

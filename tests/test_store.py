@@ -119,8 +119,8 @@ def test_old_or_malformed_manifest_is_stale_not_a_keyerror(manifest_json, spoil,
     a, raw = manifest_json
     spoil(raw)
     (a.path / "manifest.json").write_text(json.dumps(raw))
-    with pytest.raises(store.StaleArtefactError, match=match):
-        store.load("model", SMALL.structural())
+    with pytest.raises(store.StaleArtefactError, match=match):    # where nothing generates
+        store.load("model", SMALL.structural(), generate=False)
 
 
 def test_unparsable_manifest_is_stale_and_listed_so(manifest_json):
@@ -128,5 +128,5 @@ def test_unparsable_manifest_is_stale_and_listed_so(manifest_json):
     assert [s.problem for s in store.list_artefacts()] == [""]
     (a.path / "manifest.json").write_text("{ not json")
     with pytest.raises(store.StaleArtefactError, match="not JSON"):
-        store.load("model", SMALL.structural())
+        store.load("model", SMALL.structural(), generate=False)
     assert [s.problem.startswith("stale") for s in store.list_artefacts()] == [True]
