@@ -329,12 +329,10 @@ class _LosingBackend:
 def test_runs_lost_with_the_scheduler_are_not_run_and_a_plain_rerun_does_them(tmp_path, work):
     from fstdyn.runtime.study import execution as study_execution
     tasks = _tasks(3)
-    lines = []
-    out = study_execution.run_study(tasks, tmp_path, _LosingBackend(), log=lines.append)
-    assert out.executed == 1 and out.remaining == 2 and out.failed == 0 and out.lost
+    out = study_execution.run_study(tasks, tmp_path, _LosingBackend(), log=None)
+    assert out.executed == 1 and out.remaining == 2 and out.failed == 0
+    assert out.lost.startswith("CommClosedError")
     assert [f.name for f in (tmp_path / "runs").iterdir()] == [tasks[0].filename]
-    assert any("connection to the Dask scheduler was lost" in ln and "2 runs not run" in ln
-               for ln in lines), lines
     again = _LosingBackend()
     out = study_execution.run_study(tasks, tmp_path, again, log=None)
     assert again.calls == 2 and out.reused == 1               # only the two not run
@@ -393,3 +391,63 @@ def test_no_live_workers_for_a_while_gives_a_message(work, tmp_path, monkeypatch
         out = study_execution.run_study(_tasks(1), tmp_path, backend, log=log)
     assert out.interrupted and out.executed == 0 and out.remaining == 1
     assert any("no live Dask workers for 1 s" in ln and "Ctrl-C" in ln for ln in lines), lines
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cluster(port: int) -> list[subprocess.Popen]:
+    """A Dask scheduler on `port` and one worker process (one thread), in processes of their own."""
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
+                              "127.0.0.1", "--port", str(port), "--dashboard-address", ":0"],
+                             env=env, **quiet)
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
+                               f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--nworkers", "1",
+                               "--no-dashboard"], env=env, **quiet)
+    return [sched, worker]
+
+
+def _stop(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+        p.wait()
+
+
+@pytest.mark.slow
+def test_a_dead_scheduler_leaves_runs_not_run_that_a_plain_rerun_does(work, tmp_path):
+    """The scheduler killed after the first run: the study ends with exit 1, says the runs
+    were not run, records none as failed; the same command, with a scheduler back at that
+    address, does only the rest."""
+    import time
+    port = _free_port()
+    argv = [sys.executable, "-m", "fstdyn.runtime.cli", "ensemble", "case1", "--seeds", "6",
+            "--scheduler", f"tcp://127.0.0.1:{port}", *map(str, opts(work, tmp_path / "res"))]
+    procs = _cluster(port)
+    try:
+        study = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        t0 = time.monotonic()
+        while not list(tmp_path.glob("res/*/*/runs/*.json")) and time.monotonic() - t0 < 300:
+            time.sleep(0.5)
+        procs[0].kill()                                  # the scheduler dies
+        _, err = study.communicate(timeout=600)
+    finally:
+        _stop(procs)
+    records = [json.loads(f.read_text()) for f in tmp_path.glob("res/*/*/runs/*.json")]
+    assert study.returncode == 1 and "Traceback" not in err, err
+    assert records and all(r["status"] == "ok" for r in records) and len(records) < 6
+    assert "runs not run: run the same command again" in err, err
+    procs = _cluster(port)
+    try:
+        again = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+    finally:
+        _stop(procs)
+    assert again.returncode == 0 and "Traceback" not in again.stderr, again.stderr
+    done = [json.loads(f.read_text()) for f in tmp_path.glob("res/*/*/runs/*.json")]
+    assert len(done) == 6 and all(r["status"] == "ok" for r in done)

@@ -121,16 +121,19 @@ def _interrupted(command: str, done: int, folder) -> int:
     return EXIT_INTERRUPTED
 
 
-def _status(interrupted: bool, missing: int, failed: int, folder) -> int:
+def _status(interrupted: bool, missing: int, failed: int, folder, lost: str | None = None) -> int:
     """0 every run ok; 1 some failed or missing (said why); 130 interrupted."""
     if interrupted:
         return EXIT_INTERRUPTED
-    if missing:
+    if lost:
+        print(f"the connection to the Dask scheduler was lost ({lost}); {missing} runs not "
+              "run: run the same command again to do them", file=sys.stderr)
+    elif missing:
         print(f"\n{missing} runs not simulated yet: run the same command again to continue")
     if failed:
         print(f"{failed} runs failed; their errors are in {folder}/runs/ (status "
               "\"failed\", with the traceback)", file=sys.stderr)
-    return 1 if (missing or failed) else 0
+    return 1 if (lost or missing or failed) else 0
 
 
 def _written(folder, files: list, runs: int) -> str:
@@ -156,7 +159,7 @@ def run_ensemble(args) -> int:
     print()
     print(study_ensemble.ensemble_text(res))
     print(f"\nensemble in {_written(res.folder, res.files, res.runs - res.missing)}")
-    return _status(res.interrupted, res.missing, res.failed, res.folder)
+    return _status(res.interrupted, res.missing, res.failed, res.folder, res.lost)
 
 
 # ------------------------------------------------------------------------------ sweep
@@ -191,4 +194,5 @@ def run_sweep(args) -> int:
     print(sweep_text(sw, result))
     done = result["runs"] - result["missing"]
     print(f"\nsweep in {_written(result['folder'], result['files'], done)}")
-    return _status(result["interrupted"], result["missing"], result["failed"], result["folder"])
+    return _status(result["interrupted"], result["missing"], result["failed"], result["folder"],
+                   result.get("lost"))

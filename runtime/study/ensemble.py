@@ -101,6 +101,7 @@ class EnsembleResult:
     files: list = field(default_factory=list)         # the files written there (names)
     runs: int = 0                                     # runs of the ensemble (cases x seeds)
     interrupted: bool = False                         # stopped by Ctrl-C (finished runs kept)
+    lost: str | None = None                           # why the scheduler was lost (runs not run)
 
     @property
     def complete(self) -> bool:
@@ -297,5 +298,5 @@ def run_ensemble(configs: dict, baseline: str, seeds, folder: Path, backend, *,
     paths = write_ensemble(res, folder)
     paths.insert(1, write_timing(folder / "timing.csv", tasks, out.records))
     res.folder, res.files = folder, [p.name for p in paths]
-    res.runs, res.interrupted = len(tasks), out.interrupted
+    res.runs, res.interrupted, res.lost = len(tasks), out.interrupted, out.lost
     return res

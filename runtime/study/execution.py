@@ -329,7 +329,4 @@ def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
         finally:
             finished.close()                      # cancels what is still queued
         out.lost = getattr(be, "lost", None)
-        if out.lost:
-            log(f"study: the connection to the Dask scheduler was lost ({out.lost}); "
-                f"{out.remaining} runs not run: run the same command again to do them")
     return out

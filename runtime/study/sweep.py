@@ -307,7 +307,7 @@ def run_sweep(sw: Sweep, folder: Path, backend, *, max_runs: int | None = None,
     timing.csv, sweep.json (the design, counts, timing and provenance) and provenance.json.
 
     Returns :func:`sweep_result` plus sweep (the Sweep), folder, files (names written), runs
-    (how many), failed, missing and interrupted."""
+    (how many), failed, missing, interrupted and lost (why the scheduler was lost, or None)."""
     folder = Path(folder)
     pts, bases = sweep_tasks(sw)
     tasks = unique_tasks(bases + pts)
@@ -328,5 +328,5 @@ def run_sweep(sw: Sweep, folder: Path, backend, *, max_runs: int | None = None,
     paths.append(write_json(folder / "provenance.json", prov))
     result.update(sweep=sw, folder=folder, files=[p.name for p in paths], runs=len(tasks),
                   failed=out.failed, missing=len(tasks) - len(out.records),
-                  interrupted=out.interrupted)
+                  interrupted=out.interrupted, lost=out.lost)
     return result
