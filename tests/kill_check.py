@@ -1,20 +1,19 @@
 """Kill `fstdyn simulate`, `fstdyn ensemble` and `fstdyn generate` with SIGKILL at random
 moments, N times each, and check that nothing a later run trips on is left behind.
 
-Each pair of kills runs one configuration (a new irregularity seed per pair), so half the
-runs start afresh and half meet what the killed one before them left. After every kill, every
-folder written is whole (a case folder passes check_saved, a study's run records parse, an
-artefact folder loads) or absent. After the N kills, a run of each configuration to the end
-must succeed (exit 0, no traceback) and leave no hidden temporary file or folder anywhere below
-the results folder or the artefact store.
+Every simulate runs a new irregularity seed (so that it writes, beside what the killed ones
+before it left); each pair of ensemble kills runs one (the second resumes what the first
+left). After every kill, every folder written is whole (a case folder passes check_saved, a
+study's run records parse, an artefact folder loads) or absent. After the N kills, a run of
+each configuration to the end must succeed (exit 0, no traceback) and leave no hidden
+temporary file or folder anywhere below the results folder or the artefact store.
 
     python tests/kill_check.py WORKDIR [--n 20] [--only simulate,ensemble,generate]
 
 It prints one line per command: kills, how many landed while the command still ran (the
 moments are uniform over one uninterrupted run's duration, measured first), the problems found
-(none expected). The reduced model is used for simulate and ensemble, a tiny
-one (4 rail modes, 2 slabs, one moving load) for generate; WORKDIR holds the store and the
-results.
+(none expected). The reduced model is used for simulate and ensemble, a tiny one (4 rail
+modes, 2 slabs, one moving load) for generate; WORKDIR holds the store and the results.
 """
 from __future__ import annotations
 
@@ -102,6 +101,13 @@ def duration(argv: list[str]) -> float:
     return time.perf_counter() - t0
 
 
+def configuration(what: str, i: int) -> int:
+    """The seed of the i-th kill: a new one for every simulate (each kill lands in a run that
+    writes, beside the temporaries the killed ones before it left); one per pair of kills of
+    an ensemble (the second resumes what the first left)."""
+    return 100 + 10 * (i if what == "simulate" else i // 2)
+
+
 def check(work: Path, what: str, n: int, rng: random.Random) -> dict:
     argv = commands(work)[what]
     reset(work, what)
@@ -111,10 +117,8 @@ def check(work: Path, what: str, n: int, rng: random.Random) -> dict:
     for i in range(n):
         if what == "generate":
             reset(work, what)                       # every kill lands in a generation
-        # a new seed every other kill: half the runs start afresh, half meet what the
-        # killed one before them left
         seed = [] if what == "generate" else \
-            ["--seed" if what == "simulate" else "--seed0", str(100 + 10 * (i // 2))]
+            ["--seed" if what == "simulate" else "--seed0", str(configuration(what, i))]
         p = subprocess.Popen(argv + seed, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              start_new_session=True)
         time.sleep(rng.uniform(0.0, seconds))
@@ -126,9 +130,9 @@ def check(work: Path, what: str, n: int, rng: random.Random) -> dict:
             pass
         p.wait()
         found += problems(work, what)
-    for j in range(0, n, 2):                        # a later run of each: ends whole
+    for j in sorted({configuration(what, i) for i in range(n)}):   # a later run of each
         seed = [] if what == "generate" else \
-            ["--seed" if what == "simulate" else "--seed0", str(100 + 10 * (j // 2))]
+            ["--seed" if what == "simulate" else "--seed0", str(j)]
         done = subprocess.run(argv + seed, capture_output=True, text=True)
         if done.returncode != 0 or "Traceback" in done.stderr:
             found.append(f"the later run: exit {done.returncode}: {done.stderr.strip()[-300:]}")

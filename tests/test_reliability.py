@@ -451,3 +451,21 @@ def test_a_dead_scheduler_leaves_runs_not_run_that_a_plain_rerun_does(work, tmp_
     assert again.returncode == 0 and "Traceback" not in again.stderr, again.stderr
     done = [json.loads(f.read_text()) for f in tmp_path.glob("res/*/*/runs/*.json")]
     assert len(done) == 6 and all(r["status"] == "ok" for r in done)
+
+
+# ------------------------------------------------------------------------------ the scripts
+@pytest.mark.slow
+def test_no_bad_input_of_the_suite_writes_a_traceback(work, tmp_path, capsys):
+    import traceback_check
+    assert traceback_check.main([str(tmp_path)]) == 0, capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_kill_9_at_random_moments_leaves_nothing_a_later_run_trips_on(work, tmp_path, capsys):
+    """tests/kill_check.py: 20 kills each of simulate, ensemble and generate (half an hour)."""
+    import kill_check
+    rc = kill_check.main([str(tmp_path), "--n", "20"])
+    out = capsys.readouterr().out
+    reports = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    assert rc == 0 and [r["command"] for r in reports] == ["simulate", "ensemble", "generate"]
+    assert all(r["problems"] == [] and r["while_running"] > 0 for r in reports), out
