@@ -323,14 +323,12 @@ def tables(d: dict, path=()):
 
 @pytest.mark.parametrize("kind", list(DOCS))
 def test_an_unknown_key_in_any_table_is_refused_naming_it(kind, tmp_path):
-    """Every table but [solver.ipopt], which passes Ipopt's own options on (Ipopt checks them)."""
+    """Every table, [solver.ipopt] included (Ipopt's own options, checked by name with Ipopt)."""
     (tmp_path / "profile.csv").write_text("x_m,eta_mm\n" + "".join(
         f"{0.5 * i},{0.1 * (i % 3)}\n" for i in range(300)))
     path = tmp_path / "f.toml"
     missed = []
     for where in tables(DOCS[kind]):
-        if where == ("solver", "ipopt"):
-            continue
         doc = copy.deepcopy(DOCS[kind])
         parent = doc
         for k in where:

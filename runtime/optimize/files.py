@@ -71,6 +71,8 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
+
 from fstdyn.generated import spec as model_spec
 from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.case import run as case_run
@@ -222,8 +224,23 @@ def _solver(d: dict, kind: str, where: str) -> dict:
             if isinstance(v, bool) or not isinstance(v, (int, float, str)):
                 raise InputError(f"[solver.ipopt] {k}", v, "a number or a string (Ipopt's "
                                  "yes/no options take \"yes\" or \"no\")", where)
-        out["ipopt_options"] = dict(t["ipopt"])
+        out["ipopt_options"] = check_ipopt_options(dict(t["ipopt"]), where)
     return out
+
+
+def check_ipopt_options(options: dict, where: str) -> dict:
+    """The options, if Ipopt knows each name and takes its value's type (InputError naming the
+    option otherwise): a throwaway solver of one variable is made with them (milliseconds)."""
+    x = ca.SX.sym("x")
+    for k, v in options.items():
+        try:
+            ca.nlpsol("check", "ipopt", {"x": x, "f": x * x},
+                      {"ipopt": {"print_level": 0, "sb": "yes", k: v}, "print_time": False})
+        except RuntimeError as exc:
+            why = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
+            raise InputError(f"[solver.ipopt] {k}", v, f"an option Ipopt knows, with a value "
+                             f"of its type (Ipopt: {why})", where) from None
+    return options
 
 
 def _cases(d: dict, where: str, default) -> tuple:
@@ -280,8 +297,7 @@ def load(path) -> tuple[str, str, object, dict]:
     extras: dict = {"spec_file": str(p)}
     if kind == "static":
         op = toml_table(d, "operating_point", ("F_op_kN", "case", "model"), where)
-        kw: dict = {"design": design, **cons, **{k: v for k, v in sol.items()
-                                                  if k != "ipopt_options"}}
+        kw: dict = {"design": design, **cons, **sol}
         F = op.get("F_op_kN", "model")
         if F != "model":
             kw["F_op"] = _num("[operating_point] F_op_kN", F, where) * 1e3

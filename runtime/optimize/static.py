@@ -70,6 +70,7 @@ class StaticProblem:
     max_iter: int = 200
     tol: float = 1e-10
     check_points: int = 20001            # dense re-evaluation grid
+    ipopt_options: dict = field(default_factory=dict)   # [solver.ipopt]: Ipopt's own options
 
     def check(self) -> "StaticProblem":
         for name, v, allowed in (("F_req", self.F_req, "> 0 kN"), ("limit", self.limit, "> 0 mm"),
@@ -340,7 +341,8 @@ def solve_static(prob: StaticProblem, progress: Callable[[str], None] | None = N
                              f"{x[-1]:8.5f} mm  viol {viol:8.2e}  {d}")
             cb = IterationPrinter("static_iter", len(lbx), len(lbg), 0, report)
             solver = ca.nlpsol("static_design", "ipopt", nlp,
-                               ipopt_options(prob.max_iter, prob.tol, callback=cb))
+                               ipopt_options(prob.max_iter, prob.tol, prob.ipopt_options,
+                                             callback=cb))
             t0 = time.perf_counter()
             sol = solver(x0=_start_point(prob, vals, F_op), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             wall = time.perf_counter() - t0
