@@ -469,3 +469,25 @@ def test_kill_9_at_random_moments_leaves_nothing_a_later_run_trips_on(work, tmp_
     reports = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     assert rc == 0 and [r["command"] for r in reports] == ["simulate", "ensemble", "generate"]
     assert all(r["problems"] == [] and r["while_running"] > 0 for r in reports), out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("execution", [["--serial"], ["--workers", "2"]], ids=["serial", "dask"])
+def test_ctrl_c_stops_a_study_with_one_line_and_exit_130(execution, work, tmp_path):
+    """SIGINT to the whole process group, as Ctrl-C at a terminal sends it, once a run is on
+    disk: one line, exit 130, the finished runs kept."""
+    import signal
+    import time
+    argv = [sys.executable, "-m", "fstdyn.runtime.cli", "ensemble", "case1", "case4", "--seeds",
+            "4", *execution, *map(str, opts(work, tmp_path / "res"))]
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    t0 = time.monotonic()
+    while not list(tmp_path.glob("res/*/*/runs/*.json")) and time.monotonic() - t0 < 300:
+        time.sleep(0.2)
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=300)
+    line = one_line(err)
+    done = list(tmp_path.glob("res/*/*/runs/*.json"))
+    assert p.returncode == 130 and line.startswith("fstdyn ensemble: interrupted; "), err
+    assert f"{len(done)} finished runs are kept" in line and 0 < len(done) < 8, line
