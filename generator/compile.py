@@ -10,6 +10,14 @@ memory that may alias its inputs; the replacement accumulates in a register, whi
 vectorise the rail–slab products. The sums are reassociated (-fassociative-math): results
 differ from the interpreted functions at round-off level (≈ 1e-12 relative), which the tests
 check. generator/newton.py adds WHEEL_SINCOS_CACHE.
+
+Jacobian sparsity: CasADi asks an external function for the pattern of each Jacobian block
+through the symbol jac_<name>_sparsity_out, and assumes a block dense when the library has none.
+Only the functions named in `with_sparsity` carry it (`sparsity_c`): the ode (CVODES and the
+dynamic design ask for its t, x and p blocks when they build an integrator) and daeF (IDAS asks
+for its x and z blocks). The patterns are the ones CasADi would write, stored by runs of
+consecutive rows and expanded on first use: CasADi's own tables (cg.add(f, True)) spell out
+every nonzero, 6 million for dxdot/dp of the default model, which made the library 96 % tables.
 """
 from __future__ import annotations
 
@@ -23,10 +31,13 @@ from pathlib import Path
 from typing import Callable
 
 import casadi as ca
+import numpy as np
 
 from fstdyn.generated.manifest import CompiledLibrary, PatchRecord
 from fstdyn.generated.store import cpu_id
 
+#: Flags of the hand-written units that must round as written (start_library's `exact`).
+EXACT_CFLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fPIC"]
 CFLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros",
           "-fno-trapping-math", "-fPIC", "-shared"]
 
@@ -87,11 +98,15 @@ def apply_patches(src: str, patches: tuple[CPatch, ...]) -> tuple[str, tuple[Pat
     for patch in patches:
         src, n = patch.pattern.subn(patch.rewrite, src, count=1)
         if n == 0:
-            warnings.warn(f"C patch '{patch.name}' not applied: {patch.replaces} was not found "
-                          f"in the C that CasADi {ca.__version__} generated; the library is built "
-                          f"without it (it {patch.why})", PatchWarning, stacklevel=2)
+            warn_not_applied(patch)
         records.append(PatchRecord(name=patch.name, applied=n == 1))
     return src, tuple(records)
+
+
+def warn_not_applied(patch: CPatch) -> None:
+    warnings.warn(f"C patch '{patch.name}' not applied: {patch.replaces} was not found "
+                  f"in the C that CasADi {ca.__version__} generated; the library is built "
+                  f"without it (it {patch.why})", PatchWarning, stacklevel=3)
 
 
 DENSE_KERNEL = CPatch(
@@ -101,44 +116,174 @@ DENSE_KERNEL = CPatch(
     pattern=_KERNEL_RE, rewrite=lambda _: _DENSE_KERNEL)
 
 
-def c_source(functions: dict[str, ca.Function], name: str,
-             plain: dict[str, ca.Function] | None = None,
-             with_sparsity: tuple[str, ...] = ()) -> str:
-    """C code of the functions and their forward derivatives, plus `plain` functions without
-    derivatives (e.g. jac_dae_idas, which CasADi finds by name), those named in `with_sparsity`
-    with their Jacobian sparsity; unpatched."""
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+def c_units(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | None = None,
+            with_sparsity: tuple[str, ...] = ()):
+    """The library's C as two translation units, yielded one at a time (so that the first
+    compiles while the second is generated) and compiled side by side, one per core: the
+    functions, the `plain` ones (without derivatives, e.g. jac_dae_idas, which CasADi finds by
+    name) and the Jacobian sparsity of those named in `with_sparsity` (`sparsity_c`); then the
+    forward derivatives fwd1_<name> of `functions` (exact Jacobian–vector products). Unpatched.
+    Each unit holds its own copy of the static helpers and constants it uses."""
+    every = {**functions, **(plain or {})}
+    cg = ca.CodeGenerator("main.c", {"with_header": False})
+    for f in every.values():
+        cg.add(f, False)
+    yield cg.dump() + "".join(sparsity_c(every[n]) for n in with_sparsity)
+    cg = ca.CodeGenerator("fwd.c", {"with_header": False})
     for f in functions.values():
-        cg.add(f, True)              # with its Jacobian sparsity: saves a dense colouring at start
-        cg.add(f.forward(1))          # fwd1_<name>: exact Jacobian–vector products
-    for n, f in (plain or {}).items():
-        cg.add(f, n in with_sparsity)
-    return cg.dump()
+        cg.add(f.forward(1), False)
+    yield cg.dump()
 
 
-def compile_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
-                    plain: dict[str, ca.Function] | None = None,
-                    with_sparsity: tuple[str, ...] = (),
-                    patches: tuple[CPatch, ...] = (DENSE_KERNEL,)) -> CompiledLibrary:
-    """Write <name>.c, patch it (`patches`, see apply_patches) and compile <name>.so in
-    `folder`; the manifest's record of the library.
+def c_source(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | None = None,
+             with_sparsity: tuple[str, ...] = ()) -> str:
+    """The units of `c_units` as one C file (it compiles as one: no symbol is defined twice
+    except the static ones, which the units then share)."""
+    return "\n".join(c_units(functions, plain, with_sparsity))
+
+
+def jacobian_blocks(f: ca.Function) -> list[ca.Sparsity]:
+    """The (non-compact) pattern of every Jacobian block of f, output-major (the order of
+    jac_<name>_sparsity_out). Computed without CasADi's hierarchical sparsity: on the default
+    model's dxdot/dp that took 14 s, plain forward/reverse sweeps 1.4 s, for the same pattern."""
+    hierarchical = ca.GlobalOptions.getHierarchicalSparsity()
+    ca.GlobalOptions.setHierarchicalSparsity(False)
+    try:
+        return [f.jac_sparsity(o, i, False) for o in range(f.n_out()) for i in range(f.n_in())]
+    finally:
+        ca.GlobalOptions.setHierarchicalSparsity(hierarchical)
+
+
+def row_runs(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
+    """A pattern by runs of consecutive rows: (first run of each column, ncol + 1 entries;
+    (first row, length) of each run)."""
+    colind, row = np.array(sp.colind(), np.int64), np.array(sp.row(), np.int64)
+    new = np.ones(row.size, bool)
+    new[1:] = np.diff(row) != 1
+    new[colind[:-1][colind[:-1] < colind[1:]]] = True     # a run never crosses a column
+    starts = np.flatnonzero(new)
+    lengths = np.diff(np.append(starts, row.size))
+    col_runs = np.searchsorted(starts, colind)             # runs before each column's first entry
+    return col_runs, np.column_stack([row[starts], lengths]).ravel()
+
+
+_SPARSITY_C = """
+/* fstdyn: the Jacobian sparsity of {name}, block by block, expanded on first use from runs of
+   consecutive rows (CasADi's compressed form: nrow, ncol, colind[ncol+1], row[nnz]) */
+static const casadi_int fstdyn_jsp_{name}_head[{n_blocks}][4] = {{{heads}}};  /* nrow, ncol, nnz, offset */
+static const casadi_int fstdyn_jsp_{name}_data[{n_data}] = {{{data}}};
+static const casadi_int* fstdyn_jsp_{name}_done[{n_blocks}];
+
+CASADI_SYMBOL_EXPORT const casadi_int* jac_{name}_sparsity_out(casadi_int i) {{
+  const casadi_int *h, *col_runs, *runs;
+  casadi_int *sp, c, r, k, n;
+  const casadi_int* done;
+  if (i < 0 || i >= {n_blocks}) return 0;
+  done = __atomic_load_n(&fstdyn_jsp_{name}_done[i], __ATOMIC_ACQUIRE);
+  if (done) return done;
+  h = fstdyn_jsp_{name}_head[i];
+  col_runs = fstdyn_jsp_{name}_data + h[3];
+  runs = col_runs + h[1] + 1;
+  sp = (casadi_int*)malloc((3 + h[1] + h[2]) * sizeof(casadi_int));
+  if (!sp) return 0;
+  sp[0] = h[0];
+  sp[1] = h[1];
+  for (c = 0, n = 0; c < h[1]; ++c) {{
+    sp[2 + c] = n;
+    for (r = col_runs[c]; r < col_runs[c + 1]; ++r)
+      for (k = 0; k < runs[2 * r + 1]; ++k) sp[3 + h[1] + n++] = runs[2 * r] + k;
+  }}
+  sp[2 + h[1]] = n;
+  done = 0;           /* another thread may have expanded it meanwhile: keep the first */
+  if (!__atomic_compare_exchange_n(&fstdyn_jsp_{name}_done[i], &done, sp, 0, __ATOMIC_ACQ_REL,
+                                   __ATOMIC_ACQUIRE)) {{
+    free(sp);
+    return done;
+  }}
+  return sp;
+}}
+"""
+
+
+def sparsity_c(f: ca.Function) -> str:
+    """C of jac_<name>_sparsity_out for f: every block's pattern exactly as CasADi computes it
+    (an external function's Jacobian sparsity must answer every block it is asked; a missing
+    one is taken as dense), stored as runs of consecutive rows."""
+    heads, data = [], []
+    offset = 0
+    for sp in jacobian_blocks(f):
+        col_runs, runs = row_runs(sp)
+        heads.append(f"{{{sp.size1()}, {sp.size2()}, {sp.nnz()}, {offset}}}")
+        data.append(np.concatenate([col_runs, runs]))
+        offset += data[-1].size
+    flat = np.concatenate(data)
+    return "\n#include <stdlib.h>\n" + _SPARSITY_C.format(
+        name=f.name(), n_blocks=len(heads), heads=", ".join(heads), n_data=max(flat.size, 1),
+        data=",".join(map(str, flat.tolist())) or "0")
+
+
+def start_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
+                  plain: dict[str, ca.Function] | None = None,
+                  with_sparsity: tuple[str, ...] = (),
+                  patches: tuple[CPatch, ...] = (DENSE_KERNEL,),
+                  exact: dict[str, str] | None = None) -> Callable[[], CompiledLibrary]:
+    """Generate the C units of the library (`c_units`), patch them (`patches`, see
+    patch_units) and start compiling each in `folder` as soon as it is written; the returned
+    function waits for the compilers, links <name>.so and returns the manifest's record of the
+    library. Meanwhile the caller may do other work (the store writes the functions' files).
+    `exact` maps the names of hand-written functions to C units compiled without the
+    fast-math flags (zhai.EXACT_CFLAGS: each operation rounds as written), e.g. zhai_steps.
 
     Never raises for a missing or failing compiler: the record says why, and the runtime then
     uses the interpreted functions.
     """
-    symbols = tuple(sorted([*functions, *(plain or {})]))
+    symbols = tuple(sorted([*functions, *(plain or {}), *(exact or {})]))
     rec = dict(functions=symbols, library=None, cflags=tuple(CFLAGS), cpu=cpu_id())
     gcc = shutil.which("gcc") or shutil.which("cc")
     if gcc is None:
-        return CompiledLibrary(**rec, error="no C compiler (gcc/cc) on PATH")
-    src, applied = apply_patches(c_source(functions, name, plain, with_sparsity), patches)
-    c_path, so_path = folder / f"{name}.c", folder / f"{name}.so"
-    c_path.write_text(src)
+        return lambda: CompiledLibrary(**rec, error="no C compiler (gcc/cc) on PATH")
     t0 = time.perf_counter()
-    proc = subprocess.run([gcc, *CFLAGS, str(c_path), "-o", str(so_path), "-lm"],
-                          capture_output=True, text=True)
-    rec.update(compile_seconds=round(time.perf_counter() - t0, 2), patches=applied)
-    c_path.unlink()                                       # the source is reproducible; keep it small
-    if proc.returncode != 0:
-        return CompiledLibrary(**rec, error=f"{Path(gcc).name} failed: {proc.stderr.strip()[-300:]}")
-    return CompiledLibrary(**{**rec, "library": so_path.name})
+    jobs, hits = [], dict.fromkeys((p.name for p in patches), 0)
+
+    def start(unit: str, flags: list[str]) -> None:
+        c_path, o_path = folder / f"{name}_{len(jobs)}.c", folder / f"{name}_{len(jobs)}.o"
+        c_path.write_text(unit)
+        jobs.append((c_path, o_path, subprocess.Popen(
+            [gcc, *flags, "-c", str(c_path), "-o", str(o_path)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
+    for unit in c_units(functions, plain, with_sparsity):
+        for patch in patches:          # in every unit that holds its pattern (the IDAS cache: one)
+            unit, n = patch.pattern.subn(patch.rewrite, unit, count=1)
+            hits[patch.name] += n
+        start(unit, [f for f in CFLAGS if f != "-shared"])
+    for unit in (exact or {}).values():
+        start(unit, EXACT_CFLAGS)
+    for patch in patches:
+        if not hits[patch.name]:
+            warn_not_applied(patch)
+    rec["patches"] = tuple(PatchRecord(p.name, hits[p.name] > 0) for p in patches)
+
+    def finish() -> CompiledLibrary:
+        errors = []
+        for _, _, proc in jobs:
+            err = proc.communicate()[1]                   # waits, and closes the pipe
+            errors.append(err if proc.returncode else None)
+        so_path = folder / f"{name}.so"
+        link = None
+        if not any(errors):
+            link = subprocess.run([gcc, "-shared", *(str(o) for _, o, _ in jobs), "-o",
+                                   str(so_path), "-lm"], capture_output=True, text=True)
+        for c_path, o_path, _ in jobs:                # reproducible: keep the artefact small
+            c_path.unlink()
+            o_path.unlink(missing_ok=True)
+        rec["compile_seconds"] = round(time.perf_counter() - t0, 2)
+        failed = next((e for e in errors if e), None) or (link.stderr if link.returncode else None)
+        if failed is not None:
+            return CompiledLibrary(**rec, error=f"{Path(gcc).name} failed: {failed.strip()[-300:]}")
+        return CompiledLibrary(**{**rec, "library": so_path.name})
+    return finish
+
+
+def compile_library(*args, **kwargs) -> CompiledLibrary:
+    """start_library(...) and wait for it: the manifest's record of the library."""
+    return start_library(*args, **kwargs)()
