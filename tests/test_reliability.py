@@ -393,6 +393,10 @@ def test_no_live_workers_for_a_while_gives_a_message(work, tmp_path, monkeypatch
     assert any("no live Dask workers for 1 s" in ln and "Ctrl-C" in ln for ln in lines), lines
 
 
+#: The run records of the studies below res/ (the key folders, not the `latest` links to them).
+RECORDS = "res/*/[0-9a-f]*/runs/*.json"
+
+
 def _free_port() -> int:
     import socket
     with socket.socket() as s:
@@ -433,13 +437,13 @@ def test_a_dead_scheduler_leaves_runs_not_run_that_a_plain_rerun_does(work, tmp_
     try:
         study = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         t0 = time.monotonic()
-        while not list(tmp_path.glob("res/*/*/runs/*.json")) and time.monotonic() - t0 < 300:
+        while not list(tmp_path.glob(RECORDS)) and time.monotonic() - t0 < 300:
             time.sleep(0.5)
         procs[0].kill()                                  # the scheduler dies
         _, err = study.communicate(timeout=600)
     finally:
         _stop(procs)
-    records = [json.loads(f.read_text()) for f in tmp_path.glob("res/*/*/runs/*.json")]
+    records = [json.loads(f.read_text()) for f in tmp_path.glob(RECORDS)]
     assert study.returncode == 1 and "Traceback" not in err, err
     assert records and all(r["status"] == "ok" for r in records) and len(records) < 6
     assert "runs not run: run the same command again" in err, err
@@ -449,7 +453,7 @@ def test_a_dead_scheduler_leaves_runs_not_run_that_a_plain_rerun_does(work, tmp_
     finally:
         _stop(procs)
     assert again.returncode == 0 and "Traceback" not in again.stderr, again.stderr
-    done = [json.loads(f.read_text()) for f in tmp_path.glob("res/*/*/runs/*.json")]
+    done = [json.loads(f.read_text()) for f in tmp_path.glob(RECORDS)]
     assert len(done) == 6 and all(r["status"] == "ok" for r in done)
 
 
@@ -483,11 +487,11 @@ def test_ctrl_c_stops_a_study_with_one_line_and_exit_130(execution, work, tmp_pa
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True)
     t0 = time.monotonic()
-    while not list(tmp_path.glob("res/*/*/runs/*.json")) and time.monotonic() - t0 < 300:
+    while not list(tmp_path.glob(RECORDS)) and time.monotonic() - t0 < 300:
         time.sleep(0.2)
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=300)
     line = one_line(err)
-    done = list(tmp_path.glob("res/*/*/runs/*.json"))
+    done = list(tmp_path.glob(RECORDS))
     assert p.returncode == 130 and line.startswith("fstdyn ensemble: interrupted; "), err
     assert f"{len(done)} finished runs are kept" in line and 0 < len(done) < 8, line

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -215,6 +217,29 @@ def load_model(spec: ModelSpec, log=log_stderr) -> tuple[Model, float]:
 
 
 @single_blas_thread
+class interrupts_noted:
+    """Whether Ctrl-C (SIGINT) came during the block. CasADi's integrators turn the
+    KeyboardInterrupt into a failed step, which must end the command (exit 130), not pass for
+    a failed integration. A no-op outside the main thread or where SIGINT is not Python's
+    default handler (study workers ignore it)."""
+
+    def __enter__(self):
+        self.seen, self.old = False, None
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self.old = signal.signal(signal.SIGINT, self._note)
+        return self
+
+    def _note(self, signum, frame):
+        self.seen = True
+        signal.default_int_handler(signum, frame)
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        return False
+
+
 def run_case(cfg: CaseConfig, model: Model | None = None, log=log_stderr) -> CaseResult:
     """Simulate one case end to end, logging one line per stage with its timing.
 
@@ -245,7 +270,10 @@ def run_case(cfg: CaseConfig, model: Model | None = None, log=log_stderr) -> Cas
     opt = cfg.integrator
     log(f"[3/4] integration: {opt.method}, {cfg.run.duration:g} s simulated at "
         f"{cfg.run.speed * 3.6:g} km/h ...")
-    res = integrate.simulate(model, p, st.x, 0.0, cfg.run.duration, opt)
+    with interrupts_noted() as ctrl_c:
+        res = integrate.simulate(model, p, st.x, 0.0, cfg.run.duration, opt)
+    if ctrl_c.seen:
+        raise KeyboardInterrupt
     done = float(res.t[-1] - res.t[0]) if res.t.size else 0.0
     steps = res.stats.get("nsteps")
     log(f"[3/4] integration: {done:g} of {cfg.run.duration:g} s in {res.wall:.1f} s "

@@ -25,6 +25,7 @@ reported); 2 bad input (one line); 130 interrupted (finished runs kept).
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.commands import options as commands_options
@@ -114,8 +115,9 @@ def _config(case: str, args):
     return cfg
 
 
-def _interrupted(command: str, done: int, folder) -> int:
-    """What Ctrl-C prints: one line, and exit status 130."""
+def _interrupted(command: str, folder) -> int:
+    """What Ctrl-C prints: one line (the finished runs counted on disk), and exit 130."""
+    done = len(list((Path(folder) / "runs").glob("*.json")))
     print(f"fstdyn {command}: interrupted; {done} finished runs are kept in {folder}/runs/: "
           "run the same command again to resume", file=sys.stderr)
     return EXIT_INTERRUPTED
@@ -155,7 +157,7 @@ def run_ensemble(args) -> int:
                           precision_dB=args.precision, precision_pct=args.precision_force,
                           **_execution(args))
     if res.interrupted:
-        return _interrupted("ensemble", res.runs - res.missing, res.folder)
+        return _interrupted("ensemble", res.folder)
     print()
     print(study_ensemble.ensemble_text(res))
     print(f"\nensemble in {_written(res.folder, res.files, res.runs - res.missing)}")
@@ -190,7 +192,7 @@ def run_sweep(args) -> int:
     sw = study_sweep.read_sweep(args.sweep_file, args)       # the run flags on top of the file
     result = _api().sweep(sw, out=args.out, **_execution(args))
     if result["interrupted"]:
-        return _interrupted("sweep", result["runs"] - result["missing"], result["folder"])
+        return _interrupted("sweep", result["folder"])
     print()
     print(sweep_text(sw, result))
     done = result["runs"] - result["missing"]

@@ -105,6 +105,13 @@ class DaskBackend:
 
     def __enter__(self):
         from distributed import Client, LocalCluster
+        # Dask's own log lines (a lost scheduler logs its reconnection tracebacks): the study
+        # says in one line what became of each run instead
+        self._levels = {n: logging.getLogger(n).level for n in
+                        ["distributed", *logging.root.manager.loggerDict]
+                        if n.split(".")[0] == "distributed"}
+        for n in self._levels:
+            logging.getLogger(n).setLevel(logging.CRITICAL)
         if self.scheduler:
             check_scheduler_address(self.scheduler)
             try:
@@ -127,10 +134,14 @@ class DaskBackend:
         return self
 
     def __exit__(self, *exc):
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+        try:
+            if self.client is not None:
+                self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+        finally:
+            for n, level in self._levels.items():
+                logging.getLogger(n).setLevel(level)
         return False
 
     def describe(self) -> str:
@@ -152,7 +163,10 @@ class DaskBackend:
         try:
             for fut in as_completed(list(futures)):
                 task = futures[fut]
-                yield task, self._record(fut, task)
+                rec = self._record(fut, task)
+                if rec is None and self.lost is None:
+                    self.lost = self._why_lost(fut)
+                yield task, rec
                 fut.release()
         except (OSError, TimeoutError, RuntimeError) as exc:   # the scheduler is gone
             self.lost = one_line(f"{type(exc).__name__}: {exc}")
@@ -176,6 +190,13 @@ class DaskBackend:
             if type(exc).__name__ == "KilledWorker":     # the run killed its worker(s)
                 return failed_record(task, exc, "".join(traceback.format_tb(fut.traceback())))
         return None                                       # cancelled or lost: not run
+
+    @staticmethod
+    def _why_lost(fut) -> str:
+        if fut.status == "error":
+            exc = fut.exception()
+            return one_line(f"{type(exc).__name__}: {exc}")
+        return f"a run came back {fut.status}"
 
     def _watch_workers(self, stop: threading.Event, log) -> None:
         """Say so, every NO_WORKERS_WAIT seconds, while the cluster has no live worker."""
