@@ -102,11 +102,17 @@ def save(result: CaseResult, folder: Path, replace: bool = True) -> Path:
 
     >>> save(result, Path("results/case4-mine"))          # doctest: +SKIP
     """
+    return write_folder(Path(folder), lambda tmp: write_files(result, tmp))
+
+
+def write_folder(folder: Path, write) -> Path:
+    """Fill `folder` atomically: write(tmp) fills a temporary folder beside it, which is then
+    renamed into place (a folder already there is replaced only once the new one is whole)."""
     folder = Path(folder)
     atomic.clean_stale_temporaries(folder.parent)
     tmp = atomic.make_temporary(folder)
     try:
-        write_files(result, tmp)
+        write(tmp)
         os.chmod(tmp, 0o755)
         key = str(result.summary.get("key", ""))
         if folder.exists() and (replace or check_saved(folder, key)[0] is None):

@@ -25,6 +25,7 @@ if sys.version_info >= (3, 11):
 else:                                              # pragma: no cover
     import tomli as tomllib
 
+from fstdyn.generated.spec import ModelSpec, RunSpec
 from fstdyn.runtime.case.config import CaseResult
 from fstdyn.runtime.core import groups, metrics
 from fstdyn.runtime.core.isolator import PARAMETERS
@@ -32,6 +33,7 @@ from fstdyn.runtime.report import figures as plots
 from fstdyn.runtime.study.tables import spec_summary
 
 PAPER_BASELINE = "case1"
+PAPER_TRACK_CLASS = 5            # the paper's random irregularity (Section 4): FRA class 5
 
 
 @lru_cache(maxsize=1)
@@ -41,9 +43,22 @@ def paper() -> dict:
     return tomllib.loads(text)
 
 
-def paper_case(res: CaseResult) -> dict | None:
-    """The paper's values for a result of a Table 4 case: the name and the isolator of a
-    shipped case (a user file or a changed isolator under that name gets none)."""
+def paper_run(res: CaseResult) -> bool:
+    """Whether the run is the paper's: its four-car train at 80 km/h over the whole default
+    duration on a random class-5 track (any seed or mode count). A reduced model or a shorter run
+    gets no paper column: its maxima and bands are not comparable with the paper's."""
+    cfg = res.config
+    train, run = (cfg.get("spec") or {}).get("train") or {}, cfg.get("run") or {}
+    default_model, default_run = ModelSpec(), RunSpec()
+    return (train.get("n_cars") == default_model.train.n_cars
+            and math.isclose(float(run.get("speed", math.nan)), default_run.speed, rel_tol=1e-9)
+            and float(run.get("duration", 0.0)) >= default_run.duration
+            and cfg.get("track_class") == PAPER_TRACK_CLASS and not cfg.get("profile_csv"))
+
+
+def shipped_case(res: CaseResult) -> dict | None:
+    """The paper's printed values of a result's case if it is a Table 4 case with its shipped
+    isolator (a user file or a changed isolator under that name gets None), on any run."""
     name = res.config.get("case", "")
     printed = paper()["cases"].get(name)
     if printed is None:
@@ -53,6 +68,12 @@ def paper_case(res: CaseResult) -> dict | None:
     same = bool(iso) and all(math.isclose(float(iso.get(k, math.nan)), v, rel_tol=1e-12, abs_tol=0.0)
                              for k, v in shipped.items())
     return printed if same else None
+
+
+def paper_case(res: CaseResult) -> dict | None:
+    """The paper's values to print beside a result: those of :func:`shipped_case` on the
+    paper's run (:func:`paper_run`), else None."""
+    return shipped_case(res) if paper_run(res) else None
 
 
 def _num(v) -> float:
@@ -152,10 +173,10 @@ def case_rows(res: CaseResult) -> list[list[str]]:
             add(label, s[key], unit, form, pc.get(paper_key) if paper_key else None, safety_q)
     scalar("max rail displacement, mid-point", "max_rail_mid_mm", "mm", paper_key="max_rail_mm")
     scalar("max rail displacement, observed slab", "max_rail_slab_mm", "mm",
-           paper_key="max_rail_mm", safety_q="max rail displacement")
+           safety_q="max rail displacement")
     scalar("max slab displacement, mid-point", "max_slab_mid_mm", "mm", paper_key="max_slab_mm")
     scalar("max slab displacement, observed slab", "max_slab_slab_mm", "mm",
-           paper_key="max_slab_mm", safety_q="max slab displacement")
+           safety_q="max slab displacement")
     scalar("max wheel–rail force", "max_wheel_force_kN", "kN")
     scalar("min wheel–rail force", "min_wheel_force_kN", "kN")
     scalar("static wheel load P0", "static_wheel_load_kN", "kN", form="kN2")
@@ -255,9 +276,9 @@ def comparison(results: dict[str, CaseResult], baseline: str) -> dict:
     def pkey(key):
         return lambda n, pc: pc.get(key)
     row("max rail displacement, mid-point", "mm", scalar("max_rail_mid_mm"), pkey("max_rail_mm"))
-    row("max rail displacement, observed slab", "mm", scalar("max_rail_slab_mm"), pkey("max_rail_mm"))
+    row("max rail displacement, observed slab", "mm", scalar("max_rail_slab_mm"))
     row("max slab displacement, mid-point", "mm", scalar("max_slab_mid_mm"), pkey("max_slab_mm"))
-    row("max slab displacement, observed slab", "mm", scalar("max_slab_slab_mm"), pkey("max_slab_mm"))
+    row("max slab displacement, observed slab", "mm", scalar("max_slab_slab_mm"))
     row("wheel-load reduction ratio", "-", scalar("wheel_load_reduction"),
         pkey("wheel_load_reduction"))
     row("max wheel–rail force", "kN", scalar("max_wheel_force_kN"))
@@ -422,7 +443,7 @@ def figure_numbers(results: dict[str, CaseResult]) -> tuple[int, int, int]:
     Table 4 case with its shipped isolator (case1 alone: 8, 10, 11; case1 and case4: 12, 13,
     14); any other set (a user's case, a changed isolator, case2 with case5) takes the first
     paper figure of each quantity, 8, 10 and 11 (the titles say "cf. Fig. NN")."""
-    names = {r.config.get("case") for r in results.values() if paper_case(r) is not None}
+    names = {r.config.get("case") for r in results.values() if shipped_case(r) is not None}
     if len(names) == len(results):
         for cases, numbers in PAPER_FIGURES:
             if names <= set(cases):
@@ -535,12 +556,14 @@ def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | N
         "force_band", ("time domain", "1/3-octave spectrum"), meta=meta)
     if changes:
         ch = {label[n]: c for n, c in changes.items() if c is not None}
+        styles = {label[n]: i for i, n in enumerate(results) if n in changes}   # as in the lines
         if ch:
             paths += plots.plot_band_changes({n: c["val"] for n, c in ch.items()},
                                              f"ΔVAL of the slab against {baseline}",
-                                             folder / "band_changes_val", kind="val", meta=meta)
+                                             folder / "band_changes_val", kind="val", meta=meta,
+                                             styles=styles)
             paths += plots.plot_band_changes({n: c["force"] for n, c in ch.items()},
                                              f"Supporting-force change (isolator) against {baseline}",
                                              folder / "band_changes_force", kind="force",
-                                             meta=meta)
+                                             meta=meta, styles=styles)
     return paths

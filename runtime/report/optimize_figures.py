@@ -42,7 +42,7 @@ def stiffness_figure(designs: Mapping[str, dict], limit: float, stem, x_op: Mapp
     for name, v in designs.items():
         K = stiffness(v, xs) / KN_PER_MM
         F = force(v, xs) / 1e3
-        lw = 1.8 if name == "optimum" else 1.0
+        lw = 1.8 if name in ("optimum", "last iterate") else 1.0
         line, = axK.plot(xs / MM, K, lw=lw, label=f"{name}: {fmt_design(v)}")
         axF.plot(xs / MM, F, lw=lw, color=line.get_color())
         xo = x_op.get(name)
@@ -114,7 +114,7 @@ def spectra_figure(runs: Mapping[str, dict], stem, bands=(8.0, 10.0, 12.5)) -> l
     for name, r in runs.items():
         f = np.asarray(r["bands_hz"], float)
         nominal = f
-        lw = 1.8 if name == "optimum" else 1.0
+        lw = 1.8 if name in ("optimum", "last iterate") else 1.0
         a1.plot(f, np.asarray(r["VAL_dB"], float), "o-", ms=2.5, lw=lw, label=name)
         force = r.get("slab_support_force_band_N")
         if force is not None:
