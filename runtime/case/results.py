@@ -102,20 +102,22 @@ def save(result: CaseResult, folder: Path, replace: bool = True) -> Path:
 
     >>> save(result, Path("results/case4-mine"))          # doctest: +SKIP
     """
-    return write_folder(Path(folder), lambda tmp: write_files(result, tmp))
+    keep = None if replace else str(result.summary.get("key", ""))
+    return write_folder(Path(folder), lambda tmp: write_files(result, tmp), keep)
 
 
-def write_folder(folder: Path, write) -> Path:
+def write_folder(folder: Path, write, keep: str | None = None) -> Path:
     """Fill `folder` atomically: write(tmp) fills a temporary folder beside it, which is then
-    renamed into place (a folder already there is replaced only once the new one is whole)."""
+    renamed into place. A folder already there is replaced once the new one is whole, unless
+    `keep` is a case key and the folder holds a whole case result of that key (then it stays
+    and the new one is dropped: see :func:`save`)."""
     folder = Path(folder)
     atomic.clean_stale_temporaries(folder.parent)
     tmp = atomic.make_temporary(folder)
     try:
         write(tmp)
         os.chmod(tmp, 0o755)
-        key = str(result.summary.get("key", ""))
-        if folder.exists() and (replace or check_saved(folder, key)[0] is None):
+        if folder.exists() and (keep is None or check_saved(folder, keep)[0] is None):
             _swap(tmp, folder)
         else:
             atomic.publish(tmp, folder)              # another run came first: theirs is kept
