@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fstdyn.generated import atomic
 from fstdyn.runtime import provenance
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.case.config import CaseConfig
@@ -109,6 +110,7 @@ class EnsembleResult:
     files: list = field(default_factory=list)         # the files written there (names)
     runs: int = 0                                     # runs of the ensemble (cases x seeds)
     interrupted: bool = False                         # stopped by Ctrl-C (finished runs kept)
+    lost: str | None = None                           # why the scheduler was lost (runs not run)
 
     @property
     def complete(self) -> bool:
@@ -330,7 +332,7 @@ def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
                           f"{std} | {interval} |")
         md.append("")
     md += [f"- {line}" for line in precision_lines(res)]
-    (folder / "summary.md").write_text("\n".join(md) + "\n")
+    atomic.write_file(folder / "summary.md", "\n".join(md) + "\n")
     paths.append(folder / "summary.md")
     return paths
 
@@ -351,5 +353,5 @@ def run_ensemble(configs: dict, baseline: str, seeds, folder: Path, backend, *,
     paths = write_ensemble(res, folder)
     paths.insert(1, write_timing(folder / "timing.csv", tasks, out.records))
     res.folder, res.files = folder, [p.name for p in paths]
-    res.runs, res.interrupted = len(tasks), out.interrupted
+    res.runs, res.interrupted, res.lost = len(tasks), out.interrupted, out.lost
     return res
