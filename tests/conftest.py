@@ -13,7 +13,7 @@ from fstdyn.generated.spec import ModelSpec, RailSpec, SlabSpec, TrainSpec
 # with -n 2 --dist loadgroup).
 SHARED_MODEL = {**dict.fromkeys(("test_api.py", "test_examples.py", "test_simulate_cli.py",
                                   "test_integrators.py", "test_study.py", "test_modes.py",
-                                  "test_frf.py"),
+                                  "test_frf.py", "test_reliability.py"),
                                  "reduced-model"),
                 **dict.fromkeys(("test_compile.py", "test_compiled.py", "test_model_dynamics.py",
                                   "test_model_statics.py", "test_newton.py", "test_screening.py"),

@@ -112,8 +112,11 @@ def test_reuse_force_and_same_seed_identical(simulated, work):
     assert (folder / "summary.json").stat().st_mtime_ns == mtime
     rc, out, err = run(["simulate", "case1", *opts(work), "--force", "--no-plots"])
     assert rc == 0 and "reusing" not in out
-    assert (folder / "summary.json").stat().st_mtime_ns != mtime
-    with np.load(folder / "timeseries.npz") as z:
+    assert (folder / "summary.json").stat().st_mtime_ns == mtime    # a key's folder: written once
+    rc, out, err = run(["simulate", "case1", *opts(work), "--force", "--no-plots",
+                        "--out", work / "again"])
+    assert rc == 0 and "reusing" not in out
+    with np.load(work / "again" / "case1" / "latest" / "timeseries.npz") as z:
         for k, v in before.items():
             assert np.array_equal(z[k], v), k           # same seed: bit-identical
     rc, out, err = run(["simulate", "case1", *opts(work), "--seed", "7", "--no-plots",
@@ -195,13 +198,15 @@ def test_integration_failure_is_kept_and_reported(work, tmp_path):
     rc, out, err = run(["simulate", "case1", *opts(work, tmp_path), "--dt", "5e-4", "--no-plots"])
     assert rc == 1 and "Traceback" not in err
     assert "incomplete" in err and "zhai failed" in err
-    s = json.loads((tmp_path / "case1" / "latest" / "summary.json").read_text())
+    (failed,) = (tmp_path / "case1").iterdir()           # beside the key's folder, not in it
+    s = json.loads((failed / "summary.json").read_text())
+    assert failed.name == s["key"] + ".failed" and f"{failed}" in out
     assert s["complete"] is False and "diverged" in s["integrator"]["failure"].lower()
-    assert (tmp_path / "case1" / "latest" / "timeseries.npz").is_file()
+    assert (failed / "timeseries.npz").is_file()
 
 
 def test_case_file(tmp_path):
-    (tmp_path / "p.csv").write_text("x_m,eta_mm\n0,0\n1,0.1\n2,0\n3,-0.1\n")
+    (tmp_path / "p.csv").write_text("x_m,eta_mm\n0,0\n100,0.1\n200,0\n300,-0.1\n")
     f = tmp_path / "soft.toml"
     f.write_text('name = "soft one"\n[isolator]\nKv_kN_per_mm = 12.0\nalpha = 0.7\nL_mm = 10\n'
                  'l_hat = 0.6\n[run]\nspeed_kmh = 72\n[irregularity]\nprofile = "p.csv"\n'
@@ -218,18 +223,22 @@ def test_case_file(tmp_path):
         case_config.CaseConfig())["contact"]
 
 
-def _bad_files(d: Path) -> dict[str, Path]:
+def bad_files(d: Path) -> dict[str, Path]:
     files = {"malformed": "[isolator\nKv_kN_per_mm = 1\n",
              "no_isolator": "[run]\nspeed_kmh = 80\n",
              "l_hat": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0.5\nL_mm = 10\nl_hat = 1.2\n",
              "unknown": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0\n[irregularity]\ngrade = 5\n",
              "param": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0\n[parameters]\nKv = 1e7\n",
-             "badspec": "[model.rail]\nn_modes = 0\n"}
+             "badspec": "[model.rail]\nn_modes = 0\n",
+             "kv_in_n_per_m": "[isolator]\nKv_kN_per_mm = 1e7\nalpha = 0\n",
+             "l_in_m": "[isolator]\nKv_kN_per_mm = 10\nalpha = 0.5\nL_mm = 0.01\nl_hat = 0.6\n"}
     out = {}
     for k, text in files.items():
         out[k] = d / f"{k}.toml"
         out[k].write_text(text)
     (d / "short.csv").write_text("x_m,eta_mm\n0,0\n1,0.5\n")
+    (d / "feet.csv").write_text("x_ft,eta_mm\n0,0\n1,0.5\n2,0\n3,0.1\n")
+    (d / "far.csv").write_text("x_m,eta_mm\n0,0\n1,0.5\n2,0\n3,0.1\n")
     return out
 
 
@@ -256,6 +265,12 @@ BAD = [
     (["simulate", "case1", "--profile", "{short.csv}"], ["short.csv", "only 2 data points"]),
     (["simulate", "case1", "--profile", "nope.csv"], ["nope.csv", "cannot read"]),
     (["simulate", "case1", "--rtol", "abc"], ["--rtol", "'abc'"]),
+    (["simulate", "case1", "--speed", "1000"], ["--speed", "1000", "<= 600 km/h", "575 km/h"]),
+    (["simulate", "{kv_in_n_per_m}"], ["Kv_kN_per_mm", "1e+07", "<= 1000 kN/mm", "N/m"]),
+    (["simulate", "{l_in_m}"], ["L_mm", "0.01", "0.1 mm <=", "in m where mm"]),
+    (["simulate", "case1", "--profile", "{feet.csv}"], ["feet.csv", "'ft'", "metric"]),
+    (["simulate", "case1", "--profile", "{far.csv}"], ["far.csv", "wheels' path", "covers 0.0-3.0 m",
+                                                        "no irregularity"]),
     (["compare", "case1"], ["at least two"]),
     (["compare", "case1", "case4", "--baseline", "nothing"], ["nothing"]),
 ]
@@ -263,7 +278,7 @@ BAD = [
 
 @pytest.mark.parametrize("argv, needles", BAD, ids=[" ".join(a[1:]) for a, _ in BAD])
 def test_bad_input_one_line_exit_2(argv, needles, work, tmp_path):
-    files = _bad_files(tmp_path)
+    files = bad_files(tmp_path)
     args = []
     for a in argv:
         if a.startswith("{") and a.endswith("}"):

@@ -58,6 +58,7 @@ from pathlib import Path
 from fstdyn.generated import spec as model_spec
 from fstdyn.runtime.case.config import CaseConfig
 from fstdyn.runtime.core import groups, integrate, irregularity
+from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.isolator import PARAMETERS
 from fstdyn.runtime.core.model import default_values
 from fstdyn.runtime.errors import FileInputError, InputError
@@ -85,6 +86,68 @@ ISOLATOR_RULES = {"Kv_kN_per_mm": ("Kv_kN_per_mm > 0 kN/mm", lambda v: v > 0),
                   "alpha": ("alpha >= 0 (0 = linear spring)", lambda v: v >= 0),
                   "L_mm": ("L_mm > 0 mm", lambda v: v > 0),
                   "l_hat": ("0 < l_hat < 1 (open interval)", lambda v: 0 < v < 1)}
+
+#: Plausibility: the values beyond which a physical input is refused as a unit mistake rather
+#: than computed (docs/user-guide.md, "Plausible inputs", says where each bound comes from):
+#: name -> (least, largest, the mistake it most likely is).
+PLAUSIBLE = {
+    "Kv_kN_per_mm": (0.01, 1000.0, "a stiffness in N/m or kN/m where kN/mm is asked"),
+    "L_mm": (0.1, 1000.0, "a length in m where mm is asked, or in µm"),
+    "speed_kmh": (1.0, 600.0, "a speed in m/s or km/h mistyped; no wheel-rail vehicle "
+                              "has run faster than 575 km/h"),
+}
+
+
+#: Legal and computed, but beyond the usual: a note says so (name -> (least, largest, why)).
+USUAL = {
+    "Kv_kN_per_mm": (1.0, 100.0, "steel-spring isolators of floating slab tracks are a few to "
+                                 "a few tens of kN/mm"),
+    "L_mm": (2.0, 100.0, "the negative-stiffness elements of Table 4 are 10 mm long"),
+    "speed_kmh": (10.0, 350.0, "no scheduled service runs faster than 350 km/h"),
+}
+_UNITS = {"Kv_kN_per_mm": "kN/mm", "L_mm": "mm", "speed_kmh": "km/h"}
+
+
+def unusual(values: dict) -> list[str]:
+    """Notes on values (user units, keys of USUAL) outside the usual ranges."""
+    out = []
+    for key, v in values.items():
+        lo, hi, why = USUAL[key]
+        if v is not None and not lo <= v <= hi:
+            out.append(f"{key} = {v:g} {_UNITS[key]} is outside the usual {lo:g}-{hi:g} "
+                       f"{_UNITS[key]} ({why}): computed as given")
+    return out
+
+
+def profile_coverage(path, spec: model_spec.ModelSpec, run: model_spec.RunSpec,
+                     label: str = "profile") -> list[str]:
+    """Notes on a measured profile that covers only part of the wheels' path (the irregularity
+    is 0 outside it); InputError if it misses the path altogether."""
+    xs, _ = irregularity.load_csv(path)
+    x0 = model_spec.run_start(spec, run)
+    back, front = x0 - spec.train_span(), x0 + run.speed * run.duration
+    lo, hi = max(back, float(xs[0])), min(front, float(xs[-1]))
+    if hi <= lo:
+        raise InputError(label, str(path), f"a profile over the wheels' path, {back:.1f}-"
+                         f"{front:.1f} m along the rail (it covers {xs[0]:.1f}-{xs[-1]:.1f} m: "
+                         "the run would see no irregularity; x is in m unless the header says "
+                         "otherwise)")
+    share = (hi - lo) / max(front - back, 1e-12)
+    if share < 0.999:
+        return [f"the profile {str(path)!r} covers {xs[0]:.1f}-{xs[-1]:.1f} m, {100 * share:.0f} "
+                f"% of the wheels' path {back:.1f}-{front:.1f} m; elsewhere the irregularity "
+                "is 0"]
+    return []
+
+
+def plausible(key: str, v: float, label: str, where: str | None = None) -> float:
+    """`v` if within PLAUSIBLE[key]; else InputError naming the range and the likely mistake."""
+    lo, hi, mistake = PLAUSIBLE[key]
+    if not lo <= v <= hi:
+        unit = {"Kv_kN_per_mm": " kN/mm", "L_mm": " mm", "speed_kmh": " km/h"}[key]
+        raise InputError(label, v, f"{lo:g}{unit} <= {label} <= {hi:g}{unit} (a plausible "
+                         f"value: is it {mistake}?)", where)
+    return v
 
 
 def parameter_names() -> list[str]:
@@ -182,7 +245,7 @@ def isolator_value(key: str, value, where: str | None = None, label: str | None 
     v = float(value)
     if not (math.isfinite(v) and ok(v)):
         raise InputError(label, v, rule, where)
-    return v
+    return plausible(key, v, label, where) if key in PLAUSIBLE else v
 
 
 def parameter_value(name: str, value, where: str, label: str | None = None) -> float:
@@ -279,7 +342,8 @@ def read_run(table, where: str) -> dict:
     t = check_table("[run]", table, RUN_KEYS, where)
     out = {}
     if "speed_kmh" in t:
-        out["speed_kmh"] = positive("[run] speed_kmh", t["speed_kmh"], where, "km/h")
+        out["speed_kmh"] = plausible("speed_kmh", positive("[run] speed_kmh", t["speed_kmh"],
+                                                           where, "km/h"), "[run] speed_kmh", where)
     if "duration_s" in t:
         out["duration_s"] = positive("[run] duration_s", t["duration_s"], where, "s")
     if "margin_m" in t:
@@ -386,7 +450,8 @@ def apply_flags(s: Settings, args) -> Settings:
     s = replace(s, model=dict(s.model), integrator=dict(s.integrator),
                 parameters=dict(s.parameters))
     if getattr(args, "speed", None) is not None:
-        s.speed_kmh = positive("--speed", args.speed, unit="km/h")
+        s.speed_kmh = plausible("speed_kmh", positive("--speed", args.speed, unit="km/h"),
+                                "--speed")
     if getattr(args, "duration", None) is not None:
         s.duration_s = positive("--duration", args.duration, unit="s")
     cls, sd, prof = getattr(args, "track_class", None), getattr(args, "seed", None), \
@@ -447,8 +512,12 @@ def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]
         opt.check()
     except ValueError as exc:
         raise InputError("integrator", opt.method, str(exc)) from None
-    if s.profile is not None:
-        irregularity.load_csv(s.profile)          # a bad profile fails here, before any work
+    if s.profile is not None:                     # a bad profile fails here, before any work
+        notes += profile_coverage(s.profile, spec, run)
+    usual = {"speed_kmh": run.speed * 3.6}
+    if s.isolator is not None:                    # a shipped group is usual by definition
+        usual.update(Kv_kN_per_mm=s.isolator["Kv"] / KN_PER_MM, L_mm=s.isolator["L"] / MM)
+    notes += unusual(usual)
     # the isolator settled in SI here, once: a shipped group is not looked up again per use
     iso = s.isolator if s.isolator is not None else dict(zip(PARAMETERS, groups.shipped().get(
         s.group or s.name).params))
