@@ -577,7 +577,7 @@ class DynamicResult:
             "full_model": self.full_model})
 
 
-def _static_guard(design: Design, w: ca.MX, K_min: float, limit: float, n: int):
+def static_guard(design: Design, w: ca.MX, K_min: float, limit: float, n: int):
     """K(x_j) - K_min >= 0 (kN/mm) on a grid over [-limit, limit], as MX of the scaled w."""
     if not any(nm in design.names for nm in ("alpha", "l_hat", "L", "Kv")):
         return None
@@ -618,7 +618,7 @@ def solve_dynamic(prob: DynamicProblem, progress: Callable[[str], None] | None =
     failures: list = []
     sim = _SimCallback(ev, failures)
     out = sim(w)
-    guard = _static_guard(dsn, w, prob.K_min, prob.guard_limit, prob.guard_grid)
+    guard = static_guard(dsn, w, prob.K_min, prob.guard_limit, prob.guard_grid)
     g = ca.vertcat(out[1:], guard) if guard is not None else out[1:]
     ng = g.numel()
     lbg = np.concatenate([np.full(3, -np.inf), np.zeros(ng - 3)])

@@ -25,7 +25,7 @@ import numpy as np
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.statics import StaticError
 from fstdyn.runtime.optimize.design import (NLP_SCALE, USER, Design, point_name, user_value)
-from fstdyn.runtime.optimize.dynamic import _static_guard
+from fstdyn.runtime.optimize.dynamic import static_guard
 from fstdyn.runtime.optimize.frequency import DESIGN, TransmittedForce
 from fstdyn.runtime.optimize.ipopt import ipopt_options, violation
 
@@ -168,7 +168,7 @@ def screen(obj: TransmittedForce, design: Design, limit: float = 3.0 * MM,
     out = cb(w)
     g = [out[1]]
     lbg, ubg = [-np.inf], [1.0]
-    guard = _static_guard(design, w, K_min, limit, guard_grid)
+    guard = static_guard(design, w, K_min, limit, guard_grid)
     if guard is not None:
         g.append(guard)
         lbg += [0.0] * guard.numel()
