@@ -101,7 +101,9 @@ def _check_against_closed_form(case, closed_form):
 def test_slab_on_linear_springs_matches_its_closed_form(name):
     """The rail all but cut from the slabs (1e-6 N/m fasteners, no damping), the empty track:
     the observed slab is a free-free beam on its isolators at K(0) (within 0.1 dB)."""
-    case = fstdyn.Case.table4(name).reduced().with_parameters(K_f=1e-6, C_f=0.0)
+    # zeta_r: the cut-off rail's own modes damped, else a grid point on one of their poles
+    # shows the 1e-6 coupling as a spike (the shipped rail has no modal damping)
+    case = fstdyn.Case.table4(name).reduced().with_parameters(K_f=1e-6, C_f=0.0, zeta_r=0.01)
     _check_against_closed_form(case, slab_alone_response)
 
 
@@ -121,7 +123,7 @@ def test_rigid_slab_on_linear_springs_matches_the_single_mass_closed_form():
     observed slab is one mass on linear springs, within 0.1 dB of the closed form."""
     spec = {"rail": {"n_modes": 20}, "slab": {"n_slabs": 3, "n_bending": 0},
             "train": {"n_cars": 0, "n_moving_loads": 1}}
-    case = fstdyn.Case.table4("case1").with_model(tables=spec).with_parameters(K_f=1e-6, C_f=0.0)
+    case = fstdyn.Case.table4("case1").with_model(tables=spec).with_parameters(K_f=1e-6, C_f=0.0, zeta_r=0.01)
     _check_against_closed_form(case, rigid_slab_response)
 
 

@@ -27,7 +27,7 @@ def _store_copy(package_root: Path):
     layout of an installed wheel, or of a source tree if `package_root` looks like one)."""
     folder = package_root / "fstdyn" / "generated"
     folder.mkdir(parents=True)
-    for f in ("__init__.py", "store.py", "manifest.py"):
+    for f in ("__init__.py", "store.py", "manifest.py", "atomic.py"):
         shutil.copy(ROOT / "generated" / f, folder / f)
     package = f"generated_copy_{abs(hash(str(folder)))}"
     spec = importlib.util.spec_from_file_location(package, folder / "__init__.py",

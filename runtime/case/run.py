@@ -216,7 +216,6 @@ def load_model(spec: ModelSpec, log=log_stderr) -> tuple[Model, float]:
     return model, dt
 
 
-@single_blas_thread
 class interrupts_noted:
     """Whether Ctrl-C (SIGINT) came during the block. CasADi's integrators turn the
     KeyboardInterrupt into a failed step, which must end the command (exit 130), not pass for
@@ -240,6 +239,7 @@ class interrupts_noted:
         return False
 
 
+@single_blas_thread
 def run_case(cfg: CaseConfig, model: Model | None = None, log=log_stderr) -> CaseResult:
     """Simulate one case end to end, logging one line per stage with its timing.
 

@@ -220,7 +220,8 @@ def frequency_grid(systems, f_lo: float = 1.0, f_hi: float = 200.0, per_band: in
     """Frequencies (Hz) over the 1/3-octave bands covering f_lo..f_hi: `per_band` points per band
     on a log scale, the band edges, and around every lightly damped mode of the systems in that
     range `per_mode` points over +-span half-power half-widths (f_d +- span sigma / 2 pi), so that
-    every resonance peak is resolved whatever its damping."""
+    every resonance peak is resolved whatever its damping (an undamped mode gets none: its peak
+    is a pole)."""
     bands = metrics.third_octave_bands(f_lo, f_hi)
     lo, hi = bands.lower[0], bands.upper[-1]
     parts = [np.geomspace(lo, hi, per_band * len(bands) + 1), bands.edges]
@@ -228,7 +229,8 @@ def frequency_grid(systems, f_lo: float = 1.0, f_hi: float = 200.0, per_band: in
     for ss in systems:
         lam = ss.modal()[0]
         fd, sig = lam.imag / (2 * np.pi), -lam.real / (2 * np.pi)
-        keep = (fd > lo) & (fd < hi) & (sig < 0.2 * fd)
+        # an undamped mode (sig = 0, or round-off) would put every point on its pole
+        keep = (fd > lo) & (fd < hi) & (sig > 1e-9 * fd) & (sig < 0.2 * fd)
         parts.append((fd[keep, None] + sig[keep, None] * s[None, :]).ravel())
     f = np.unique(np.concatenate(parts))
     return f[(f >= lo) & (f <= hi)]
