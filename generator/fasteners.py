@@ -59,9 +59,16 @@ class SlabPeriodic:
         return out
 
 
-def odd_part(S: int) -> int:
-    """S without its factors of 2 (the length of the dense transform at the bottom)."""
-    while S % 2 == 0:
+#: The slab transform halves only a length of at least this many slabs. Below it the dense
+#: transform costs little, and the halved graph's C made gcc 4x slower (8 slabs: 35 s against
+#: 9 s for the whole library, the same model otherwise).
+HALVE_FROM = 16
+
+
+def odd_part(S: int, halve_from: int = HALVE_FROM) -> int:
+    """The length of the dense transform at the bottom: S halved while it is even and at least
+    `halve_from` (S without its factors of 2 when halve_from is 2)."""
+    while S % 2 == 0 and S >= halve_from:
         S //= 2
     return S
 
@@ -108,14 +115,15 @@ def _twiddles(S: int, c: int) -> tuple[ca.DM, ca.DM]:
     return ca.DM(np.tile(np.cos(ang)[:, None], (1, c))), ca.DM(np.tile(np.sin(ang)[:, None], (1, c)))
 
 
-def transform(F2: ca.MX, V: ca.MX, S: int) -> ca.MX:
+def transform(F2: ca.MX, V: ca.MX, S: int, halve_from: int = HALVE_FROM) -> ca.MX:
     """[sin; cos] parts of Y[r] = sum_s V[s] e^(i pi s r / S), r = 0..S, for V (S × c):
-    (2S + 2) × c. Even S: from the transforms of the even and the odd slabs (half length)."""
-    if S % 2:
+    (2S + 2) × c. Even S of at least `halve_from`: from the transforms of the even and the odd
+    slabs (half length); F2 is the dense transform of length odd_part(S, halve_from)."""
+    if S % 2 or S < halve_from:
         return ca.mtimes(F2, V)
     h, c = S // 2, V.size2()
-    E = transform(F2, V[0::2, :], h)
-    O = transform(F2, V[1::2, :], h)
+    E = transform(F2, V[0::2, :], h, halve_from)
+    O = transform(F2, V[1::2, :], h, halve_from)
     back = list(range(h - 1, -1, -1))                  # rows r > h from h - (r - h) = S - r
     def ext(X, sign):
         return ca.vertcat(X, sign * X[back, :])
@@ -125,9 +133,9 @@ def transform(F2: ca.MX, V: ca.MX, S: int) -> ca.MX:
     return ca.vertcat(Es + ts * Oc + tc * Os, Ec + tc * Oc - ts * Os)
 
 
-def transform_transpose(F2T: ca.MX, U: ca.MX, S: int) -> ca.MX:
+def transform_transpose(F2T: ca.MX, U: ca.MX, S: int, halve_from: int = HALVE_FROM) -> ca.MX:
     """The adjoint of transform: for U ((2S + 2) × c, sine rows first), S × c."""
-    if S % 2:
+    if S % 2 or S < halve_from:
         return ca.mtimes(F2T, U)
     h, c = S // 2, U.size2()
     Us, Uc = U[:S + 1, :], U[S + 1:, :]
@@ -137,8 +145,8 @@ def transform_transpose(F2T: ca.MX, U: ca.MX, S: int) -> ca.MX:
     zero = ca.MX(1, c)
     def ext_t(G, sign):
         return G[:h + 1, :] + sign * ca.vertcat(G[fwd, :], zero)
-    Ve = transform_transpose(F2T, ca.vertcat(ext_t(Us, -1), ext_t(Uc, 1)), h)
-    Vo = transform_transpose(F2T, ca.vertcat(ext_t(gOs, -1), ext_t(gOc, 1)), h)
+    Ve = transform_transpose(F2T, ca.vertcat(ext_t(Us, -1), ext_t(Uc, 1)), h, halve_from)
+    Vo = transform_transpose(F2T, ca.vertcat(ext_t(gOs, -1), ext_t(gOc, 1)), h, halve_from)
     order = [s // 2 if s % 2 == 0 else h + s // 2 for s in range(S)]
     return ca.vertcat(Ve, Vo)[order, :]
 

@@ -2,8 +2,8 @@
 
 The factored path is checked against the dense matrices it replaces (A = Phi^T S_f, Phi^T Phi)
 on random vectors, and the whole model (ode, dae, outputs) built both ways against each other
-on random states, at three mode counts (below, at and above the fastener count), on 6 slabs (the slab transform
-halved once, as for 86 and 172 slabs) and for both
+on random states, at three mode counts (below, at and above the fastener count), on 6 slabs (below
+fasteners.HALVE_FROM: the dense slab transform; the halving is checked on its own) and for both
 shipped fastener layouts: every output within 1e-10 of its largest value.
 """
 from __future__ import annotations
@@ -110,11 +110,12 @@ def test_multiple_angle_sines_match_libm():
 def test_slab_transform_and_its_adjoint(S):
     """The halving transform equals the dense [sin; cos](s r pi / S), and its adjoint the
     transposed matrix, for odd S, a power of two and S = 4 · 3."""
-    F2 = fasteners.slab_transform_matrix(fasteners.odd_part(S))
+    F2 = fasteners.slab_transform_matrix(fasteners.odd_part(S, halve_from=2))
     dense = fasteners.slab_transform_matrix(S)
     V, U = ca.MX.sym("V", S, 2), ca.MX.sym("U", 2 * S + 2, 2)
-    f = ca.Function("f", [V, U], [fasteners.transform(ca.DM(F2), V, S),
-                                  fasteners.transform_transpose(ca.DM(F2.T), U, S)])
+    # halve_from=2: every even length halved, the halving itself checked at these small S
+    f = ca.Function("f", [V, U], [fasteners.transform(ca.DM(F2), V, S, halve_from=2),
+                                  fasteners.transform_transpose(ca.DM(F2.T), U, S, halve_from=2)])
     rng = np.random.default_rng(S)
     vv, uu = rng.standard_normal((S, 2)), rng.standard_normal((2 * S + 2, 2))
     y, x = (np.array(o) for o in f(vv, uu))
