@@ -355,6 +355,7 @@ def _is_png_and_pdf(paths):
     return png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and pdf.read_bytes()[:5] == b"%PDF-"
 
 
+@pytest.mark.slow                 # tests/test_figures.py renders these figures in the fast tier
 def test_plots_write_png_and_pdf(tmp_path):
     fs = 500.0
     t = np.arange(1000) / fs
