@@ -369,6 +369,9 @@ def test_a_malformed_scheduler_address_is_one_line_exit_2(address, work, tmp_pat
     assert rc == 2 and f"--scheduler = '{address}'" in line and "host:port" in line, line
 
 
+# Slow tier: under pytest-xdist the SIGINT does not reach the worker's blocked wait and the test
+# hangs (alone it passes); the study's own Ctrl-C handling is tested by the slow Ctrl-C tests.
+@pytest.mark.slow
 def test_no_live_workers_for_a_while_gives_a_message(work, tmp_path, monkeypatch):
     """A cluster without workers: the study says so after NO_WORKERS_WAIT, and Ctrl-C then
     stops it with what finished kept (nothing here)."""
