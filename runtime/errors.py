@@ -77,10 +77,11 @@ class InputError(FstdynError, ValueError):
         return self.message
 
 
-class FileInputError(FstdynError, ValueError):
-    """A user file cannot be read or parsed (missing, unreadable, malformed TOML)."""
+class PathError(FstdynError):
+    """A problem with a path the user gave: one line, ``<what> '<path>': <problem>``."""
 
     exit_status = EXIT_INPUT
+    what = "path"
 
     def __init__(self, path, problem: str):
         self.path = str(path)
@@ -89,29 +90,23 @@ class FileInputError(FstdynError, ValueError):
 
     @property
     def message(self) -> str:
-        return " ".join(f"file {self.path!r}: {self.problem}".split())
+        return " ".join(f"{self.what} {self.path!r}: {self.problem}".split())
 
     def __str__(self) -> str:
         return self.message
 
 
-class OutputError(FstdynError):
+class FileInputError(PathError, ValueError):
+    """A user file cannot be read or parsed (missing, unreadable, malformed TOML)."""
+
+    what = "file"
+
+
+class OutputError(PathError):
     """The results folder cannot be used: it cannot be created, is a file, is not writable or
     lacks the free space the results need. Raised before any work starts."""
 
-    exit_status = EXIT_INPUT
-
-    def __init__(self, path, problem: str):
-        self.path = str(path)
-        self.problem = problem
-        super().__init__(self.message)
-
-    @property
-    def message(self) -> str:
-        return " ".join(f"results folder {self.path!r}: {self.problem}".split())
-
-    def __str__(self) -> str:
-        return self.message
+    what = "results folder"
 
 
 # ------------------------------------------------------------------------------ mapping
