@@ -12,7 +12,7 @@ with which exit status; `fstdyn.runtime.cli.main` uses it:
     RunError, OptimizeError (any FstdynError)          1   the run or optimisation failed
     StaleArtefactError (a stale or damaged artefact)   1   names the folder and what to do
     OSError (a full disk, a folder that vanished)      1   names the path and the cause
-    KeyboardInterrupt                                  130
+    KeyboardInterrupt (or an error it caused)          130
     anything else                                      None: a bug, its traceback shows
 
 This module sits at the bottom of runtime/ and imports none of it, nor the artefact store:
@@ -136,10 +136,23 @@ def os_error_line(exc: OSError) -> str:
     return one_line(f"{paths}: {cause}" if paths else cause)
 
 
+def interrupted(exc: BaseException) -> bool:
+    """Whether exc is a Ctrl-C, or an error raised because one came: a KeyboardInterrupt inside
+    a CasADi call comes back as a SystemError ("returned a result with an exception set") whose
+    cause is the KeyboardInterrupt."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def describe(exc: BaseException) -> tuple[str, int] | None:
     """(one-line message, exit status) of an exception the user can act on; None for any
     other (a bug: let its traceback show)."""
-    if isinstance(exc, KeyboardInterrupt):
+    if interrupted(exc):
         return "interrupted", EXIT_INTERRUPTED
     if isinstance(exc, FstdynError):
         return one_line(exc), exc.exit_status

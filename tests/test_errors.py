@@ -169,6 +169,37 @@ def test_each_class_through_the_cli_is_one_line_with_its_status(exc, status, tex
     assert rc == status and one_line(err) == f"fstdyn simulate: {text}", err
 
 
+def _chained_interrupt() -> BaseException:
+    """What a Ctrl-C inside a CasADi call raises: a SystemError caused by the interrupt."""
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:
+            raise SystemError("<function DM.__array__> returned a result with an exception "
+                              "set") from ki
+    except SystemError as exc:
+        return exc
+
+
+def test_an_error_caused_by_ctrl_c_is_an_interrupt_not_a_bug_or_a_failed_run():
+    from fstdyn.runtime.study import tasks
+    exc = _chained_interrupt()
+    assert describe(exc) == ("interrupted", 130)
+    assert describe(SystemError("no interrupt behind it")) is None
+    from conftest import reduced_run
+    from fstdyn.runtime.case.config import CaseConfig
+    spec, run_spec = reduced_run()
+    cfg = CaseConfig(case="case1", spec=spec, run=run_spec)
+
+    def interrupted_run(*a, **k):
+        raise exc
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(tasks.case_run, "run_case", interrupted_run)
+        mp.setattr(tasks, "worker_model", lambda spec: (None, 0.0))
+        with pytest.raises(KeyboardInterrupt):         # a study stops; no "failed" record
+            tasks.execute(cfg)
+
+
 def test_a_bug_keeps_its_traceback(monkeypatch, tmp_path):
     def fail(args):
         raise TypeError("a bug")

@@ -369,15 +369,9 @@ def test_a_malformed_scheduler_address_is_one_line_exit_2(address, work, tmp_pat
     assert rc == 2 and f"--scheduler = '{address}'" in line and "host:port" in line, line
 
 
-# Slow tier: under pytest-xdist the SIGINT does not reach the worker's blocked wait and the test
-# hangs (alone it passes); the study's own Ctrl-C handling is tested by the slow Ctrl-C tests.
-@pytest.mark.slow
 def test_no_live_workers_for_a_while_gives_a_message(work, tmp_path, monkeypatch):
     """A cluster without workers: the study says so after NO_WORKERS_WAIT, and Ctrl-C then
     stops it with what finished kept (nothing here)."""
-    import os
-    import signal
-
     from distributed import LocalCluster
 
     from fstdyn.runtime.study import execution as study_execution
@@ -388,9 +382,7 @@ def test_no_live_workers_for_a_while_gives_a_message(work, tmp_path, monkeypatch
     def log(msg):
         lines.append(msg)
         if "no live Dask workers" in msg:
-            # a real SIGINT, as Ctrl-C sends: it wakes the main thread's blocked wait, where
-            # _thread.interrupt_main() only set a flag it might never look at (the test hung)
-            os.kill(os.getpid(), signal.SIGINT)
+            raise KeyboardInterrupt      # what Ctrl-C raises in the thread that waits
     with LocalCluster(n_workers=0, processes=False, protocol="tcp://", dashboard_address=":0",
                       silence_logs=40) as cluster:
         backend = study_execution.DaskBackend(scheduler=cluster.scheduler_address)

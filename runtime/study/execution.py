@@ -59,6 +59,8 @@ _ADDRESS = re.compile(r"(?:(?P<scheme>[a-z]+)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A
 NO_WORKERS_WAIT = 60.0
 #: How often (s) the number of live workers is asked for.
 WORKER_POLL = 2.0
+#: The step (s) of the wait for finished runs.
+RESULT_POLL = 0.1
 
 
 def check_scheduler_address(address: str) -> str:
@@ -157,21 +159,27 @@ class DaskBackend:
         from distributed import as_completed
         futures = {self.client.submit(execute, t.cfg, key=f"fstdyn-run-{t.key}", pure=False): t
                    for t in tasks}
-        stop = threading.Event()
-        watcher = threading.Thread(target=self._watch_workers, args=(stop, log), daemon=True)
-        watcher.start()
+        # Waited for in this thread, in short steps, with the worker check between them: a
+        # Ctrl-C (or a callback's KeyboardInterrupt) then acts at once, in whichever thread
+        # calls run() (pytest-xdist runs tests outside the main thread, where no SIGINT lands)
+        done = as_completed(list(futures))
+        watch = _WorkerWatch(self.client, log)
         try:
-            for fut in as_completed(list(futures)):
-                task = futures[fut]
-                rec = self._record(fut, task)
-                if rec is None and self.lost is None:
-                    self.lost = self._why_lost(fut)
-                yield task, rec
-                fut.release()
+            while not done.is_empty():
+                batch = done.next_batch(block=False)
+                if not batch:
+                    watch.check()
+                    time.sleep(RESULT_POLL)
+                for fut in batch:
+                    task = futures[fut]
+                    rec = self._record(fut, task)
+                    if rec is None and self.lost is None:
+                        self.lost = self._why_lost(fut)
+                    yield task, rec
+                    fut.release()
         except (OSError, TimeoutError, RuntimeError) as exc:   # the scheduler is gone
             self.lost = one_line(f"{type(exc).__name__}: {exc}")
         finally:
-            stop.set()
             pending = [f for f in futures if not f.done()]
             if pending:
                 try:
@@ -198,24 +206,37 @@ class DaskBackend:
             return one_line(f"{type(exc).__name__}: {exc}")
         return f"a run came back {fut.status}"
 
-    def _watch_workers(self, stop: threading.Event, log) -> None:
-        """Say so, every NO_WORKERS_WAIT seconds, while the cluster has no live worker."""
-        since = None
-        while not stop.wait(WORKER_POLL):
-            try:
-                n = len(self.client.nthreads())
-            except Exception:                     # the scheduler itself is gone
-                return
-            if n:
-                since = None
-            elif since is None:
-                since = time.monotonic()
-            elif time.monotonic() - since >= NO_WORKERS_WAIT:
-                if log:
-                    log(f"study: no live Dask workers for {NO_WORKERS_WAIT:.0f} s; the runs "
-                        "wait for workers (start some for the scheduler, or press Ctrl-C: "
-                        "finished runs are kept)")
-                since = time.monotonic()
+
+class _WorkerWatch:
+    """Says so, every NO_WORKERS_WAIT seconds, while the cluster has no live worker; asks the
+    scheduler at most every WORKER_POLL seconds."""
+
+    def __init__(self, client, log):
+        self.client, self.log = client, log
+        self.asked = time.monotonic()
+        self.since: float | None = None
+        self.gone = False
+
+    def check(self) -> None:
+        now = time.monotonic()
+        if self.gone or now - self.asked < WORKER_POLL:
+            return
+        self.asked = now
+        try:
+            n = len(self.client.nthreads())
+        except Exception:                         # the scheduler itself is gone
+            self.gone = True
+            return
+        if n:
+            self.since = None
+        elif self.since is None:
+            self.since = now
+        elif now - self.since >= NO_WORKERS_WAIT:
+            if self.log:
+                self.log(f"study: no live Dask workers for {NO_WORKERS_WAIT:.0f} s; the runs "
+                         "wait for workers (start some for the scheduler, or press Ctrl-C: "
+                         "finished runs are kept)")
+            self.since = now
 
 
 def backend_for(serial: bool = False, scheduler: str | None = None, workers: int = 2):

@@ -23,6 +23,7 @@ from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.case.run import log_stderr
 from fstdyn.runtime.core import metrics
 from fstdyn.runtime.core.model import Model, is_loaded, is_stored
+from fstdyn.runtime.errors import interrupted
 
 RECORD_VERSION = 1
 
@@ -112,6 +113,8 @@ def execute(cfg: case_config.CaseConfig) -> dict:
             timing[k] = s["timing_s"][k]
         rec["integrator_stats"] = s["integrator"].get("stats", {})
     except Exception as exc:                              # recorded, the study goes on
+        if interrupted(exc):                              # Ctrl-C inside a CasADi call
+            raise KeyboardInterrupt from exc
         rec["error"] = " ".join(f"{type(exc).__name__}: {exc}".split())
         rec["traceback"] = traceback.format_exc()
     timing["total"] = time.perf_counter() - t0
