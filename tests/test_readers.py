@@ -10,6 +10,7 @@ import copy
 import io
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -264,20 +265,31 @@ def keys(d: dict, path=()):
             yield from keys(v, path + (k,))
 
 
-@pytest.mark.parametrize("kind", list(DOCS))
-def test_a_wrong_type_anywhere_is_an_error_naming_the_key(kind, tmp_path):
+def doc_file(tmp_path: Path) -> Path:
+    """Where each document is written, beside the profile CSV the case documents name."""
     (tmp_path / "profile.csv").write_text("x_m,eta_mm\n" + "".join(
         f"{0.5 * i},{0.1 * (i % 3)}\n" for i in range(300)))
-    path = tmp_path / "f.toml"
+    return tmp_path / "f.toml"
+
+
+def copy_at(kind: str, where: tuple) -> tuple[dict, dict]:
+    """A deep copy of DOCS[kind] and its table at the path `where`."""
+    doc = copy.deepcopy(DOCS[kind])
+    table = doc
+    for k in where:
+        table = table[k]
+    return doc, table
+
+
+@pytest.mark.parametrize("kind", list(DOCS))
+def test_a_wrong_type_anywhere_is_an_error_naming_the_key(kind, tmp_path):
+    path = doc_file(tmp_path)
     path.write_text(toml(DOCS[kind]))
     READ[kind](path)                            # the document itself is valid
     checked = 0
     for key in keys(DOCS[kind]):
         for wrong in WRONG:
-            doc = copy.deepcopy(DOCS[kind])
-            parent = doc
-            for k in key[:-1]:
-                parent = parent[k]
+            doc, parent = copy_at(kind, key[:-1])
             if parent[key[-1]] == wrong:
                 continue
             right, parent[key[-1]] = parent[key[-1]], wrong
@@ -324,15 +336,10 @@ def tables(d: dict, path=()):
 @pytest.mark.parametrize("kind", list(DOCS))
 def test_an_unknown_key_in_any_table_is_refused_naming_it(kind, tmp_path):
     """Every table, [solver.ipopt] included (Ipopt's own options, checked by name with Ipopt)."""
-    (tmp_path / "profile.csv").write_text("x_m,eta_mm\n" + "".join(
-        f"{0.5 * i},{0.1 * (i % 3)}\n" for i in range(300)))
-    path = tmp_path / "f.toml"
+    path = doc_file(tmp_path)
     missed = []
     for where in tables(DOCS[kind]):
-        doc = copy.deepcopy(DOCS[kind])
-        parent = doc
-        for k in where:
-            parent = parent[k]
+        doc, parent = copy_at(kind, where)
         parent["bogus_key"] = 1.0
         path.write_text(toml(doc))
         try:

@@ -28,17 +28,27 @@ def _pairs(r: FrequencyResponse, reference: bool):
             yield i, inp, o, out
 
 
+def _columns(r: FrequencyResponse, level, label, loss) -> dict[str, np.ndarray]:
+    """A column per (output, input) of the track, then of the reference track, then the
+    insertion losses of the force into the invert: level(reference, o, i) a column,
+    label(out, inp) its header, loss(out, inp) an insertion loss (dB)."""
+    cols = {}
+    for reference, prefix in ((False, ""), (True, "reference ")):
+        for i, inp, o, out in _pairs(r, reference):
+            cols[prefix + label(out, inp)] = level(reference, o, i)
+    for inp in r.inputs:
+        for out in ("invert_observed", "invert_all"):
+            cols[f"insertion loss {out}/{inp} [dB]"] = loss(out, inp)
+    return cols
+
+
 def write_spectra(r: FrequencyResponse, path: Path) -> Path:
     """|H| of every output per input on the grid, the reference track's, and the insertion
     losses (dB) of the force into the invert; SI units in the headers."""
-    cols = {"f [Hz]": r.f_hz}
-    for i, inp, o, out in _pairs(r, False):
-        cols[f"|{out}/{inp}| [{ratio_unit(out, inp)}]"] = np.abs(r.H[:, o, i])
-    for i, inp, o, out in _pairs(r, True):
-        cols[f"reference |{out}/{inp}| [{ratio_unit(out, inp)}]"] = np.abs(r.H_ref[:, o, i])
-    for inp in r.inputs:
-        for out in ("invert_observed", "invert_all"):
-            cols[f"insertion loss {out}/{inp} [dB]"] = r.insertion_loss_spectrum(out, inp)
+    cols = {"f [Hz]": r.f_hz, **_columns(
+        r, lambda ref, o, i: np.abs((r.H_ref if ref else r.H)[:, o, i]),
+        lambda out, inp: f"|{out}/{inp}| [{ratio_unit(out, inp)}]",
+        r.insertion_loss_spectrum)}
     _write(path, cols)
     return path
 
@@ -47,16 +57,11 @@ def band_rows(r: FrequencyResponse) -> dict[str, np.ndarray]:
     """Per 1/3-octave band: nominal, centre and edges (Hz), the levels (dB re 1 SI unit) of the
     track and of the reference track, and the insertion losses (dB)."""
     b = r.bands
-    cols = {"band [Hz]": b.nominal, "centre [Hz]": b.centre, "lower [Hz]": b.lower,
-            "upper [Hz]": b.upper}
-    for i, inp, o, out in _pairs(r, False):
-        cols[f"{out}/{inp} [dB re 1 {ratio_unit(out, inp)}]"] = frf.db(r.band_ms[:, o, i])
-    for i, inp, o, out in _pairs(r, True):
-        cols[f"reference {out}/{inp} [dB re 1 {ratio_unit(out, inp)}]"] = frf.db(r.band_ms_ref[:, o, i])
-    for inp in r.inputs:
-        for out in ("invert_observed", "invert_all"):
-            cols[f"insertion loss {out}/{inp} [dB]"] = r.insertion_loss(out, inp)
-    return cols
+    return {"band [Hz]": b.nominal, "centre [Hz]": b.centre, "lower [Hz]": b.lower,
+            "upper [Hz]": b.upper, **_columns(
+                r, lambda ref, o, i: frf.db((r.band_ms_ref if ref else r.band_ms)[:, o, i]),
+                lambda out, inp: f"{out}/{inp} [dB re 1 {ratio_unit(out, inp)}]",
+                r.insertion_loss)}
 
 
 def write_bands(r: FrequencyResponse, path: Path) -> Path:
