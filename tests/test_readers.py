@@ -17,6 +17,7 @@ import pytest
 from fstdyn.generated import spec as model_spec
 from fstdyn.runtime import cli
 from fstdyn.runtime.case import files as case_files
+from fstdyn.runtime.commands import design as design_command
 from fstdyn.runtime.errors import FileInputError, InputError
 from fstdyn.runtime.optimize import files as optimize_files
 from fstdyn.runtime.study import sweep as study_sweep
@@ -240,12 +241,18 @@ DOCS = {
                 "solver": {"max_iter": 10, "tol": 1e-5, "acceptable_tol": 1e-3,
                            "ipopt": {"print_level": 0}}},
     "spec": MODEL,
+    "design": {"name": "d", "case": "case4", "limit_mm": 3.0, "static_limit_mm": 2.5,
+               "fit_static_limit": True, "isolator": "qzs", "starts": 5,
+               "screen_on": "reduced", "verify": True},
+    "design_tradeoff": {"name": "t", "case": "case4", "limits_mm": [2.0, 3.0], "starts": 2,
+                        "screen_on": "case", "verify": False},
 }
 READ = {"case": lambda p: case_files.to_config(case_files.from_file(p), progress=False),
         "sweep": study_sweep.read_sweep, "static": optimize_files.load,
         "dynamic": optimize_files.load,
         "spec": lambda p: model_spec.validate(model_spec.load_toml(p))}    # as generate does
 READ["case_profile"] = READ["case"]
+READ["design"] = READ["design_tradeoff"] = design_command.read
 # a number where a list or a table belongs, a string, a table where a number belongs, a
 # string in a list of numbers, an empty list, a boolean
 WRONG = [5, "x", {"a": 1}, [0.5, "x"], [], True]

@@ -33,7 +33,8 @@ _EXPORTS = {
     "simulate": "running", "compare": "running", "generate": "running",
     "ensemble": "studies", "sweep": "studies", "optimize": "studies",
     "modes": "dynamics", "modes_vs_load": "dynamics", "frf": "dynamics",
-    "design": "design",
+    "design": "design", "tradeoff": "design", "write_design": "design",
+    "write_tradeoff": "design",
 }
 __all__ = ["__version__", "qzs", *_EXPORTS]
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import sys
 import time
 
+from fstdyn.runtime.commands import options as commands_options
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.optimize.design import stop_note
 from fstdyn.runtime.optimize.static import StaticResult
@@ -20,16 +21,14 @@ from fstdyn.runtime.report.optimize import dynamic_report, static_report
 
 # ------------------------------------------------------------------------------ CLI
 def register(sub) -> None:
-    p = sub.add_parser(
-        "optimize", help="isolator / track design optimisation with Ipopt (TOML spec)",
+    p = commands_options.add_spec_command(
+        sub, "optimize", help="isolator / track design optimisation with Ipopt (TOML spec)",
         description="Optimise the isolator design: the static NLP (stiffness at the loaded "
                     "operating point under the bearing-capacity and snap-through constraints) "
                     "or the dynamic NLP (slab vibration in the 8-12.5 Hz bands of the coupled "
-                    "simulation under the safety limits). See docs/user-guide.md ('fstdyn optimize') for "
-                    "the spec format.")
-    p.add_argument("spec", metavar="SPEC.toml", help="optimisation spec (kind, design, ...)")
-    p.add_argument("--out", default="results", metavar="DIR",
-                   help="results folder (default: results); written to DIR/<name>/")
+                    "simulation under the safety limits). See docs/user-guide.md ('fstdyn "
+                    "optimize') for the spec format.",
+        spec_help="optimisation spec (kind, design, ...)")
     p.add_argument("--max-iter", type=int, default=None, dest="max_iter",
                    help="Ipopt iteration limit (overrides [solver] max_iter)")
     p.add_argument("--check-gradient", action="store_true", dest="check_gradient",
@@ -37,8 +36,9 @@ def register(sub) -> None:
                         "the start, then stop")
     p.add_argument("--no-full-check", action="store_true", dest="no_full_check",
                    help="dynamic: skip the re-simulation with the full default model")
-    p.add_argument("--no-plots", action="store_true", help="tables and data files only")
-    p.add_argument("--quiet", action="store_true", help="no per-iteration lines")
+    commands_options.add_output_flags(
+        p, out_help="results folder (default: results); written to DIR/<name>/",
+        quiet_help="no per-iteration lines")
     p.set_defaults(func=run)
 
 

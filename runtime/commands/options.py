@@ -35,3 +35,10 @@ def add_output_flags(p, out_help: str = "results folder (default: results)",
     p.add_argument("--out", default="results", metavar="DIR", help=out_help)
     p.add_argument("--no-plots", action="store_true", help=plots_help)
     p.add_argument("--quiet", action="store_true", help=quiet_help)
+
+
+def add_spec_command(sub, name: str, help: str, description: str, spec_help: str):
+    """The parser of a command driven by one TOML spec file (positional SPEC.toml)."""
+    p = sub.add_parser(name, help=help, description=description)
+    p.add_argument("spec", metavar="SPEC.toml", help=spec_help)
+    return p
