@@ -223,3 +223,28 @@ def test_errors_module_imports_no_runtime_module_nor_the_store():
     names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
     names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     assert names and not [m for m in names if m.startswith("fstdyn")], names
+
+
+def test_ctrl_c_in_an_integration_mutes_the_solvers_own_failure_lines(capfd):
+    """After the Ctrl-C, what CasADi and SUNDIALS print on the way out (fd 2) is hidden; the
+    command's own line after the block is not."""
+    import os
+    import signal
+    import threading
+
+    from fstdyn.runtime.case.run import interrupts_noted
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signal handlers are set in the main thread only (pytest-xdist)")
+    os.write(2, b"before\n")
+    with pytest.raises(KeyboardInterrupt):
+        with interrupts_noted() as ctrl_c:
+            signal.raise_signal(signal.SIGINT)
+    assert ctrl_c.seen
+    with interrupts_noted() as ctrl_c:
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            os.write(2, b"rhs failed: KeyboardInterrupt\n")
+    os.write(2, b"after\n")
+    err = capfd.readouterr().err
+    assert err == "before\nafter\n", err

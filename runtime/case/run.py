@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import threading
@@ -219,21 +220,39 @@ def load_model(spec: ModelSpec, log=log_stderr) -> tuple[Model, float]:
 class interrupts_noted:
     """Whether Ctrl-C (SIGINT) came during the block. CasADi's integrators turn the
     KeyboardInterrupt into a failed step, which must end the command (exit 130), not pass for
-    a failed integration. A no-op outside the main thread or where SIGINT is not Python's
-    default handler (study workers ignore it)."""
+    a failed integration. On the way out of the C code CasADi and SUNDIALS print their own
+    failure lines ("rhs failed: KeyboardInterrupt", "At t = ..."): stderr is muted from the
+    Ctrl-C to the end of the block, so that the command's one line "interrupted" stands alone.
+    A no-op outside the main thread or where SIGINT is not Python's default handler (study
+    workers ignore it)."""
 
     def __enter__(self):
-        self.seen, self.old = False, None
+        self.seen, self.old, self._stderr = False, None, None
         if threading.current_thread() is threading.main_thread() and \
                 signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             self.old = signal.signal(signal.SIGINT, self._note)
         return self
 
     def _note(self, signum, frame):
-        self.seen = True
+        if not self.seen:
+            self.seen = True
+            self._mute()
         signal.default_int_handler(signum, frame)
 
+    def _mute(self) -> None:
+        try:
+            sys.stderr.flush()
+            self._stderr = os.dup(2)
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 2)
+            os.close(null)
+        except (OSError, ValueError):          # no stderr to mute: nothing to hide either
+            self._stderr = None
+
     def __exit__(self, *exc):
+        if self._stderr is not None:
+            os.dup2(self._stderr, 2)
+            os.close(self._stderr)
         if self.old is not None:
             signal.signal(signal.SIGINT, self.old)
         return False
