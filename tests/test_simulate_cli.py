@@ -102,6 +102,17 @@ def test_simulate_writes_results(simulated):
     assert ("EXCEEDED" in out) == (not all(c["ok"] for c in s["safety"]))
 
 
+def test_reduced_flag_is_the_api_reduced_case(simulated, work):
+    """--reduced is the same configuration as --spec reduced.toml --duration 1.75, and as
+    Case.reduced() in the Python API: the same key, so the saved result is reused."""
+    import fstdyn
+    rc, out, err = run(["simulate", "case1", "--reduced", "--method", "zhai", "--out",
+                        work / "res", "--quiet"])
+    key = simulated[0].resolve().name
+    assert rc == 0 and f"case1/{key}" in out, (out, err)
+    assert fstdyn.Case.table4("case1").reduced().with_integrator(method="zhai").key == key
+
+
 def test_reuse_force_and_same_seed_identical(simulated, work):
     folder, _ = simulated
     mtime = (folder / "summary.json").stat().st_mtime_ns

@@ -20,7 +20,7 @@ TABLE4 = ("case1", "case2", "case3", "case4", "case5")
 
 #: The reduced model used for quick looks, examples and tests: one car over 13 slabs (78 m of
 #: rail), 130 rail modes, 1.75 s simulated.
-REDUCED = {"n_modes": 130, "n_slabs": 13, "n_cars": 1, "duration_s": 1.75}
+REDUCED = case_files.REDUCED
 
 _MODEL_KEYS = {"n_modes": "rail", "n_slabs": "slab", "n_bending": "slab", "n_cars": "train"}
 

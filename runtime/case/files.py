@@ -445,10 +445,20 @@ def resolve(case: str) -> Settings:
                          f"or alias (T1-1 ... T1-10, T4-1 ... T4-5), or a TOML case file") from None
 
 
+#: The reduced model and run (--reduced, Case.reduced): one car over 13 slabs (78 m), 130 rail
+#: modes, 1.75 s: the wheels stay on the modelled rail, the observed slab is passed
+REDUCED = {"n_modes": 130, "n_slabs": 13, "n_cars": 1, "duration_s": 1.75}
+REDUCED_MODEL = {"rail": {"n_modes": REDUCED["n_modes"]}, "slab": {"n_slabs": REDUCED["n_slabs"]},
+                 "train": {"n_cars": REDUCED["n_cars"]}}
+
+
 def apply_flags(s: Settings, args) -> Settings:
     """Command-line flags on top of the file's settings (validated)."""
     s = replace(s, model=dict(s.model), integrator=dict(s.integrator),
                 parameters=dict(s.parameters))
+    if getattr(args, "reduced", False):
+        s.model = merge_tables(s.model, REDUCED_MODEL)
+        s.duration_s = REDUCED["duration_s"]
     if getattr(args, "speed", None) is not None:
         s.speed_kmh = plausible("speed_kmh", positive("--speed", args.speed, unit="km/h"),
                                 "--speed")

@@ -22,6 +22,9 @@ def add_run_flags(p) -> None:
                    help="FRA track class of the irregularity (default 5)")
     p.add_argument("--spec", default=None, metavar="SPEC.toml",
                    help="model spec tables ([model.rail] n_modes, [model.slab] n_slabs, ...)")
+    p.add_argument("--reduced", action="store_true",
+                   help="the reduced model and run: one car over 13 slabs, 130 rail modes, "
+                        "1.75 s (a quick look in seconds; not the paper's run)")
     p.add_argument("--duration", type=float, default=None, metavar="s",
                    help="simulated time, s (default 6.5)")
     p.add_argument("--speed", type=float, default=None, metavar="km/h",
