@@ -184,7 +184,7 @@ def case_rows(res: CaseResult) -> list[list[str]]:
            paper_key="wheel_load_reduction", safety_q="wheel-load reduction ratio")
     scalar("slab acceleration RMS, mid-point", "slab_acc_rms_m_s2", "m/s^2")
     scalar("max |slab acceleration|, mid-point", "max_slab_acc_mid_m_s2", "m/s^2")
-    scalar("VLz (W_k weighted), mid-point", "VLz_dB", "dB", form="level")
+    scalar("VLz (W_k weighted, re 1e-6 m/s²), mid-point", "VLz_dB", "dB", form="level")
     scalar("resonance band (VAL peak, 5–20 Hz)", "resonance_band_hz", "Hz",
            paper_key="resonance_band_text")
     scalar(f"max supporting force, isolator at {obs.get('isolator_m', float('nan')):g} m",
@@ -285,7 +285,7 @@ def comparison(results: dict[str, CaseResult], baseline: str) -> dict:
     row("resonance band (VAL peak, 5–20 Hz)", "Hz", scalar("resonance_band_hz"),
         lambda n, pc: pc.get("resonance_band_text"))
     row("supporting-force peak band (5–20 Hz)", "Hz", scalar("resonance_band_force_hz"))
-    row("VLz (W_k weighted), mid-point", "level", scalar("VLz_dB"))
+    row("VLz (W_k weighted, re 1e-6 m/s²), mid-point", "level", scalar("VLz_dB"))
 
     def change(kind, reading, band=None):
         def get(n, r):

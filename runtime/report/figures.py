@@ -61,12 +61,12 @@ QUANTITIES = {
     "slab_displacement": (1e3, "slab displacement (mm), positive downward"),
     "force": (1e-3, "force (kN)"),
     "wheel_rail_force": (1e-3, "wheel–rail force (kN)"),
-    "supporting_force": (1e-3, "supporting force (kN)"),
+    "supporting_force": (1e-3, "vehicle-induced supporting force (kN)"),
     "acceleration": (1.0, "vertical acceleration (m/s²)"),
     "wheel_load_reduction": (1.0, "wheel-load reduction ratio (–)"),
     "val": (1.0, "VAL (dB re 10⁻⁶ m/s²)"),
     "vlz": (1.0, "Z-weighted level (dB re 10⁻⁶ m/s²)"),
-    "force_band": (1e-3, "supporting force, band RMS (kN, log scale)"),
+    "force_band": (1e-3, "vehicle-induced force, band RMS (kN, log)"),
 }
 #: quantities drawn on a logarithmic value axis (amplitudes spanning decades)
 LOG_QUANTITIES = ("force_band",)
