@@ -12,14 +12,18 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup run test test-all bench clean
 
+# Byte-compiled by compileall on every core rather than by pip one file at a time (the
+# installed packages are about 500 MB, CasADi's half of it).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[test]"
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -e ".[test]"
+	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null
 	touch $(STAMP)
 
 # The optional xarray/NetCDF export and its tests (make test-all)
 $(XSTAMP): $(STAMP)
-	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[test,xarray]"
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -e ".[test,xarray]"
+	$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null
 	touch $(XSTAMP)
 
 setup: $(STAMP)

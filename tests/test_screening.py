@@ -84,11 +84,20 @@ def _one_car_case():
     return fstdyn.Case.table4("case4").with_model(n_modes=80, n_slabs=8, n_cars=1)
 
 
-def test_design_writes_one_tagged_folder_with_its_record_table_figure_and_provenance(tmp_path):
-    import json
-    from fstdyn.runtime.report.design import design_text
+@pytest.fixture(scope="module")
+def steel_design():
+    """One real design run: the best steel spring at 3 mm, screened on the one-car model."""
     case = _one_car_case()
-    r = fstdyn.design(case, qzs=False, n_starts=1, screen_on="case", verify=False)
+    return case, fstdyn.design(case, qzs=False, n_starts=1, screen_on="case", verify=False)
+
+
+def test_design_writes_one_tagged_folder_with_its_record_table_figure_and_provenance(
+        steel_design, tmp_path):
+    import json
+    from dataclasses import replace
+
+    from fstdyn.runtime.report.design import design_text
+    case, r = steel_design
     assert r.best.deflection_mm == pytest.approx(3.0, abs=1e-3)
     folder = fstdyn.write_design(r, case, tmp_path, "d1")
     assert (tmp_path / "d1" / "latest").resolve() == folder.resolve()
@@ -103,50 +112,62 @@ def test_design_writes_one_tagged_folder_with_its_record_table_figure_and_proven
     # is a folder of its own
     assert fstdyn.write_design(r, case, tmp_path, "d1", figures=False) == folder
     assert not (folder / "design.png").exists()
-    other = fstdyn.design(case, qzs=False, n_starts=1, screen_on="case", verify=False,
-                          limit_mm=4.0)
-    assert fstdyn.write_design(other, case, tmp_path, "d1") != folder
+    other = replace(r, asked={**r.asked, "limit_mm": 4.0})
+    assert fstdyn.write_design(other, case, tmp_path, "d1", figures=False) != folder
 
 
-def test_tradeoff_gives_the_steel_spring_at_each_limit_and_a_table(tmp_path):
+def _api_design():
+    import sys
+    return sys.modules[fstdyn.design.__module__]     # the module, not the function
+
+
+def test_tradeoff_asks_the_steel_spring_and_the_qzs_isolator_at_each_limit_and_tabulates(
+        steel_design, tmp_path, monkeypatch):
+    from dataclasses import replace
+
     from fstdyn.runtime.report.design import tradeoff_markdown
-    case = _one_car_case()
-    rows = fstdyn.tradeoff(case, (2.5,), n_starts=1, screen_on="case", verify=False)
-    assert [(r.kind, r.static_limit_mm) for r in rows] == [("steel spring", 2.5), ("QZS", 2.5)]
-    # the softest spring within the limit is the best: its deflection is the limit
-    assert rows[0].best.deflection_mm == pytest.approx(2.5, abs=1e-3)
-    table = tradeoff_markdown([r.to_dict() for r in rows]).splitlines()
-    assert len(table) == 2 + 2 and "IL 10 Hz [dB]" in table[0] and "| — |" in table[2]
+    case, r = steel_design
+    asked = []
+
+    def design(case, **kw):
+        asked.append((kw["qzs"], kw["static_limit_mm"], kw["limit_mm"], kw["n_starts"]))
+        return replace(r, kind="QZS" if kw["qzs"] else "steel spring",
+                       static_limit_mm=kw["static_limit_mm"])
+    monkeypatch.setattr(_api_design(), "design", design)
+    rows = fstdyn.tradeoff(case, (2.5, 4.0), n_starts=3, verify=False)
+    # the slab limit of the check is the paper's 3 mm, or the static limit if larger
+    assert asked == [(False, 2.5, 3.0, 1), (True, 2.5, 3.0, 3), (False, 4.0, 4.0, 1),
+                     (True, 4.0, 4.0, 3)]
+    table = tradeoff_markdown([x.to_dict() for x in rows]).splitlines()
+    assert len(table) == 2 + 4 and "IL 10 Hz [dB]" in table[0] and "| — |" in table[2]
+    assert table[2].startswith("| 2.50 | steel spring | steel spring Kv ")
     folder = fstdyn.write_tradeoff(rows, case, tmp_path, figures=False)
     csv_rows = (folder / "tradeoff.csv").read_text().splitlines()
-    assert len(csv_rows) == 1 + 2 and csv_rows[0].startswith("static limit [mm],isolator,")
+    assert len(csv_rows) == 1 + 4 and csv_rows[0].startswith("static limit [mm],isolator,")
 
 
 def test_fit_static_limit_lowers_the_static_limit_until_the_simulation_is_safe(monkeypatch):
     """The time-domain check stood in for by a track whose dynamic maxima are 1.28 x the
     static limit (slab) and 1.4 x (rail), as the steel spring's on the default run."""
-    import sys
-
-    from fstdyn.runtime.core import metrics
-    api_design = sys.modules[fstdyn.design.__module__]   # the module, not the function
-
-    def simulated(case, best, limit_mm, log):
-        z = best_static[-1]
-        slab, rail = 1.28 * z, 1.4 * z
-        return {"design": "x", "max_slab_mm": slab, "max_rail_mm": rail,
-                "wheel_load_reduction": 0.3, "safe": slab <= limit_mm and rail <= 4.0}
+    api_design = _api_design()
     best_static = []
     screen = api_design.screen
 
     def screened(obj, dsn, limit, **kw):
         best_static.append(limit / MM)
         return screen(obj, dsn, limit=limit, **kw)
+
+    def simulated(case, best, limit_mm, log):
+        slab, rail = 1.28 * best_static[-1], 1.4 * best_static[-1]
+        return {"design": "x", "max_slab_mm": slab, "max_rail_mm": rail,
+                "wheel_load_reduction": 0.3, "safe": slab <= limit_mm and rail <= 4.0}
     monkeypatch.setattr(api_design, "_verify", simulated)
     monkeypatch.setattr(api_design, "screen", screened)
+    for costly in ("_sensitivity", "properties"):          # not what is tested here
+        monkeypatch.setattr(api_design, costly, lambda *a: {})
     r = fstdyn.design(_one_car_case(), qzs=False, n_starts=1, screen_on="case",
                       fit_static_limit=True)
     assert r.verification["safe"] and len(r.fit) == 2
     assert r.fit[0]["static_limit_mm"] == 3.0
     assert r.fit[1]["static_limit_mm"] == pytest.approx(3.0 * 3.0 / 3.84 * api_design.FIT_MARGIN)
     assert r.best.deflection_mm == pytest.approx(r.fit[1]["static_limit_mm"], abs=1e-3)
-    assert metrics.SAFETY_LIMITS[0] == 3.0
