@@ -343,6 +343,11 @@ def test_failed_run_is_recorded_and_the_study_goes_on(work, monkeypatch):
     res = study_ensemble.ensemble_result(cfgs, "case1", [31, 32], out.records)
     assert res.failed == 2 and res.stats["T1-4"]["VAL_peak_dB"]["n"] == 0
     assert res.stats["case1"]["VAL_peak_dB"]["n"] == 2
+    # a run without a record (interrupted, capped, lost with the scheduler) is "not run"
+    fewer = {k: v for k, v in out.records.items() if k != tasks[0].key}
+    res = study_ensemble.ensemble_result(cfgs, "case1", [31, 32], fewer)
+    assert res.missing == 1 and [r["status"] for r in res.rows].count("not run") == 1
+    assert "1 runs not run (a plain re-run does these)" in study_ensemble.ensemble_text(res)
     # failed runs are kept on a restart (deterministic), simulated again on request
     calls = []
     real = study_tasks.execute

@@ -50,6 +50,14 @@ def design_text(r: dict) -> str:
     return "\n".join(lines)
 
 
+def fundamental_hz(p: dict) -> float:
+    """The coupled fundamental slab mode of a design's properties (Hz), or NaN where it is not
+    one clear slab bounce mode (beyond twice the Eq. 5 estimate: the observed slab's bounce
+    then participates most in a higher mode)."""
+    f, eq5 = p.get("f_natural_hz", float("nan")), p.get("f_eq5_hz", float("nan"))
+    return f if f < 2 * eq5 else float("nan")
+
+
 def _band(p: dict, band: float) -> float:
     k = [i for i, b in enumerate(p["bands_hz"]) if abs(b - band) < 1e-6 * band]
     return float(p["insertion_loss_dB"][k[0]]) if k else float("nan")
@@ -65,7 +73,7 @@ def tradeoff_rows(results: list[dict]) -> list[dict]:
         row = {"static limit [mm]": r["static_limit_mm"], "isolator": r["kind"],
                "best design": fmt_design(best["values"]) if best else "none",
                "J [dB]": best["objective_dB"] if best else float("nan"),
-               "f under load [Hz]": p.get("f_natural_hz", float("nan")),
+               "f under load [Hz]": fundamental_hz(p),
                "f Eq. 5 [Hz]": p.get("f_eq5_hz", float("nan"))}
         row.update({f"IL {b:g} Hz [dB]": _band(p, b) if p else float("nan")
                     for b in TRADEOFF_BANDS_HZ})

@@ -16,6 +16,7 @@ from typing import Mapping
 import numpy as np
 
 from fstdyn.runtime.optimize.design import fmt_design
+from fstdyn.runtime.report.design import fundamental_hz
 from fstdyn.runtime.report import figures as report_figures
 from fstdyn.runtime.report.figures import new_figure, save_figure, styled
 
@@ -76,9 +77,7 @@ def tradeoff_figure(rows: list[dict], path: Path, meta: Mapping | None = None) -
         x = [r["static_limit_mm"] for r in rs]
         a.plot(x, [r["screening"]["best"]["objective_dB"] for r in rs], "-" + mk, color=col,
                ms=3, label=kind)
-        # a coupled fundamental far from Eq. 5 is not one clear slab bounce mode: not drawn
-        f = [p["f_natural_hz"] if p["f_natural_hz"] < 2 * p["f_eq5_hz"] else float("nan")
-             for p in (r["properties"] for r in rs)]
+        f = [fundamental_hz(r["properties"]) for r in rs]     # NaN: not one clear mode
         b.plot(x, f, "-" + mk, color=col, ms=3, label=f"{kind}, coupled")
         b.plot(x, [r["properties"]["f_eq5_hz"] for r in rs], ":" + mk, color=col, mfc="none",
                ms=3, label=f"{kind}, Eq. 5")

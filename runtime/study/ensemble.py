@@ -28,6 +28,7 @@ from fstdyn.runtime.study.stats import (
 )
 from fstdyn.runtime.study.tables import (
     CONFIG_COLUMNS,
+    NOT_RUN,
     change_columns,
     metric_columns,
     provenance_lines,
@@ -170,7 +171,7 @@ def ensemble_result(configs: dict, baseline: str, seeds, records: dict,
     all_recs = [records[t.key] for c in cases for t in tasks[c] if t.key in records]
     return EnsembleResult(cases=cases, baseline=baseline, seeds=list(seeds), rows=rows,
                           columns=columns, stats=stats, bands=bands,
-                          missing=sum(1 for r in rows if r["status"] == "missing"),
+                          missing=sum(1 for r in rows if r["status"] == NOT_RUN),
                           failed=sum(1 for r in rows if r["status"] == "failed"),
                           precision=prec, timing=time_split(all_recs), metrics=metric_cols,
                           configuration=ensemble_configuration(configs, baseline, seeds, prec))
@@ -266,7 +267,8 @@ def ensemble_text(res: EnsembleResult) -> str:
              f"baseline {res.baseline}; mean ± half-width [95 % interval] (Student t); "
              "force changes (%): geometric mean [interval] from log ratios"]
     if res.missing or res.failed:
-        lines.append(f"  {res.failed} failed and {res.missing} missing runs are left out")
+        lines.append(f"  left out: {res.failed} failed runs and {res.missing} runs not run "
+                     "(a plain re-run does these)")
     for c in res.cases:
         n_ok = sum(1 for r in res.rows if r["case"] == c and r["status"] == "ok")
         lines.append(f"\n{c} ({n_ok} of {len(res.seeds)} runs ok)")

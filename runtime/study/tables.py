@@ -24,6 +24,10 @@ from fstdyn.runtime.study.tasks import (
     RunTask,
 )
 
+#: The status of a run that has no record (interrupted, capped by --max-runs, lost with the
+#: scheduler): a plain re-run simulates it.
+NOT_RUN = "not run"
+
 #: Columns that say which configuration a row ran: the run's configuration key (its record in
 #: runs/ and its entry in provenance.json), the model spec (a summary and the generated
 #: model's key), the simulated time (s), the train speed (km/h) and the integrator. A column
@@ -101,7 +105,7 @@ def run_row(task: RunTask, rec: dict | None, ref: dict | None = None) -> dict:
     """One table row: the task's inputs, status, configuration, scalar metrics, band levels,
     changes."""
     row = {**task.inputs, "case": task.cfg.case, "seed": task.cfg.seed,
-           "status": "missing" if rec is None else rec["status"],
+           "status": NOT_RUN if rec is None else rec["status"],
            "error": "" if rec is None else (rec.get("error") or ""),
            **config_cells(task.cfg, task.key)}
     if rec is None:
