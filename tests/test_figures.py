@@ -385,3 +385,21 @@ def test_modes_and_frf_figures(checked, tmp_path):
     assert_clean(checked, ["frequency_vs_load.png", "frf_force.png"])
     for n in ("frequency_vs_load.png", "frf_force.png"):
         assert_metadata(tmp_path / n, fields=("key", "model"))      # no irregularity: no seed
+
+
+def test_bands_from_few_fft_bins_are_drawn_open_with_one_legend_entry():
+    import matplotlib.pyplot as plt
+
+    from fstdyn.runtime.report import figures
+    fig, ax = plt.subplots()
+    f = np.array([1.0, 1.25, 10.0])
+    figures._draw_bands(ax, {"a": {"nominal_hz": f, "values": [90.0, 91.0, 110.0],
+                                   "n_bins": [1, 2, 40]},
+                             "b": {"nominal_hz": f, "values": [80.0, 81.0, 100.0],
+                                   "n_bins": [1, 2, 40]}}, "val")
+    open_lines = [ln for ln in ax.get_lines() if ln.get_markerfacecolor() == "white"]
+    drawn = [ln for ln in open_lines if len(ln.get_xdata())]
+    assert [list(ln.get_xdata()) for ln in drawn] == [[1.0, 1.25], [1.0, 1.25]]
+    labels = [t for t in ax.get_legend_handles_labels()[1] if "FFT bins" in t]
+    assert labels == [f"open marker: fewer than {figures.COARSE_BINS} FFT bins in the band"]
+    plt.close(fig)

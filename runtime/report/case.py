@@ -543,7 +543,9 @@ def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | N
         "(cf. Fig. 9)", folder / s_wheel, meta=meta)
 
     def bands(key):
-        return {label[n]: (_arr(r.summary["bands_hz"]), _arr(r.summary[key]))
+        return {label[n]: {"nominal_hz": _arr(r.summary["bands_hz"]), "values": _arr(r.summary[key]),
+                           **({"n_bins": r.summary["bands"]["n_bins"]}
+                              if "n_bins" in r.summary.get("bands", {}) else {})}
                 for n, r in usable.items() if key in r.summary}
     paths += plots.plot_time_and_spectrum(
         series("A_s", mid), bands("VAL_dB"),

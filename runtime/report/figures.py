@@ -268,13 +268,30 @@ def _draw_time(ax, cases, quantity, limit=None, xlabel="time (s)") -> None:
     ax.set_ylabel(label)
 
 
+#: A band value from fewer FFT bins than this is drawn with an open marker: the band holds
+#: only a few spectral lines of the analysis window (the lowest bands of a short record)
+COARSE_BINS = 3
+
+
 def _draw_bands(ax, cases, quantity) -> None:
+    """Each case's band values; where a case's data (a mapping) has ``n_bins``, the bands with
+    fewer than COARSE_BINS bins are drawn open and named so in the legend."""
     factor, label = _quantity(quantity)
-    nominal = None
+    nominal, coarse_drawn = None, False
     for i, (name, data) in enumerate(cases.items()):
         f, v = _xy(data)
-        ax.plot(f, v * factor, marker="o", ms=2.5, lw=1.0, label=name, **line_style(i))
+        style = line_style(i)
+        ax.plot(f, v * factor, marker="o", ms=2.5, lw=1.0, label=name, **style)
+        if isinstance(data, Mapping) and "n_bins" in data:
+            few = np.asarray(data["n_bins"]) < COARSE_BINS
+            if few.any():
+                ax.plot(f[few], v[few] * factor, "o", ms=3.5, mfc="white", color=style["color"],
+                        label="_coarse")
+                coarse_drawn = True
         nominal = f if nominal is None or len(f) > len(nominal) else nominal
+    if coarse_drawn:                                   # one neutral legend entry for them all
+        ax.plot([], [], "o", ms=3.5, mfc="white", color="0.3",
+                label=f"open marker: fewer than {COARSE_BINS} FFT bins in the band")
     if nominal is not None:
         band_axis(ax, nominal)
     if quantity in LOG_QUANTITIES:
