@@ -393,7 +393,7 @@ def test_bands_from_few_fft_bins_are_drawn_open_with_one_legend_entry():
     from fstdyn.runtime.report import figures
     fig, ax = plt.subplots()
     f = np.array([1.0, 1.25, 10.0])
-    figures._draw_bands(ax, {"a": {"nominal_hz": f, "values": [90.0, 91.0, 110.0],
+    figures.draw_bands(ax, {"a": {"nominal_hz": f, "values": [90.0, 91.0, 110.0],
                                    "n_bins": [1, 2, 40]},
                              "b": {"nominal_hz": f, "values": [80.0, 81.0, 100.0],
                                    "n_bins": [1, 2, 40]}}, "val")

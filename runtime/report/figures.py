@@ -273,7 +273,7 @@ def _draw_time(ax, cases, quantity, limit=None, xlabel="time (s)") -> None:
 COARSE_BINS = 3
 
 
-def _draw_bands(ax, cases, quantity) -> None:
+def draw_bands(ax, cases, quantity) -> None:
     """Each case's band values; where a case's data (a mapping) has ``n_bins``, the bands with
     fewer than COARSE_BINS bins are drawn open and named so in the legend."""
     factor, label = _quantity(quantity)
@@ -343,7 +343,7 @@ def plot_panels(panels: Sequence[Mapping], title: str, stem, ncols: int | None =
             _draw_time(ax, panel["cases"], panel.get("quantity", "displacement"),
                        panel.get("limit"), panel.get("xlabel", "time (s)"))
         elif kind == "bands":
-            _draw_bands(ax, panel["cases"], panel.get("quantity", "val"))
+            draw_bands(ax, panel["cases"], panel.get("quantity", "val"))
         else:
             raise ValueError(f"panel kind must be 'time' or 'bands', got {kind!r}")
         sub = panel.get("subtitle")
