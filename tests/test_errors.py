@@ -112,7 +112,7 @@ def test_a_damaged_artefact_is_moved_aside_and_generated_again_with_a_note(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rc, _, err = run_cli(["generate", tiny_store / "tiny.toml"])
-    notes = [ln for ln in err.splitlines() if ln.startswith("note:")]
+    notes = [ln for ln in err.splitlines() if ln.startswith("note: artefact")]
     assert rc == 0 and "Traceback" not in err and len(notes) == 1, err
     assert str(folder) in notes[0] and words in notes[0] and "generated again" in notes[0]
     (aside,) = [p for p in store_dir.iterdir() if p.name.startswith(folder.name + ".damaged-")]
@@ -248,3 +248,16 @@ def test_ctrl_c_in_an_integration_mutes_the_solvers_own_failure_lines(capfd):
     os.write(2, b"after\n")
     err = capfd.readouterr().err
     assert err == "before\nafter\n", err
+
+
+def test_a_weak_spec_is_one_note_line_not_a_python_warning(tmp_path, monkeypatch):
+    """Too few rail modes: `fstdyn generate` says so once, as a note; the generation does not
+    warn it again (its raw form shows a source line)."""
+    monkeypatch.setenv("FSTDYN_GENERATED", str(tmp_path / "store"))
+    (tmp_path / "tiny.toml").write_text(TINY)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rc, _, err = run_cli(["generate", tmp_path / "tiny.toml"])
+    notes = [ln for ln in err.splitlines() if "resolves half-wavelengths" in ln]
+    assert rc == 0 and len(notes) == 1 and notes[0].startswith("note: rail.n_modes = 4 "), err
+    assert not [w for w in caught if "half-wavelengths" in str(w.message)]

@@ -2,6 +2,7 @@
 `fstdyn generate --list`: the artefacts in the store."""
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -13,12 +14,17 @@ from fstdyn.runtime.errors import FileInputError
 
 
 def load_spec(path: str | None) -> model_spec.ModelSpec:
-    """The model spec of a TOML file ([model] table or top level), or the default run's."""
+    """The model spec of a TOML file ([model] table or top level), or the default run's,
+    validated; its notes (a weak spec: too few rail modes, say) as "note:" lines on stderr."""
     if path is None:
-        return model_spec.check(model_spec.ModelSpec())
-    if not Path(path).is_file():
+        spec = model_spec.ModelSpec()
+    elif not Path(path).is_file():
         raise FileInputError(path, "no such spec file")
-    return model_spec.check(model_spec.load_toml(path))
+    else:
+        spec = model_spec.load_toml(path)
+    for note in model_spec.validate(spec):
+        print(f"note: {note}", file=sys.stderr)
+    return spec
 
 
 def _size(path: Path) -> int:

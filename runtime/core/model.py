@@ -8,6 +8,7 @@ is read from disk once per process; others ask here for keys, paths and listings
 """
 from __future__ import annotations
 
+import re
 import warnings
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
@@ -16,6 +17,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from fstdyn.generated import spec as model_spec
 from fstdyn.generated import store
 from fstdyn.generated.manifest import Layout, Manifest
 
@@ -269,8 +271,22 @@ def loaded(kind: str, spec, generate: bool = True):
     A miss in the store generates the artefact unless generate=False (then FileNotFoundError)."""
     k = _cache_key(kind, spec)
     if k not in _LOADED:
-        _LOADED[k] = RUNTIME_KINDS[kind](store.load(kind, structural(spec), generate=generate))
+        with warnings.catch_warnings():
+            # a generation warns the spec's notes again; the runtime shows them itself, once, as
+            # notes (case/files.build_spec); any other warning of the generator passes
+            for note in _spec_notes(spec):
+                warnings.filterwarnings("ignore", message=re.escape(note))
+            _LOADED[k] = RUNTIME_KINDS[kind](store.load(kind, structural(spec), generate=generate))
     return _LOADED[k]
+
+
+def _spec_notes(spec) -> list[str]:
+    if not isinstance(spec, model_spec.ModelSpec):
+        return []
+    try:
+        return model_spec.validate(spec)
+    except model_spec.SpecError:           # store.load raises it with its own message
+        return []
 
 
 def is_loaded(kind: str, spec) -> bool:
