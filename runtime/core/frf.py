@@ -122,8 +122,7 @@ def contact_input(model: Model, op: linear.OperatingPoint, wheel: int) -> tuple[
     stiffness (N/m) at its static compression, from dae_jac."""
     n_x = model.n_x
     z = op.wheel_forces
-    Jo, Ja = model["dae_jac"](0.0, op.x, z, op.p)
-    Jo, Ja = np.array(Jo), np.array(Ja)
+    Jo, Ja = model.dense("dae_jac", 0.0, op.x, z, op.p)
     u0 = model.dof_slices["u"].start
     iw = u0 + 10 * (wheel // 4) + 6 + wheel % 4
     return Jo[:, n_x + wheel], float(-Ja[wheel, iw])
@@ -157,7 +156,7 @@ def fastener_rows(model: Model, op: linear.OperatingPoint) -> tuple[np.ndarray, 
     force into the invert), through the observed slab's fasteners and all fasteners: M_s times
     the rail-mode columns of the slabs' bounce rows of ode_jac (the bounce shape is 1 at every
     fastener, and a fixed slab contributes no other term)."""
-    J = np.array(model["ode_jac"](0.0, op.x, op.p))
+    J = model.dense("ode_jac", 0.0, op.x, op.p)[0]
     n, lay, s = model.n_dof, model.layout, model.dof_slices
     M_s = linear.modal_masses(model, op.p)[s["T"].start]
     bounce = s["T"].start + lay.modes_per_slab * np.arange(lay.n_slabs)

@@ -128,7 +128,7 @@ def linearise(model: Model, op: OperatingPoint, slabs_fixed: bool = False) -> Li
     """The exact Jacobian of the generated ode at the operating point, restricted to the kept
     states (the empty track keeps the track only; slabs_fixed drops the slabs: the reference
     track on a rigid invert)."""
-    J = np.array(model["ode_jac"](0.0, op.x, op.p))
+    J = model.dense("ode_jac", 0.0, op.x, op.p)[0]
     dofs = kept_dofs(model, track_only=op.empty, slabs_fixed=slabs_fixed)
     st = np.concatenate([dofs, dofs + model.n_dof])
     return Linearisation(model=model, op=op, A=J[np.ix_(st, st)], dofs=dofs,

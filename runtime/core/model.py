@@ -20,6 +20,7 @@ import numpy as np
 from fstdyn.generated import spec as model_spec
 from fstdyn.generated import store
 from fstdyn.generated.manifest import Layout, Manifest
+from fstdyn.runtime.core.buffers import BufferCall
 
 try:
     import tomllib
@@ -87,6 +88,34 @@ class Model:
 
     def __getitem__(self, name: str) -> ca.Function:
         return self.artefact.functions[name]
+
+    def dense(self, name: str, *args) -> list[np.ndarray]:
+        """Every output of the function `name` at `args`, as dense NumPy arrays: the same values
+        as ``np.array(model[name](*args)[i])``, without the conversion through CasADi's DM
+        (a Python list of every element: seconds for the default model's 1386 x 1402 DAE
+        Jacobian, which has 0.6 million nonzeros of 1.9 million entries).
+
+        >>> J = model.dense("ode_jac", 0.0, x, p)[0]      # doctest: +SKIP
+        """
+        if name not in self._dense:
+            f = self[name]
+            call = BufferCall(f)
+            where = [f.sparsity_out(i).get_triplet() + (f.size_out(i),) for i in range(f.n_out())]
+            self._dense[name] = call, [(np.asarray(r, int), np.asarray(c, int), shape)
+                                       for r, c, shape in where]
+        call, where = self._dense[name]
+        for a, v in zip(call.args.values(), args):
+            a[:] = np.asarray(v, float).ravel()
+        out = []
+        for res, (rows, cols, shape) in zip(call(), where):
+            m = np.zeros(shape)
+            m[rows, cols] = res
+            out.append(m)
+        return out
+
+    @cached_property
+    def _dense(self) -> dict:
+        return {}
 
     def fast(self, name: str) -> ca.Function:
         """The compiled version of `name` ("ode" or "outputs") if the artefact has a usable one,

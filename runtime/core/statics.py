@@ -78,7 +78,7 @@ def _initial_guess(model: Model, p: np.ndarray, t0: float, P0: float) -> np.ndar
 
     def jac(df):
         d[free] = df
-        return np.array(model["dae_jac"](t0, _full(model, d), z, p)[0])[n:, :n][np.ix_(free, free)]
+        return model.dense("dae_jac", t0, _full(model, d), z, p)[0][n:, :n][np.ix_(free, free)]
     for _ in range(2):          # second pass: bodies and bogies consistent with the placed wheels
         d[free] = _newton(res, jac, d[free])[0]
         dz = _output(model, "dz", t0, _full(model, d), p)
@@ -129,7 +129,7 @@ def solve(model: Model, p: np.ndarray, t0: float = 0.0, P0: float | None = None)
         return np.array(model["ode"](t0, _full(model, d), p)).ravel()[n:]
 
     def jac(d):
-        return np.array(model["ode_jac"](t0, _full(model, d), p))[n:, :n]
+        return model.dense("ode_jac", t0, _full(model, d), p)[0][n:, :n]
     d, stats = _newton(res, jac, d0)
     x = np.concatenate([d, np.zeros(n)])
     res = float(np.max(np.abs(np.array(model["ode"](t0, x, p))[n:]))) if n else 0.0
@@ -137,7 +137,7 @@ def solve(model: Model, p: np.ndarray, t0: float = 0.0, P0: float | None = None)
         raise StaticError(f"static equilibrium not found at t = {t0} s: Newton stopped after "
                           f"{stats.get('iter_count', '?')} iterations ({stats.get('return_status', '?')}), "
                           f"residual {res:.3g}")
-    J = np.array(model["ode_jac"](t0, x, p))[n:, :n]
+    J = model.dense("ode_jac", t0, x, p)[0][n:, :n]
     eig = np.linalg.eigvals(-J)
     min_eig = float(np.min(eig.real))
     P_w, dz = _output(model, "P_w", t0, x, p), _output(model, "dz", t0, x, p)

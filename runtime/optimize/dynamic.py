@@ -341,7 +341,7 @@ class DynamicEvaluator:
         """dx0/dw (n_x × n_design): velocities 0, displacements by the implicit function theorem."""
         m = self.model
         nd, nx = m.n_dof, m.n_x
-        Jz = np.array(m["ode_jac"](0.0, x0, p))[nd:, :nd]
+        Jz = m.dense("ode_jac", 0.0, x0, p)[0][nd:, :nd]
         f0 = self._ode(0.0, x0, p)
         S0 = np.zeros((nx, len(self.names)))
         for j in range(len(self.names)):
