@@ -113,6 +113,18 @@ def test_reduced_flag_is_the_api_reduced_case(simulated, work):
     assert fstdyn.Case.table4("case1").reduced().with_integrator(method="zhai").key == key
 
 
+def test_compare_from_the_command_line_simulates_the_cases_side_by_side(work, tmp_path):
+    """The command's stage-line log reaches forked processes, so `compare` runs one case per
+    core (with one core, in turn)."""
+    import os
+    rc, out, err = run(["compare", "case1", "case4", "--reduced", "--method", "zhai",
+                        "--no-plots", "--out", tmp_path])
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    lines = [ln for ln in err.splitlines() if ": simulating (" in ln]
+    assert rc == 0 and len(lines) == 2, err
+    assert all(("2 cases side by side" in ln) == (cores >= 2) for ln in lines), lines
+
+
 def test_reuse_force_and_same_seed_identical(simulated, work):
     folder, _ = simulated
     mtime = (folder / "summary.json").stat().st_mtime_ns

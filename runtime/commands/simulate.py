@@ -62,9 +62,10 @@ def register(sub) -> None:
 
 # ------------------------------------------------------------------------------ helpers
 def _logger(args):
-    if args.quiet:
-        return None
-    return lambda msg: print(msg, file=sys.stderr, flush=True)
+    """The stage-line log: None with --quiet; else the API's stderr_log, a module-level function,
+    so that it reaches the forked processes of cases simulated side by side (a lambda cannot
+    be pickled and would keep `compare` to one case at a time)."""
+    return None if args.quiet else running.stderr_log
 
 
 def _case(name: str, args) -> Case:
