@@ -43,10 +43,13 @@ test: $(STAMP)
 test-all: $(XSTAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q -n 2 --dist loadgroup
 
-# The JSON report, then docs/performance.md rendered from it (the page is never edited by hand).
+# The JSON report, then docs/performance.md rendered from it (the page is never edited by hand),
+# the target values of the earlier report BEFORE beside the new ones.
+BEFORE ?= docs/bench-2026-12-13.json
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m fstdyn.runtime.bench --out $(OUT)/bench.json
-	$(PY) -m fstdyn.runtime.bench --from $(OUT)/bench.json --markdown docs/performance.md
+	$(PY) -m fstdyn.runtime.bench --from $(OUT)/bench.json --markdown docs/performance.md \
+	    --before $(BEFORE)
 
 clean:
 	rm -rf $(OUT) .pytest_cache

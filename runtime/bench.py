@@ -579,19 +579,42 @@ def _rhs_section(r: dict) -> list[str]:
          + ".", ""]
 
 
-def _target_row(key: str, t: dict) -> list[str]:
-    value = t.get("value", t.get("ratio", t.get("explicit_over_implicit")))
+def _target_value(t: dict | None):
+    if t is None:
+        return None
+    return t.get("value", t.get("ratio", t.get("explicit_over_implicit")))
+
+
+def _target_row(key: str, t: dict, before: dict | None = None) -> list[str]:
     limit = t.get("limit")
     if key.startswith("twice"):
         limit = "> 1 (every repeat)"
-    return [TARGET_NAMES.get(key, key), _fmt(value, ".3f"),
-            limit if isinstance(limit, str) else _fmt(limit, "g"),
-            "yes" if t.get("met") else "no"]
+    row = [TARGET_NAMES.get(key, key), _fmt(_target_value(t), ".3f"),
+           limit if isinstance(limit, str) else _fmt(limit, "g"),
+           "yes" if t.get("met") else "no"]
+    if before is not None:
+        row.insert(1, _fmt(_target_value(before.get(key)), ".3f"))
+    return row
 
 
-def _targets_section(targets: dict) -> list[str]:
-    rows = [_target_row(k, v) for k, v in targets.items() if k in TARGET_NAMES]
-    out = ["## Targets", ""] + _md_table(["target", "value", "limit", "met"], rows)
+def report_targets(report: dict) -> dict:
+    """The targets a report records, with those of SPEED_TARGETS it has the numbers for."""
+    out = dict(report.get("targets", {}))
+    try:
+        out.update({k: v for k, v in issue_targets(report).items() if k not in out})
+    except (TypeError, AttributeError):      # an older report without some sections
+        pass
+    return out
+
+
+def _targets_section(targets: dict, before: dict | None = None) -> list[str]:
+    """The targets table; with `before` (an earlier report), its values in a column beside."""
+    old = report_targets(before) if before is not None else None
+    rows = [_target_row(k, v, old) for k, v in targets.items() if k in TARGET_NAMES]
+    head = ["target", "value", "limit", "met"]
+    if before is not None:
+        head.insert(1, f"before ({before.get('date', 'earlier')})")
+    out = ["## Targets", ""] + _md_table(head, rows)
     acc = targets.get("within_accuracy_bounds")
     if acc:
         b = acc.get("bounds", {})
@@ -645,11 +668,11 @@ def _footer(report: dict) -> list[str]:
             f"{_fmt(wall, '.0f', 's')}{load}.", ""]
 
 
-def performance_markdown(report: dict, source: str = "") -> str:
+def performance_markdown(report: dict, source: str = "", before: dict | None = None) -> str:
     """The bench report (as written by :func:`main`) as a Markdown page: the default run, the
     Newton-matrix age, the whole run at twice the rail modes, the rail-mode scan and the
     targets, each section only if the report holds it. `source`: the report's path, named in
-    the page's header."""
+    the page's header; `before`: an earlier report, whose target values stand beside."""
     out = _header(report, source)
     if report.get("generation"):
         out += _generation_section(report["generation"])
@@ -663,15 +686,15 @@ def performance_markdown(report: dict, source: str = "") -> str:
     if report.get("right_hand_side"):
         out += _rhs_section(report["right_hand_side"])
     if report.get("targets"):
-        out += _targets_section(report["targets"])
+        out += _targets_section(report["targets"], before)
     out += _footer(report)
     return "\n".join(out).rstrip() + "\n"
 
 
-def write_markdown(report: dict, path, source: str = "") -> Path:
+def write_markdown(report: dict, path, source: str = "", before: dict | None = None) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(performance_markdown(report, source), encoding="utf-8")
+    path.write_text(performance_markdown(report, source, before), encoding="utf-8")
     print(f"performance page: {path}")
     return path
 
@@ -729,19 +752,22 @@ def main(argv=None) -> int:
                     help="also write the report as a Markdown page (e.g. docs/performance.md)")
     ap.add_argument("--from", default=None, dest="from_json", metavar="JSON",
                     help="render an existing report (with --markdown) instead of running the bench")
+    ap.add_argument("--before", default=None, metavar="JSON",
+                    help="with --markdown: an earlier report, its target values beside the new")
     a = ap.parse_args(argv)
+    before = json.loads(Path(a.before).read_text(encoding="utf-8")) if a.before else None
     if a.from_json is not None:
         if a.markdown is None:
             ap.error("--from needs --markdown PATH")
         report = json.loads(Path(a.from_json).read_text(encoding="utf-8"))
-        write_markdown(report, a.markdown, a.from_json)
+        write_markdown(report, a.markdown, a.from_json, before)
         return 0
     report = run_bench(a)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(metrics.jsonable(report), indent=2))
     print(f"bench report: {a.out}")
     if a.markdown is not None:
-        write_markdown(metrics.jsonable(report), a.markdown, a.out)
+        write_markdown(metrics.jsonable(report), a.markdown, a.out, before)
     return 0
 
 

@@ -68,3 +68,21 @@ def test_issue_targets_judge_what_the_report_holds():
     t = bench.issue_targets({"default_run_case4": run, "generation": gen})
     assert not t["generation_default_s"]["met"] and t["artefact_default_MB"]["met"]
     assert t["generation_twice_the_modes_s"]["met"]
+
+
+def test_the_page_puts_an_earlier_reports_target_values_beside_the_new():
+    ok = _acc(0.0001, 0.0001, 0.01)
+
+    def report(zhai, idas, date):
+        r = {"date": date, "default_run_case4": {"model": {"rail_modes": 430}, "integrators": {
+            "zhai": {"wall_per_simulated_s": zhai, "accuracy_vs_reference": ok},
+            "cvodes": {"wall_per_simulated_s": 2.4, "accuracy_vs_reference": ok},
+            "idas": {"wall_per_simulated_s": idas, "accuracy_vs_reference": ok}}}}
+        r["targets"] = bench.targets(r)
+        return r
+    old, new = report(0.95, 1.38, "2026-12-13"), report(0.67, 1.51, "2026-12-17")
+    old.pop("targets")                      # an older report: its targets are judged anew
+    page = bench.performance_markdown(new, before=old)
+    assert "| target | before (2026-12-13) | value | limit | met |" in page
+    idas_row = next(ln for ln in page.splitlines() if ln.startswith("| default run: IDAS"))
+    assert "| 1.380 | 1.510 | 0.8 | no |" in idas_row, idas_row
