@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case.run import parameter_values
 from fstdyn.runtime.core import frf, linear, metrics
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
@@ -20,13 +19,12 @@ from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.optimize.design import default_design, fmt_design
 from fstdyn.runtime.optimize.frequency import DESIGN, TransmittedForce
 from fstdyn.runtime.optimize.screening import Screening, screen
-from fstdyn.runtime.provenance import provenance
 from fstdyn.runtime.report import design as report_design
 from fstdyn.runtime.report.modes import write_csv
 from fstdyn.runtime.study.tables import spec_summary
 
 from .cases import Case
-from .running import comparison_key, simulate
+from .running import comparison_key, simulate, write_keyed
 
 __all__ = ["design", "tradeoff", "write_design", "write_tradeoff", "DesignResult"]
 
@@ -222,19 +220,10 @@ def tradeoff(case: Case | str = "case4", limits_mm=(2.0, 3.0, 4.0, 5.0), *, n_st
 
 
 def _write_tagged(case: Case, out, name: str, what, write) -> Path:
-    """Write `out/<name>/<key>/` atomically with provenance.json; `latest` points at it. The key
-    is a hash of the case's key and `what` was asked."""
+    """`out/<name>/<key>/` by write_keyed, the key a hash of the case's key and `what` was
+    asked."""
     key = comparison_key([case.key, json.dumps(what, sort_keys=True)])
-    folder = case_results.tagged_folder(Path(out), name, key)
-
-    def fill(tmp: Path) -> None:
-        write(tmp)
-        record = provenance({case.name: case.config.to_dict()})
-        record.update(key=key, design=what)
-        (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))
-    case_results.write_folder(folder, fill)
-    case_results.point_latest(folder)
-    return folder
+    return write_keyed(out, name, key, write, {case.name: case.config.to_dict()}, design=what)
 
 
 def _meta(case: Case, asked: dict) -> dict:

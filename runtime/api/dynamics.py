@@ -9,27 +9,23 @@ generated exact Jacobian (docs/model.md, "Natural frequencies under load").
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Iterable
 
 import numpy as np
 
 from fstdyn.runtime.case import modal
-from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.case.config import RunError
 from fstdyn.runtime.case.modal import LOAD_FACTORS, FrequencyResponse, ModalReport
-from fstdyn.runtime.core import metrics
 from fstdyn.runtime.core.statics import StaticError
 from fstdyn.runtime.errors import InputError
-from fstdyn.runtime.provenance import provenance
 from fstdyn.runtime.report import frf as report_frf
 from fstdyn.runtime.report import modes as report_modes
 from fstdyn.runtime.study.tables import spec_summary
 
 from .cases import Case
-from .running import comparison_key
+from .running import comparison_key, write_keyed
 
 __all__ = ["modes", "modes_vs_load", "write_modes", "frf", "write_frf", "check_load",
            "ModalReport", "FrequencyResponse", "LOAD_FACTORS"]
@@ -134,7 +130,6 @@ def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalRep
     cases = list(cases)
     key = comparison_key([c.key for c in cases] + [repr(sorted(
         (n, [r.load_factor for r in rs], [r.x_front_m for r in rs]) for n, rs in sweeps.items()))])
-    folder = case_results.tagged_folder(Path(out), "modes_" + "_".join(c.name for c in cases), key)
 
     def write(tmp: Path) -> None:
         for name, r in reports.items():
@@ -147,12 +142,8 @@ def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalRep
             if figures:
                 from fstdyn.runtime.report.modes_figures import frequency_vs_load
                 frequency_vs_load(sweeps, tmp / "frequency_vs_load", figure_meta(cases))
-        record = provenance({c.name: c.config.to_dict() for c in cases})
-        record["key"] = key
-        (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))
-    case_results.write_folder(folder, write)
-    case_results.point_latest(folder)
-    return folder
+    return write_keyed(out, "modes_" + "_".join(c.name for c in cases), key, write,
+                       {c.name: c.config.to_dict() for c in cases})
 
 
 def frf(case: Case | str, *, load_factor: float = 1.0, x_front_m: float | None = None,
@@ -204,7 +195,6 @@ def write_frf(r: FrequencyResponse, case: Case, out: str | Path, figures: bool =
     >>> folder = dynamics.write_frf(r, case, "results")          # doctest: +SKIP
     """
     key = comparison_key([case.key, repr((r.load_factor, r.x_front_m, r.bands.n.tolist()))])
-    folder = case_results.tagged_folder(Path(out), f"frf_{case.name}", key)
 
     def write(tmp: Path) -> None:
         report_frf.write_spectra(r, tmp / "spectra.csv")
@@ -214,9 +204,5 @@ def write_frf(r: FrequencyResponse, case: Case, out: str | Path, figures: bool =
             from fstdyn.runtime.report.frf_figures import frf_figure
             for inp in r.inputs:
                 frf_figure(r, inp, tmp / f"frf_{inp}", figure_meta([case]))
-        record = provenance({case.name: case.config.to_dict()})
-        record.update(key=key, load_factor=r.load_factor, x_front_m=r.x_front_m)
-        (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))
-    case_results.write_folder(folder, write)
-    case_results.point_latest(folder)
-    return folder
+    return write_keyed(out, f"frf_{case.name}", key, write, {case.name: case.config.to_dict()},
+                       load_factor=r.load_factor, x_front_m=r.x_front_m)

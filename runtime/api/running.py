@@ -18,7 +18,9 @@ from typing import Callable, Iterable
 from fstdyn.generated import atomic
 from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.core import metrics
 from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.provenance import provenance
 from fstdyn.runtime.report import case as case_report
 
 from .cases import Case
@@ -243,6 +245,27 @@ def _simulate_side_by_side(cases: dict[str, Case], out, log, workers: int) -> di
 def comparison_key(keys: Iterable[str]) -> str:
     """The key of a comparison: a hash of its cases' keys, in order."""
     return hashlib.sha256(json.dumps(list(keys)).encode()).hexdigest()[:16]
+
+
+def write_keyed(out: str | Path, name: str, key: str, write, configurations: dict,
+                **asked) -> Path:
+    """Fill ``out/<name>/<key>/`` atomically: write(tmp) writes the result files into the
+    temporary folder, then ``provenance.json`` records version, commit, dependency versions,
+    the `configurations` (name -> CaseConfig.to_dict()), the key and what else was `asked`;
+    ``out/<name>/latest`` points at the folder.
+
+    >>> write_keyed("results", "frf_case4", key, write, {"case4": cfg.to_dict()})  # doctest: +SKIP
+    """
+    folder = case_results.tagged_folder(Path(out), name, key)
+
+    def fill(tmp: Path) -> None:
+        write(tmp)
+        record = provenance(configurations)
+        record.update(key=key, **asked)
+        (tmp / "provenance.json").write_text(json.dumps(metrics.jsonable(record), indent=2))
+    case_results.write_folder(folder, fill)
+    case_results.point_latest(folder)
+    return folder
 
 
 def check_comparable(cases: dict[str, Case], baseline: str) -> None:
