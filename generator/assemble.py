@@ -124,19 +124,28 @@ def parameter_size(spec: ModelSpec) -> int:
     return sum(size for _, size, _, _ in parameter_layout(spec))
 
 
+#: The coupling |G_nm| / sqrt(G_nn G_mm) from which TrackMatrices.G0n keeps an entry of Phi^T Phi.
+G0N_COUPLING = 0.3
+#: Entries per row up to which Phi^T Phi is multiplied as the sparse matrix it is (uniform
+#: fasteners: 1 up to n_f modes, at most 3 above) rather than as Phi^T (Phi w) slab by slab.
+G0_SPARSE_PER_ROW = 4
+
+
 @dataclass
 class TrackMatrices:
     """Constant matrices of the rail–fastener–slab–isolator coupling (dimensionless shapes).
 
     The rail–slab products use either the dense A = Phi^T S_f (rail_products = "dense") or
     its factored form slab by slab (generator/fasteners.py, the default). G0 = Phi^T Phi is
-    diagonal for equally spaced fasteners; for an uneven layout the factored path computes
-    G0 w as Phi^T (Phi w), and G0d (its diagonal) serves the Newton-matrix approximation."""
+    sparse for equally spaced fasteners (diagonal up to n_f modes, the pairs of modes that alias
+    at the fasteners above); for an uneven layout it is dense, the factored path computes G0 w as
+    Phi^T (Phi w), and G0n (its strong entries) serves the Newton-matrix approximation."""
     kpi: np.ndarray          # k pi / l_r (1/m), k = 1..N
-    G0: np.ndarray           # Phi^T Phi (N × N, sparse: diagonal for uniform fasteners)
+    G0: np.ndarray           # Phi^T Phi (N × N; for uniform fasteners diagonal, or the alias pairs above n_f)
     A: np.ndarray            # Phi^T S_f (N × nT, dense)
     H: np.ndarray            # S_f^T S_f (nT × nT, block diagonal)
     Sg: np.ndarray           # slab shapes at the isolators (S n_iso × nT, block diagonal)
+    n_fasteners: int = 0     # along the whole rail
     factored: bool = False   # products through fA (and fPhi) instead of A (and G0)
     fA: fasteners.SlabPeriodic | None = None       # A = Phi^T S_f slab by slab
     fPhi: fasteners.SlabPeriodic | None = None     # Phi^T slab by slab (uneven layouts only)
@@ -146,23 +155,45 @@ class TrackMatrices:
         return np.ascontiguousarray(self.A.T)
 
     @property
-    def G0_diagonal(self) -> bool:
-        return bool(np.count_nonzero(self.G0 - np.diag(np.diag(self.G0))) == 0)
+    def G0_sparse(self) -> bool:
+        """True if G0 = Phi^T Phi has at most G0_SPARSE_PER_ROW entries per row: always for
+        uniform fasteners (diagonal up to n_f modes, the alias pairs above), when G0 w is a
+        sparse product and serves the Newton-matrix approximation as it is."""
+        return bool(np.count_nonzero(self.G0) <= G0_SPARSE_PER_ROW * len(self.kpi))
 
     @property
-    def G0d(self) -> np.ndarray:
-        return np.diag(np.diag(self.G0))
+    def quasi_static_from(self) -> int:
+        """Index of the first rail mode without inertia in the IDAS oracle: the first above the
+        fastener count (N when there is none; generator/newton.py)."""
+        return min(len(self.kpi), self.n_fasteners)
+
+    @property
+    def G0n(self) -> np.ndarray:
+        """The rail block of the Newton-matrix approximation: G0 among the first-order modes
+        (k >= quasi_static_from), whose velocities are algebraic and have no inertia to
+        dominate the block, and elsewhere the entries that couple two modes strongly,
+        |G_nm| >= G0N_COUPLING sqrt(G_nn G_mm). For uniform fasteners that is G0 itself
+        (diagonal, plus the pairs of modes that alias at the fasteners above n_f, whose
+        columns of Phi are equal up to sign); for an uneven layout, the first-order block and a
+        few entries per row around the aliases. With the aliases dropped the modified Newton
+        iteration does not contract."""
+        d = np.sqrt(np.abs(np.diag(self.G0)))
+        keep = np.abs(self.G0) >= G0N_COUPLING * np.outer(d, d)
+        kc = self.quasi_static_from
+        keep[kc:, kc:] = True
+        np.fill_diagonal(keep, True)
+        return np.where(keep, self.G0, 0.0)
 
     def constant_names(self) -> tuple[str, ...]:
         """The constant matrices the model's functions take (stored once, in npz)."""
         names = ["H", "Sg"]
         if self.factored:
             names += ["F2", "F2T", "QA", "QAT"]
-            names += ["G0"] if self.G0_diagonal else ["QP", "QPT"]
+            names += ["G0"] if self.G0_sparse else ["QP", "QPT"]
         else:
             names += ["G0", "A", "AT"]
-        if not self.G0_diagonal:
-            names.append("G0d")
+        if not self.G0_sparse:
+            names.append("G0n")
         return tuple(names)
 
     def constants(self) -> dict[str, np.ndarray]:
@@ -192,11 +223,12 @@ def track_matrices(spec: ModelSpec) -> TrackMatrices:
     Sg_block = beams.slab_shapes(sl.n_bending, sl.length, np.asarray(sl.isolator_positions))
     H = Sf.T @ Sf
     H[np.abs(H) < 1e-14 * np.abs(H).max()] = 0.0
-    mats = TrackMatrices(kpi=kpi, G0=G0, A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block))
+    mats = TrackMatrices(kpi=kpi, G0=G0, A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block),
+                         n_fasteners=Phi.shape[0])
     if spec.rail_products == "factored":
         mats.factored = True
         mats.fA = fasteners.slab_periodic(kpi, lay.S, sl.length, xf_local, Sf_block)
-        if not mats.G0_diagonal:
+        if not mats.G0_sparse:
             mats.fPhi = fasteners.slab_periodic(kpi, lay.S, sl.length, xf_local, np.eye(len(xf_local)))
     return mats
 
@@ -390,12 +422,12 @@ class ModelGraph:
         return fasteners.apply_transpose(self.C.F2T, self.C.QAT, w, self.lay.S, self.lay.Ms)
 
     def _rail_from_rail(self, w: ca.MX, coupled: bool = True) -> ca.MX:
-        """G0 w = Phi^T Phi w (N); its diagonal part only for coupled=False (the Newton-matrix
-        approximation keeps the rail block diagonal for an uneven layout too)."""
-        if self.mats.G0_diagonal:
+        """G0 w = Phi^T Phi w (N); its strong entries G0n only for coupled=False (the
+        Newton-matrix approximation, sparse for an uneven layout too)."""
+        if self.mats.G0_sparse:
             return ca.mtimes(self.C.G0, w)
         if not coupled:
-            return ca.mtimes(self.C.G0d, w)
+            return ca.mtimes(self.C.G0n, w)
         if not self.mats.factored:
             return ca.mtimes(self.C.G0, w)
         n_f, S = self.mats.fPhi.c, self.lay.S

@@ -6,8 +6,9 @@ through the fasteners (A = Phi^T S_f) and, in ODE form, to every other rail mode
 contact. Factorising it costs about 1 s on the default model.
 
 In DAE form (contact forces p_w algebraic) and without the rail–slab fastener coupling, J is
-sparse: diagonal for the rail (G0 = Phi^T Phi is diagonal for equally spaced fasteners; for an
-uneven layout the approximation keeps its diagonal), 5×5 blocks per slab, 10×10 per car, and
+sparse: the rail block G0 = Phi^T Phi is diagonal for equally spaced fasteners up to n_f modes,
+couples the pairs of modes that alias at the fasteners above n_f, and for an uneven layout is
+kept where it couples two modes strongly (TrackMatrices.G0n), 5×5 blocks per slab, 10×10 per car, and
 16 dense contact rows and columns. A sparse LU of it is cheap. The dropped coupling
 is weak at BDF step sizes: scaled by the Newton matrix's diagonal, the fastener block is
 K_f |A| / (cj^2 sqrt(m_q M_s)) ~ 3e-3 at h = 1e-4 s, and the modified Newton iteration takes
@@ -57,8 +58,7 @@ def quasi_static_from(graph: ModelGraph) -> int:
     count (N when there is none). Those modes alias at the fasteners (half-wavelength below the
     fastener spacing; 1.46 kHz and up with the default rail) and are hardly damped: as second-
     order states their eigenvalues lie near the imaginary axis, where BDF3–5 are unstable."""
-    n_fasteners = graph.lay.S * graph.spec.slab.fasteners_per_slab
-    return min(graph.lay.N, n_fasteners)
+    return graph.mats.quasi_static_from
 
 
 def wheel_sincos(graph: ModelGraph) -> ca.Function:

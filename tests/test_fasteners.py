@@ -150,9 +150,35 @@ def test_layouts_by_name_and_the_modes_rule():
 
 
 def test_uneven_layout_has_a_full_rail_block():
-    """Phi^T Phi is diagonal only for equally spaced fasteners: the factored path then computes
-    it slab by slab too (QP), and the Newton-matrix approximation keeps its diagonal (G0d)."""
+    """Phi^T Phi is sparse only for equally spaced fasteners: for an uneven layout the factored
+    path computes it slab by slab too (QP), and the Newton-matrix approximation keeps its strong entries (G0n)."""
     m_u = assemble.track_matrices(_spec(60, "uniform"))
     m_t = assemble.track_matrices(_spec(60, "table3"))
-    assert m_u.G0_diagonal and "QP" not in m_u.constant_names()
-    assert not m_t.G0_diagonal and {"QP", "QPT", "G0d"} <= set(m_t.constant_names())
+    assert m_u.G0_sparse and "QP" not in m_u.constant_names()
+    assert not m_t.G0_sparse and {"QP", "QPT", "G0n"} <= set(m_t.constant_names())
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_newton_rail_block_keeps_the_aliases_and_the_first_order_block(layout):
+    """Above the fastener count n_f, modes k and 2 n_f ± k have equal columns of Phi at equally
+    spaced fasteners (up to sign): Phi^T Phi couples them as strongly as each mode to itself, and
+    the Newton-matrix approximation must keep that coupling (without it IDAS stalls at its first
+    step with more than 2 n_f modes). Among the first-order modes the block is exact."""
+    n_f = N_SLABS * 10
+    m = assemble.track_matrices(_spec(2 * n_f + 30, layout))
+    G, Gn, kc = m.G0, m.G0n, m.quasi_static_from
+    assert kc == n_f and Gn.shape == G.shape
+    kept = Gn != 0
+    assert np.array_equal(Gn[kept], G[kept])                  # entries of G0, never altered
+    assert np.array_equal(Gn[kc:, kc:], G[kc:, kc:])
+    d = np.sqrt(np.abs(np.diag(G)))
+    strong = (np.abs(G) >= assemble.G0N_COUPLING * np.outer(d, d)) & (G != 0)
+    assert np.all(kept[strong])
+    if layout == "uniform":
+        assert np.array_equal(Gn, G)                          # sparse already: nothing dropped
+        assert m.G0_sparse and "QP" not in m.constant_names()  # and multiplied as it is
+        k = 10                                                # mode 11 and its aliases 109, 131
+        assert abs(G[k, 2 * n_f - k - 2]) == pytest.approx(G[k, k]) == pytest.approx(abs(G[k, 2 * n_f + k]))
+        assert np.count_nonzero(G) <= 3 * G.shape[0]
+    else:
+        assert np.count_nonzero(Gn[:kc]) < 0.2 * Gn[:kc].size  # sparse outside the first-order block

@@ -194,3 +194,26 @@ def test_first_order_modes_agree_with_the_full_model(aliased_model):
         a, b = (float(np.max(np.abs(r.outputs[name]))) for r in runs.values())
         assert a == pytest.approx(b, rel=rel), name
     assert runs["idas"].stats["nsteps"] < 0.3 / 5e-5          # long steps: the point of it
+
+
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .*:UserWarning")
+@pytest.mark.slow
+@pytest.mark.parametrize("layout", ["uniform", "table3"])
+def test_idas_beyond_twice_the_fasteners(layout):
+    """170 rail modes on 80 fasteners: modes 161–170 alias with first-order modes 150–159 (and
+    with inertial modes 1–10); IDAS runs through and agrees with Zhai, for both layouts."""
+    from dataclasses import replace
+
+    from fstdyn.generated.spec import FASTENER_LAYOUTS
+    from fstdyn.runtime.core.model import Model
+    spec = one_car_spec(n_modes=170)
+    spec = replace(spec, slab=replace(spec.slab, fastener_positions=FASTENER_LAYOUTS[layout]))
+    m = Model.load(spec)
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=spec))[0]
+    x0 = statics.solve(m, p).x
+    runs = {k: integrate.simulate(m, p, x0, 0.0, 0.3, integrate.Options(
+        method=k, progress=False, **({"dt": 2.5e-5} if k == "zhai" else {}))) for k in ("idas", "zhai")}
+    assert runs["idas"].failure is None
+    for name, rel in (("Z_r", 0.01), ("P_w", 0.02)):
+        a, b = (float(np.max(np.abs(r.outputs[name]))) for r in runs.values())
+        assert a == pytest.approx(b, rel=rel), name
