@@ -68,3 +68,39 @@ def test_restarted_chunks_agree_with_one(runs, method):
     for name, rel in (("Z_r", 1e-3), ("Z_s", 1e-3), ("P_w", 2e-3)):
         scale = _max(one, name)
         assert np.max(np.abs(r.outputs[name] - one.outputs[name])) < rel * scale, name
+
+
+def _oscillator_growth(W: float, zeta: float, steps: int = 4000) -> float:
+    """|state| after `steps` Zhai steps (dt = 1) of x'' + 2 zeta W x' + W^2 x = 0 from x = 1."""
+    x, v, a_old = 1.0, 0.0, 0.0
+    a = -W * W * x
+    for _ in range(steps):
+        x, v = x + v + a - 0.5 * a_old, v + 1.5 * a - 0.5 * a_old
+        a_old, a = a, -W * W * x - 2 * zeta * W * v
+    return abs(x) + abs(v) / W
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.05, 0.3])
+def test_zhai_limit_is_where_the_oscillator_starts_to_grow(zeta):
+    W = float(integrate.zhai_limit(zeta)[0])
+    assert 1.0 < W <= 2.0
+    assert _oscillator_growth(0.98 * W, zeta) < 10            # bounded just below the limit
+    assert not _oscillator_growth(1.02 * W, zeta) < 1e3       # growing just above it (or overflow)
+    assert integrate.zhai_limit([0.0])[0] == pytest.approx(2.0, abs=1e-5)   # the undamped limit
+
+
+def test_zhai_default_step_is_stable_and_the_limit_is_real(runs):
+    """On the reduced model the default step is the model's own (zhai_dt, a divisor of dt_out
+    within its safety factor of the limit), and a step 1.3 times the limit diverges."""
+    spec, run = reduced_run()
+    m = Model.load(spec)
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=spec, run=run))[0]
+    x0 = statics.solve(m, p).x
+    dt = runs["zhai"].stats["dt"]
+    assert dt == integrate.zhai_dt(m, p, x0)
+    limit = integrate.zhai_stability_limit(m, p, x0)
+    assert integrate.ZHAI_SAFETY * limit / 2 < dt <= integrate.ZHAI_SAFETY * limit
+    assert round(5e-4 / dt) == pytest.approx(5e-4 / dt, abs=1e-9)
+    over = integrate.simulate(m, p, x0, 0.0, 0.05, integrate.Options(
+        method="zhai", dt=1.3 * limit, dt_out=1.3 * limit, progress=False))
+    assert over.failure is not None or np.max(np.abs(over.outputs["P_w"])) > 1e7

@@ -266,11 +266,12 @@ class Case:
     def with_integrator(self, *, method: str | None = None, rtol: float | None = None,
                         atol: float | None = None, atol_v: float | None = None,
                         dt: float | None = None, dt_out: float | None = None) -> "Case":
-        """The case with another integrator: ``'cvodes'`` (default), ``'idas'`` or ``'zhai'``;
-        tolerances rtol (-), atol (m), atol_v (m/s); Zhai's step dt (s); output step dt_out (s).
+        """The case with another integrator: ``'zhai'`` (default), ``'cvodes'`` or ``'idas'``;
+        tolerances rtol (-), atol (m), atol_v (m/s); Zhai's step dt (s; default: the model's
+        stable step, 1e-4 s on the default model); output step dt_out (s).
 
-        >>> Case.table4("case1").with_integrator(method="zhai").config.integrator.method
-        'zhai'
+        >>> Case.table4("case1").with_integrator(method="cvodes").config.integrator.method
+        'cvodes'
         """
         integ = dict(self._settings.integrator)
         if method is not None:

@@ -78,7 +78,7 @@ def simulate(case: Case | str, *, method: str | None = None, out: str | Path | N
     case : Case or str
         A :class:`Case`, or a shipped name (``"case4"``) or TOML case file path.
     method : {"cvodes", "idas", "zhai"}, optional
-        The integrator (default: the case's, CVODES unless changed).
+        The integrator (default: the case's, Zhai's method unless changed).
     out : str or Path, optional
         Save the result under ``out/<case>/<key>/`` (``out/<case>/latest`` points at it) and
         reuse a result saved there with the same configuration key instead of simulating again.

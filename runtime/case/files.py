@@ -32,7 +32,7 @@ runtime/data/groups.toml) or a TOML case file. Every table of a case file is opt
     rtol = 1e-4
     atol = 1e-9
     atol_v = 1e-6               # m/s, IDAS velocity tolerance
-    dt = 1e-4                   # s, Zhai step
+    dt = 1e-4                   # s, Zhai step (left out: the model's stable step)
     dt_out = 5e-4               # s, output step (<= 5e-4: >= 2 kHz)
 
     [parameters]                # SI overrides of runtime/data/track.toml, by name

@@ -68,7 +68,7 @@ class IntegrationError(RuntimeError):
 @dataclass
 class Options:
     """Integration settings. Tolerances apply to CVODES/IDAS; dt to Zhai's method."""
-    method: str = "cvodes"
+    method: str = "zhai"          # the fastest within the accuracy bounds (docs/integrators.md)
     rtol: float = 1e-4
     atol: float = 1e-7           # absolute tolerance: IDAS displacements in m (rail modes scaled
                                  # to m by c_r); CVODES every state as it is (m, rad, m kg^0.5)
@@ -76,7 +76,7 @@ class Options:
     max_order: int = 5           # IDAS BDF order limit
     dt_out: float = 5e-4         # s, output grid (2 kHz)
     chunk: float = 0.25          # s per integrator call (CVODES/IDAS restart at each)
-    dt: float = 1e-4             # s, Zhai step (dt_out must be a multiple)
+    dt: float | None = None      # s, Zhai step (dt_out a multiple of it); None: zhai_dt's choice
     max_num_steps: int = 100000
     progress: bool = True
     solver_options: dict = field(default_factory=dict)   # passed on to CasADi's integrator
@@ -86,11 +86,14 @@ class Options:
             raise ValueError(f"method = {self.method!r}: must be one of {', '.join(METHODS)}")
         for name in ("rtol", "atol", "atol_v", "dt_out", "chunk", "dt"):
             v = getattr(self, name)
+            if name == "dt" and v is None:
+                continue
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} = {v!r}: must be a positive number")
         if self.max_order not in (1, 2, 3, 4, 5):
             raise ValueError(f"max_order = {self.max_order!r}: must be 1 to 5 (BDF order)")
-        if self.method == "zhai" and abs(self.dt_out / self.dt - round(self.dt_out / self.dt)) > 1e-9:
+        if (self.method == "zhai" and self.dt is not None
+                and abs(self.dt_out / self.dt - round(self.dt_out / self.dt)) > 1e-9):
             raise ValueError(f"dt_out = {self.dt_out} s must be a multiple of dt = {self.dt} s")
         return self
 
@@ -317,6 +320,71 @@ class ZhaiLoop:
         return out[:, -1].copy(), res[1].copy(), res[2].copy(), out
 
 
+#: Zhai's dt stays within this fraction of the stability limit of the model linearised at its
+#: static state (zhai_dt): the Hertz springs stiffen as (P / P0)^(1/3) under the dynamic wheel
+#: loads, by 6 % in frequency at 1.4 times the static load, and the rest is margin.
+ZHAI_SAFETY = 0.85
+
+
+def zhai_limit(zeta) -> np.ndarray:
+    """The largest omega dt (-) at which Zhai's method (psi = phi = 1/2) stays stable on
+    x'' + 2 zeta omega x' + omega^2 x = 0: 2 undamped, 1.81 at zeta = 0.05, falling with damping.
+    The bisection is on the spectral radius of the step's 3 × 3 amplification matrix in
+    (x, v, a_old) (rounded down to 1e-6)."""
+    zeta = np.atleast_1d(np.asarray(zeta, float))
+    lo, hi = np.zeros_like(zeta), np.full_like(zeta, 2.0 + 1e-9)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        ok = _zhai_radius(mid, zeta) <= 1.0 + 1e-12
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    return np.floor(lo * 1e6) / 1e6
+
+
+def _zhai_radius(W: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """Spectral radius of one Zhai step (dt = 1, omega = W) on the damped oscillator."""
+    k, c = -W * W, -2 * zeta * W                         # a = k x + c v
+    G = np.zeros(W.shape + (3, 3))
+    # columns: the step applied to the unit states x, v, a_old (psi = phi = 1/2)
+    G[..., 0, 0], G[..., 1, 0], G[..., 2, 0] = 1 + k, 1.5 * k, k
+    G[..., 0, 1], G[..., 1, 1], G[..., 2, 1] = 1 + c, 1 + 1.5 * c, c
+    G[..., 0, 2], G[..., 1, 2], G[..., 2, 2] = -0.5, -0.5, 0.0
+    return np.max(np.abs(np.linalg.eigvals(G)), axis=-1)
+
+
+def zhai_stability_limit(model: Model, p: np.ndarray, x0: np.ndarray) -> float:
+    """The largest stable step of Zhai's method (s) on the model linearised at x0: min over its
+    modes of zhai_limit(zeta) / omega.
+
+    The limit is set by the highest rail modes on their fasteners and the wheels on their
+    Hertz springs, so the modes are those of the rail and wheels (the exact Jacobian's rows and
+    columns of rail modes and wheel coordinates, states and velocities), each eigenvalue
+    lambda taken as a mode of omega = |lambda|, zeta = -Re(lambda) / |lambda| (1 if real).
+
+    >>> zhai_stability_limit(model, p, x0)        # 1.24e-4 s on the default model
+    """
+    J = model.dense("ode_jac", 0.0, x0, p)[0]
+    s, nd = model.dof_slices, model.n_dof
+    wheels = [s["u"].start + 10 * c + i for c in range(model.layout.n_cars) for i in range(6, 10)]
+    dofs = np.concatenate([np.arange(s["q"].start, s["q"].stop), np.asarray(wheels, int)])
+    keep = np.concatenate([dofs, dofs + nd])
+    lam = np.linalg.eigvals(J[np.ix_(keep, keep)])
+    omega = np.abs(lam)
+    lam, omega = lam[omega > 0], omega[omega > 0]
+    zeta = np.where(np.abs(lam.imag) > 0, -lam.real / omega, 1.0)
+    return float(np.min(zhai_limit(zeta) / omega))
+
+
+def zhai_dt(model: Model, p: np.ndarray, x0: np.ndarray, dt_out: float = 5e-4,
+            safety: float = ZHAI_SAFETY) -> float:
+    """Zhai's step for a run (s): the largest dt_out / k (k = 1, 2, ...) within `safety` of
+    zhai_stability_limit.
+
+    >>> dt = zhai_dt(model, p, x0)          # 1e-4 s on the default model
+    """
+    limit = safety * zhai_stability_limit(model, p, x0)
+    return dt_out / int(np.ceil(dt_out / limit * (1 - 1e-12)))
+
+
 def zhai_accelerations(model: Model, p: np.ndarray):
     """Accelerations from the generated ODE with p fixed, called through a zero-copy buffer."""
     nd = model.n_dof
@@ -363,11 +431,14 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                 if "acc" not in F_cache:
                     F_cache["acc"] = zhai_accelerations(model, p)
                     F_cache["zhai"] = ZhaiLoop.of(model, p) or zhai_chunk
-                every = int(round(opt.dt_out / opt.dt))
+                    stats["dt"] = opt.dt or zhai_dt(model, p, x0, opt.dt_out)
+                dt = stats["dt"]
+                every = int(round(opt.dt_out / dt))
                 x_new, a, a_old, Xc = F_cache["zhai"](F_cache["acc"], x, a_state[0], tc, n * every,
-                                                      opt.dt, every, first=(done == 0))
+                                                      dt, every, first=(done == 0))
                 if not np.all(np.isfinite(x_new)):
-                    raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt",
+                    raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt, or leave it "
+                                           "unset for the model's stable step",
                                            tc, x, "DIVERGED")
                 a_state = (a, a_old)
                 stats["nsteps"] = stats.get("nsteps", 0) + n * every      # SUNDIALS' names:
