@@ -161,7 +161,7 @@ def test_compiled_zhai_loop_is_the_numpy_loop(one_car_model, points):
     a_prev = {}
     for name, run in (("numpy", integrate.zhai_chunk), ("compiled", loop)):
         x1, a1, a_old1, X1 = run(acc, x, None, t, 240, 1e-4, 2, True)
-        x2, a2, a_old2, X2 = run(acc, x1, a1, t + 0.024, 30, 1e-4, 3, False)
+        x2, a2, a_old2, X2 = run(acc, x1, (a1, a_old1), t + 0.024, 30, 1e-4, 3, False)
         a_prev[name] = (x1, a1, a_old1, X1, x2, a2, a_old2, X2)
     for u, v in zip(a_prev["numpy"], a_prev["compiled"]):
         assert u.shape == v.shape and np.array_equal(u, v)

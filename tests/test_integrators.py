@@ -53,6 +53,24 @@ def test_the_run_is_not_trivial(runs):
     assert r.stats["nsteps"] > 100
 
 
+def test_zhai_chunks_are_one_run(runs):
+    """Zhai's chunks continue the two-step recursion (a and a_old carried over): four chunks
+    give the one-chunk run to round-off (each chunk counts its steps' times from its own
+    start). (Restarting each chunk with a_old = a kicked the
+    highest rail modes every chunk; at 860 modes, where mode 860 has nodes at every fastener
+    and only its modal damping, the kicks built up until the wheel force diverged.)"""
+    spec, run = reduced_run()
+    m = Model.load(spec)
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=spec, run=run))[0]
+    x0 = statics.solve(m, p).x
+    r = integrate.simulate(m, p, x0, 0.0, DURATION,
+                           integrate.Options(method="zhai", progress=False, chunk=DURATION / 4))
+    one = runs["zhai"]
+    for name in one.outputs:
+        scale = np.max(np.abs(one.outputs[name]))
+        assert np.max(np.abs(r.outputs[name] - one.outputs[name])) <= 1e-9 * scale, name
+
+
 @pytest.mark.parametrize("method", ["idas", "cvodes"])
 def test_restarted_chunks_agree_with_one(runs, method):
     """Each chunk restarts the integrator from the last state (IDAS without IDACalcIC: its z0

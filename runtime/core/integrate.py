@@ -261,13 +261,13 @@ def zhai_chunk(acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float, e
     """Zhai's explicit two-step method (psi = phi = 1/2; the first step is Euler-like), in
     NumPy: n_steps of dt seconds from state x at t0 (s); (final state, a, a_old, the states
     after every `every` steps as columns). The reference of the compiled ZhaiLoop, and its
-    stand-in when the library has none. A chunk starts with a_old = a (its first step takes
-    the accelerations as constant over the last step)."""
+    stand-in when the library has none. a_prev: the accelerations (a, a_old) the previous chunk
+    ended with, so that chunks continue the two-step recursion as one run; None at the start
+    of a run (a from the state, a_old = a)."""
     nd = len(x) // 2
     X, V = x[:nd].copy(), x[nd:].copy()
     out = []
-    a = acc(t0, X, V) if a_prev is None else a_prev
-    a_old = a
+    a, a_old = _chunk_accelerations(acc, x, t0, a_prev)
     for k in range(n_steps):
         psi = phi = 0.0 if (first and k == 0) else 0.5
         X = X + V * dt + (0.5 + psi) * a * dt * dt - psi * a_old * dt * dt
@@ -276,6 +276,16 @@ def zhai_chunk(acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float, e
         if (k + 1) % every == 0:
             out.append(np.concatenate([X, V]))
     return np.concatenate([X, V]), a, a_old, np.array(out).T
+
+
+def _chunk_accelerations(acc, x: np.ndarray, t0: float, a_prev) -> tuple:
+    """(a, a_old) at a chunk's start: the previous chunk's, or at a run's start a = a_old = the
+    accelerations of state x at t0."""
+    if a_prev is not None:
+        return a_prev
+    nd = len(x) // 2
+    a = acc(t0, x[:nd], x[nd:])
+    return a, a
 
 
 class ZhaiLoop:
@@ -300,11 +310,9 @@ class ZhaiLoop:
     def __call__(self, acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float,
                  every: int, first: bool):
         """As zhai_chunk (same arguments and results); n_steps a multiple of every."""
-        nd = self.n_x // 2
         arg, res = self.call.args, self.call.res
         arg["x"][:] = x
-        arg["a"][:] = acc(t0, x[:nd], x[nd:]) if a_prev is None else a_prev
-        arg["a_old"][:] = arg["a"]                  # as zhai_chunk: a chunk starts with a_old = a
+        arg["a"][:], arg["a_old"][:] = _chunk_accelerations(acc, x, t0, a_prev)
         arg["t0"][0], arg["dt"][0], arg["every"][0] = t0, dt, every
         arg["first"][0] = 1.0 if first else 0.0
         n_out = n_steps // every
@@ -419,7 +427,7 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
     failure = None
     x, done = x0.copy(), 0
     F_cache: dict[int, ca.Function] = {}
-    a_state = (None, None)
+    a_state = None                   # Zhai: (a, a_old) at the end of the last chunk
     # the compiled IDAS oracle has its own state layout (first-order rail modes' velocities in z)
     lay = IdasLayout(model) if opt.method == "idas" and model.idas_oracle() is not None else None
     while done < n_total:
@@ -434,7 +442,7 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                     stats["dt"] = opt.dt or zhai_dt(model, p, x0, opt.dt_out)
                 dt = stats["dt"]
                 every = int(round(opt.dt_out / dt))
-                x_new, a, a_old, Xc = F_cache["zhai"](F_cache["acc"], x, a_state[0], tc, n * every,
+                x_new, a, a_old, Xc = F_cache["zhai"](F_cache["acc"], x, a_state, tc, n * every,
                                                       dt, every, first=(done == 0))
                 if not np.all(np.isfinite(x_new)):
                     raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt, or leave it "
