@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Callable
 
 import casadi as ca
@@ -51,7 +52,7 @@ class StaleArtefactError(RuntimeError):
 @dataclass
 class Artefact:
     """What a generator builder returns and what `load` hands to the runtime."""
-    functions: dict[str, ca.Function]
+    functions: Mapping[str, ca.Function]       # on load: FunctionFiles, read on first use
     info: ModelInfo | IsolatorInfo | None = None          # the kind's part of the manifest
     texts: dict[str, str] = field(default_factory=dict)
     arrays: dict[str, "np.ndarray"] = field(default_factory=dict)
@@ -262,12 +263,11 @@ def load(kind: str, spec: dict, generate: bool = True,
         if not path.exists():
             _generate(kind, spec, key, path)
         manifest = _check(path, kind, spec, key)
-    functions = {n: _read_function(path / f"{n}{FUNCTION_SUFFIX}") for n in manifest.functions}
     arrays = {}
     if (path / "constants.npz").exists():
         with np.load(path / "constants.npz") as npz:
             arrays = {n: npz[n] for n in npz.files}
-        functions = {n: bind_constants(f, arrays) for n, f in functions.items()}
+    functions = FunctionFiles(path, manifest.functions, arrays)
     texts = {n: (path / n).read_text() for n in manifest.files
              if not n.endswith((FUNCTION_SUFFIX, ".npz", ".so"))}
     return Artefact(functions=functions, info=manifest.model or manifest.isolator, texts=texts,
@@ -301,6 +301,34 @@ def list_artefacts() -> list[StoredArtefact]:
         old = [n for n, v in now.items() if getattr(m, n) != v]
         out.append(StoredArtefact(path, m, f"outdated ({', '.join(old)} changed)" if old else ""))
     return out
+
+
+class FunctionFiles(Mapping):
+    """An artefact's stored functions by name, each read and bound to the artefact's constant
+    matrices (bind_constants) on first use: a run with the compiled library needs few of them,
+    and reading all five took 1.7 s of every load of the default model. The files' hashes are
+    checked when the artefact is loaded, before any is read.
+
+    >>> FunctionFiles(path, ("ode",), arrays)["ode"]      # doctest: +SKIP
+    """
+
+    def __init__(self, path: Path, names, arrays: dict):
+        self._path, self._names, self._arrays = path, tuple(names), arrays
+        self._loaded: dict[str, ca.Function] = {}
+
+    def __getitem__(self, name: str) -> ca.Function:
+        if name not in self._names:
+            raise KeyError(name)
+        if name not in self._loaded:
+            f = _read_function(self._path / f"{name}{FUNCTION_SUFFIX}")
+            self._loaded[name] = bind_constants(f, self._arrays) if self._arrays else f
+        return self._loaded[name]
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 def _read_function(f: Path) -> ca.Function:
