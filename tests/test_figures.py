@@ -210,7 +210,7 @@ def test_case_figures_print_ready_named_by_paper_figure(checked, tmp_path, monke
     monkeypatch.setattr(figures, "save_figure", keep)
     res = {"case1": synthetic_case("case1"), "case4": synthetic_case("case4", scale=1.2)}
     changes = {"case4": case_report.band_changes(res["case1"], res["case4"])}
-    paths = case_report.case_figures(res, tmp_path, "case1", changes)
+    paths = case_report.case_figures(res, tmp_path, "case1", changes, workers=1)   # drawn here
     # every wheel: per panel one min-max band per case and its drawn wheel (+ the limit in b)
     assert drawn["fig09_wheel_rail"] == [(2, 2), (2, 3)]
     # case 4 keeps its colour: its line in the displacement figure, its bars in the changes
@@ -403,3 +403,18 @@ def test_bands_from_few_fft_bins_are_drawn_open_with_one_legend_entry():
     labels = [t for t in ax.get_legend_handles_labels()[1] if "FFT bins" in t]
     assert labels == [f"open marker: fewer than {figures.COARSE_BINS} FFT bins in the band"]
     plt.close(fig)
+
+
+def test_case_figures_side_by_side_are_the_serial_ones(tmp_path):
+    """Drawn in two forked processes, the figures are the same files as drawn one after the
+    other in this one: the same paths, in the same order, the CSVs byte for byte."""
+    res = {"case1": synthetic_case("case1"), "case4": synthetic_case("case4", scale=1.2)}
+    changes = {"case4": case_report.band_changes(res["case1"], res["case4"])}
+    serial = case_report.case_figures(res, tmp_path / "serial", "case1", changes, workers=1)
+    forked = case_report.case_figures(res, tmp_path / "forked", "case1", changes, workers=2)
+    assert [p.relative_to(tmp_path / "forked") for p in forked] == \
+        [p.relative_to(tmp_path / "serial") for p in serial]
+    for a, b in zip(serial, forked):
+        assert b.stat().st_size > 0
+        if a.suffix == ".csv":
+            assert a.read_bytes() == b.read_bytes()

@@ -5,11 +5,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
-import os
 import pickle
 import sys
-from concurrent.futures import ProcessPoolExecutor
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -18,7 +15,7 @@ from typing import Callable, Iterable
 from fstdyn.generated import atomic
 from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
-from fstdyn.runtime.core import metrics
+from fstdyn.runtime.core import metrics, processes
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.provenance import provenance
 from fstdyn.runtime.report import case as case_report
@@ -216,14 +213,13 @@ def side_by_side(n_cases: int, log: Log | None = None) -> int:
     """How many cases `compare` simulates at once: one per core this process may use, when
     processes can be forked (they then share the loaded model) and `log` can be handed to
     them; 1 otherwise."""
-    if n_cases < 2 or "fork" not in multiprocessing.get_all_start_methods():
+    if n_cases < 2 or not processes.can_fork():
         return 1
     try:
         pickle.dumps(log)
     except Exception:                   # e.g. a lambda: its lines could not come back
         return 1
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, min(n_cases, cores or 1))
+    return min(n_cases, processes.usable_cores())
 
 
 def _simulate_forked(case: Case, out, log) -> Result:
@@ -235,11 +231,9 @@ def _simulate_forked(case: Case, out, log) -> Result:
 def _simulate_side_by_side(cases: dict[str, Case], out, log, workers: int) -> dict[str, Result]:
     """Simulate the cases in `workers` forked processes; each inherits the loaded model, so
     none loads it again."""
-    ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        jobs = {n: pool.submit(_simulate_forked, c, out, CaseLog(n, log) if log else None)
-                for n, c in cases.items()}
-        return {n: j.result() for n, j in jobs.items()}
+    jobs = [(_simulate_forked, (c, out, CaseLog(n, log) if log else None), {})
+            for n, c in cases.items()]
+    return dict(zip(cases, processes.forked_map(jobs, workers)))
 
 
 def comparison_key(keys: Iterable[str]) -> str:

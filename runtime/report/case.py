@@ -27,7 +27,7 @@ else:                                              # pragma: no cover
 
 from fstdyn.generated.spec import ModelSpec, RunSpec
 from fstdyn.runtime.case.config import CaseResult
-from fstdyn.runtime.core import groups, metrics
+from fstdyn.runtime.core import groups, metrics, processes
 from fstdyn.runtime.core.isolator import PARAMETERS
 from fstdyn.runtime.report import figures as plots
 from fstdyn.runtime.study.tables import spec_summary
@@ -483,15 +483,24 @@ def figure_meta(results: dict[str, CaseResult]) -> dict:
 
 
 def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | None = None,
-                 changes: dict | None = None) -> list[Path]:
+                 changes: dict | None = None, workers: int | None = None) -> list[Path]:
     """Figs. 7-17 style figures of one or several cases (PNG and PDF, the band spectra's
-    values in CSV) into `folder`, named as :func:`figure_stems` says."""
+    values in CSV) into `folder`, named as :func:`figure_stems` says; drawn side by side in
+    up to `workers` processes (default: one per usable core; 1 draws them in this one)."""
     folder.mkdir(parents=True, exist_ok=True)
+    jobs = figure_jobs(results, folder, baseline, changes)
+    return [p for paths in processes.forked_map(jobs, workers) for p in paths]
+
+
+def figure_jobs(results: dict[str, CaseResult], folder: Path, baseline: str | None = None,
+                changes: dict | None = None) -> list[processes.Job]:
+    """The figures of case_figures as (plot function, args, kwargs), each writing its files
+    and returning their paths."""
     names = list(results)
     first = results[baseline or names[0]]
     label = {n: describe(r) for n, r in results.items()}
     meta = figure_meta(results)
-    paths: list[Path] = []
+    jobs: list[processes.Job] = []
     ttl = ", ".join(names)
     s_irr, s_disp, s_wheel, s_acc, s_force = figure_stems(results)
     n_disp, n_acc, n_force = figure_numbers(results)
@@ -499,13 +508,12 @@ def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | N
         irr = first.summary.get("irregularity", {})
         what = (f"FRA class {irr.get('class')}, seed {irr.get('seed')}" if "class" in irr
                 else f"profile {irr.get('source')}")
-        paths += plots.plot_profile(first.arrays["irr_x"], first.arrays["irr_eta"],
-                                    folder / s_irr,
-                                    f"Vertical track irregularity ({what}; cf. Fig. 7)",
-                                    meta=figure_meta({names[0]: first}))
+        jobs.append((plots.plot_profile, (first.arrays["irr_x"], first.arrays["irr_eta"],
+                     folder / s_irr, f"Vertical track irregularity ({what}; cf. Fig. 7)"),
+                     {"meta": figure_meta({names[0]: first})}))
     usable = {n: r for n, r in results.items() if len(r.t) > 1 and "max_rail_mid_mm" in r.summary}
     if not usable:
-        return paths
+        return jobs
 
     def series(key, col=None, fn=None):
         out = {}
@@ -518,14 +526,14 @@ def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | N
     mid = first.meta["mid_index"]
     k_iso = first.meta["isolator_index"]
     obs = first.summary.get("observed", {})
-    paths += plots.plot_panels([
+    jobs.append((plots.plot_panels, ([
         {"kind": "time", "cases": series("Z_r", mid), "quantity": "rail_displacement",
          "subtitle": "rail", "limit": (4e-3,)},
         {"kind": "time", "cases": series("Z_s", mid), "quantity": "slab_displacement",
          "subtitle": "floating slab", "limit": (3e-3,)}],
         f"Vertical dynamic displacements at the observed slab's mid-point "
         f"(x = {obs.get('point_m', 3.0):g} m), {ttl} (cf. Fig. {n_disp})",
-        folder / s_disp, meta=meta)
+        folder / s_disp), {"meta": meta}))
 
     def wheels(fn=None):
         out = {}
@@ -534,38 +542,37 @@ def case_figures(results: dict[str, CaseResult], folder: Path, baseline: str | N
             y = r.outputs["P_w"][w]
             out[label[n]] = (r.t[w], fn(y, r) if fn else y, _wheel_index(r))
         return out
-    paths += plots.plot_envelopes([
+    jobs.append((plots.plot_envelopes, ([
         {"cases": wheels(), "quantity": "wheel_rail_force", "subtitle": "wheel–rail force"},
         {"cases": wheels(lambda y, r: (r.meta["P0_N"] - y) / r.meta["P0_N"]),
          "quantity": "wheel_load_reduction", "subtitle": "wheel-load reduction ratio",
          "limit": (0.65,)}],
         f"Wheel–rail system, {ttl}: every wheel, and the wheel of the largest load reduction "
-        "(cf. Fig. 9)", folder / s_wheel, meta=meta)
+        "(cf. Fig. 9)", folder / s_wheel), {"meta": meta}))
 
     def bands(key):
         return {label[n]: {"nominal_hz": _arr(r.summary["bands_hz"]), "values": _arr(r.summary[key]),
                            **({"n_bins": r.summary["bands"]["n_bins"]}
                               if "n_bins" in r.summary.get("bands", {}) else {})}
                 for n, r in usable.items() if key in r.summary}
-    paths += plots.plot_time_and_spectrum(
+    jobs.append((plots.plot_time_and_spectrum, (
         series("A_s", mid), bands("VAL_dB"),
         f"Slab vertical acceleration at the mid-point, {ttl} (cf. Fig. {n_acc})",
-        folder / s_acc, "acceleration", "val", ("time domain", "1/3-octave VAL"), meta=meta)
-    paths += plots.plot_time_and_spectrum(
+        folder / s_acc, "acceleration", "val", ("time domain", "1/3-octave VAL")), {"meta": meta}))
+    jobs.append((plots.plot_time_and_spectrum, (
         series("F_iso", k_iso), bands("isolator_force_band_N"),
         f"Supporting force of the isolator at x = {obs.get('isolator_m', 3.0):g} m, {ttl} "
         f"(cf. Fig. {n_force})", folder / s_force, "supporting_force",
-        "force_band", ("time domain", "1/3-octave spectrum"), meta=meta)
+        "force_band", ("time domain", "1/3-octave spectrum")), {"meta": meta}))
     if changes:
         ch = {label[n]: c for n, c in changes.items() if c is not None}
         styles = {label[n]: i for i, n in enumerate(results) if n in changes}   # as in the lines
         if ch:
-            paths += plots.plot_band_changes({n: c["val"] for n, c in ch.items()},
-                                             f"ΔVAL of the slab against {baseline}",
-                                             folder / "band_changes_val", kind="val", meta=meta,
-                                             styles=styles)
-            paths += plots.plot_band_changes({n: c["force"] for n, c in ch.items()},
-                                             f"Supporting-force change (isolator) against {baseline}",
-                                             folder / "band_changes_force", kind="force",
-                                             meta=meta, styles=styles)
-    return paths
+            jobs.append((plots.plot_band_changes, ({n: c["val"] for n, c in ch.items()},
+                         f"ΔVAL of the slab against {baseline}", folder / "band_changes_val"),
+                         {"kind": "val", "meta": meta, "styles": styles}))
+            jobs.append((plots.plot_band_changes, ({n: c["force"] for n, c in ch.items()},
+                         f"Supporting-force change (isolator) against {baseline}",
+                         folder / "band_changes_force"),
+                         {"kind": "force", "meta": meta, "styles": styles}))
+    return jobs

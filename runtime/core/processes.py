@@ -1,0 +1,48 @@
+"""Independent pieces of work side by side in forked processes, one per usable core.
+
+`compare` simulates its cases this way (they share the model the parent loaded) and draws its
+figures this way (Matplotlib draws on one core: seven figures one after the other were most of
+a comparison's time after the runs).
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Callable, Sequence
+
+Job = tuple[Callable[..., Any], tuple, dict]
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it).
+
+    >>> usable_cores() >= 1
+    True
+    """
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def can_fork() -> bool:
+    """True where processes can be forked (Linux, macOS): the children inherit what the parent
+    has loaded."""
+    return "fork" in multiprocessing.get_all_start_methods()
+
+
+def forked_map(jobs: Sequence[Job], workers: int | None = None) -> list:
+    """The results of fn(*args, **kwargs) for each (fn, args, kwargs) in `jobs`, in order: in up
+    to `workers` forked processes (default: usable_cores()), or one after the other when there
+    is one job, one worker, or no fork. fn must be a module-level function and its arguments
+    and result picklable; an exception in a job is raised here.
+
+    >>> forked_map([(pow, (2, 10), {}), (pow, (3, 2), {})])
+    [1024, 9]
+    """
+    n = min(len(jobs), workers or usable_cores())
+    if n <= 1 or not can_fork():
+        return [fn(*a, **k) for fn, a, k in jobs]
+    with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("fork")) as pool:
+        futures = [pool.submit(fn, *a, **k) for fn, a, k in jobs]
+        return [f.result() for f in futures]
