@@ -10,7 +10,7 @@ OUT    ?= results
 # themselves at run time (runtime/core/threads.py), for scripts and the CLI outside make.
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup run test test-all bench clean
+.PHONY: setup run test test-all bench convergence clean
 
 # Byte-compiled by compileall on every core rather than by pip one file at a time (the
 # installed packages are about 500 MB, CasADi's half of it).
@@ -50,6 +50,13 @@ bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m fstdyn.runtime.bench --out $(OUT)/bench.json
 	$(PY) -m fstdyn.runtime.bench --from $(OUT)/bench.json --markdown docs/performance.md \
 	    --before $(BEFORE)
+
+# make convergence: case 4 at 215 to 1290 rail modes, every band against the finest (about 5
+# minutes once the models exist; generating the largest takes a few minutes and several GB),
+# rendered into docs/convergence.md.
+convergence: $(STAMP)
+	MPLBACKEND=Agg $(PY) -m fstdyn.runtime.study.convergence --out $(OUT)/convergence.json \
+	    --markdown docs/convergence.md
 
 clean:
 	rm -rf $(OUT) .pytest_cache
