@@ -69,18 +69,6 @@ def _run(m, p, x0, opt, duration, repeats):
     return statistics.median(walls), res
 
 
-def _stable_zhai_dt(m, p, x0, duration, dt0=1e-4):
-    """The largest dt = dt0 / 2^k that stays bounded over the window (explicit stability)."""
-    dt = dt0
-    while dt > 1e-6:
-        opt = integrate.Options(method="zhai", dt=dt, dt_out=5e-4, progress=False, chunk=duration)
-        r = integrate.simulate(m, p, x0, 0.0, min(duration, 0.05), opt)
-        if r.failure is None and np.max(np.abs(r.outputs["P_w"])) < 10 * m.static_wheel_load():
-            return dt
-        dt /= 2
-    return dt
-
-
 def case_setup(spec: ModelSpec, case: str = "case4"):
     m = Model.load(spec)
     cfg = case_config.CaseConfig(case=case, spec=spec)
@@ -127,10 +115,10 @@ def _row(n: int, duration: float, ref_divisor: int, names: tuple[str, ...], repe
     """Case 4 with n rail modes over `duration`: each integrator's wall time per simulated second
     (construction excluded; median of `repeats`, the integrators taking turns, so that a slow
     spell of the shared machine does not fall on one of them only) and accuracy against Zhai
-    at its stable step / ref_divisor."""
+    at its default step (integrate.zhai_dt) / ref_divisor."""
     spec = replace(ModelSpec(), rail=replace(ModelSpec().rail, n_modes=n))
     m, p, x0, _ = case_setup(spec)
-    dt = _stable_zhai_dt(m, p, x0, duration)
+    dt = integrate.zhai_dt(m, p, x0)                 # the step a run takes by default
     row = {"rail_modes": n, "half_wavelength_m": m.layout.rail_length / n, "zhai_dt": dt,
            "duration_s": duration, "reference": {"method": "zhai", "dt": dt / ref_divisor}}
     ref_opt = integrate.Options(method="zhai", dt=dt / ref_divisor, progress=False, chunk=duration)
@@ -194,12 +182,12 @@ def fresh(fn, *args):
 
 def bench_modes(counts: list[int], duration: float) -> list[dict]:
     """Wall time and accuracy against rail modes on a short window (the reference is Zhai at an
-    eighth of the stable step), each count in a new process."""
+    eighth of its default step), each count in a new process."""
     return [fresh(_row, n, duration, 8, ("zhai", *IMPLICIT)) for n in counts]
 
 
 def bench_twice_full(base_modes: int, duration: float, repeats: int = 3) -> dict:
-    """The default run (case 4, whole duration) with twice the rail modes: Zhai at its stable
+    """The default run (case 4, whole duration) with twice the rail modes: Zhai at its default
     step against IDAS, each against Zhai at half that step, medians of `repeats`. CVODES
     (19 s/s at 860 modes) is left to the scan's 1 s window."""
     return _row(2 * base_modes, duration, 2, ("zhai", "idas"), repeats)
@@ -459,8 +447,9 @@ def _accuracy_cells(acc: dict | None) -> list[str]:
 
 def _label(name: str, rec: dict) -> str:
     opt = rec.get("options") or {}
-    if name == "zhai" and opt.get("dt"):
-        return f"{LABELS[name]}, dt = {_sci(opt['dt'])} s"
+    dt = opt.get("dt") or (rec.get("stats") or {}).get("dt")
+    if name == "zhai" and dt:
+        return f"{LABELS[name]}, dt = {_sci(dt)} s"
     if name != "zhai" and opt.get("rtol"):
         return f"{LABELS.get(name, name)}, rtol {_sci(opt['rtol'])}"
     return LABELS.get(name, name)
@@ -503,7 +492,7 @@ def _newton_section(n: dict) -> list[str]:
 
 def _twice_section(r: dict) -> list[str]:
     out = [f"## Twice the rail modes, the whole run: {r.get('rail_modes', '—')} modes", "",
-           f"{_fmt(r.get('duration_s'), 'g')} s simulated; Zhai at its stable step dt = "
+           f"{_fmt(r.get('duration_s'), 'g')} s simulated; Zhai at its default step dt = "
            f"{_sci(r.get('zhai_dt'))} s; errors against Zhai at dt = "
            f"{_sci((r.get('reference') or {}).get('dt'))} s; integrator construction "
            f"excluded; median of the repeats.", ""]
@@ -531,7 +520,7 @@ def _scan_section(scan: list[dict]) -> list[str]:
     dur = scan[0].get("duration_s")
     out = [f"## Rail-mode scan: {_fmt(dur, 'g')} s windows", "",
            "Wall time per simulated second (construction excluded); errors against Zhai at an "
-           "eighth of its stable step.", ""]
+           "eighth of its default step (integrate.zhai_dt).", ""]
     rows = []
     for r in scan:
         cells = [str(r["rail_modes"]), _fmt(r.get("half_wavelength_m"), ".3f", "m"),
