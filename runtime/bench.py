@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from fstdyn.generated.spec import ModelSpec
+from fstdyn.runtime import bench_commands
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import integrate, metrics, statics
@@ -249,6 +250,12 @@ def targets(report: dict) -> dict:
     ratio = wall["zhai"] / wall[best] if best else None
     out["default_explicit_over_implicit"] = {"implicit": best, "ratio": ratio, "limit": 0.5,
                                              "met": bool(ratio and ratio >= 0.5)}
+    default = integrate.Options().method
+    fastest = min((k for k in wall if wall[k] and accurate[k]), key=lambda k: wall[k], default=None)
+    if fastest and wall.get(default):
+        out["default_method_fastest_accurate"] = {
+            "default": default, "fastest_accurate": fastest, "value": wall[default] / wall[fastest],
+            "limit": 1.0, "met": default == fastest}
     out.update(issue_targets(report))
     base = report["default_run_case4"]["model"]["rail_modes"]
     twice = [r for r in report.get("rail_modes_scan", []) if r["rail_modes"] == 2 * base]
@@ -270,19 +277,28 @@ SPEED_TARGETS = {
     "rhs_factored_over_dense": (0.5, lambda r: 1.0 / r["right_hand_side"]["dense_over_factored_default"]),
     "rhs_track_x2": (2.5, lambda r: r["right_hand_side"]["along_the_track"]["x2"]),
     "rhs_track_x4": (6.0, lambda r: r["right_hand_side"]["along_the_track"]["x4"]),
+    "make_run_s": (35.0, lambda r: r["make_run"]["wall_s"] if r["make_run"]["exit_code"] == 0 else None),
+    "dynamic_design_s": (120.0, lambda r: r["dynamic_design"]["wall_s"]
+                         if r["dynamic_design"]["exit_code"] == 0 else None),
+    "studies_speedup_2_workers": (1.6, lambda r: r["studies"]["speedup"], "at least"),
+    "two_processes_rhs_speedup": (1.6, lambda r: r["studies"]["compute_scaling"]["rhs"]["speedup_2"],
+                                  "at least"),
 }
 
 
 def issue_targets(report: dict) -> dict:
-    """Each of SPEED_TARGETS the report has numbers for: value, limit (at most), met."""
+    """Each of SPEED_TARGETS the report has numbers for: value, limit (at most, or at least
+    where the entry says so), met."""
     out = {}
-    for key, (limit, value_of) in SPEED_TARGETS.items():
+    for key, (limit, value_of, *kind) in SPEED_TARGETS.items():
         try:
             v = value_of(report)
         except KeyError:
             v = None
         if v is not None:
-            out[key] = {"value": v, "limit": limit, "met": bool(v <= limit)}
+            at_least = kind == ["at least"]
+            out[key] = {"value": v, "limit": limit, "met": bool(v >= limit if at_least else v <= limit),
+                        **({"at_least": True} if at_least else {})}
     return out
 
 
@@ -311,7 +327,7 @@ def faster(r: dict) -> dict:
 RHS_SLABS = (43, 86, 172)
 
 
-def _rhs_call(spec: ModelSpec):
+def rhs_call(spec: ModelSpec):
     """The compiled ode of `spec` bound to a zero-copy buffer at the static equilibrium of case 4
     (t = 0), and its model."""
     m, p, x0, _ = case_setup(spec)
@@ -365,7 +381,7 @@ def bench_rhs(slabs=RHS_SLABS, rounds: int = 9) -> dict:
     for S in slabs:
         specs[str(S)] = replace(default, rail=replace(default.rail, n_modes=10 * S),
                                 slab=replace(default.slab, n_slabs=S))
-    calls = {k: _rhs_call(s) for k, s in specs.items()}
+    calls = {k: rhs_call(s) for k, s in specs.items()}
     times = {k: [] for k in calls}
     for _ in range(rounds):
         for k, (call, m) in calls.items():
@@ -411,6 +427,11 @@ TARGET_NAMES = {
     "rhs_factored_over_dense": "right-hand side at the default: slab by slab / as before (dense)",
     "rhs_track_x2": "right-hand side, 86 slabs and 860 modes / 43 slabs",
     "rhs_track_x4": "right-hand side, 172 slabs and 1720 modes / 43 slabs",
+    "default_method_fastest_accurate": "the default method's wall / the fastest accurate one's (default run)",
+    "make_run_s": "`make run` after the install (compare case1 case4, empty store), wall (s)",
+    "studies_speedup_2_workers": "study on the default model: 2 workers / serial, runs per minute",
+    "two_processes_rhs_speedup": "two copies of the right-hand side loop / one (what the machine allows)",
+    "dynamic_design_s": "dynamic design benchmark (optimize_dynamic.toml), wall (s)",
 }
 
 
@@ -578,6 +599,8 @@ def _target_row(key: str, t: dict, before: dict | None = None) -> list[str]:
     limit = t.get("limit")
     if key.startswith("twice"):
         limit = "> 1 (every repeat)"
+    elif t.get("at_least"):
+        limit = f"≥ {limit:g}"
     row = [TARGET_NAMES.get(key, key), _fmt(_target_value(t), ".3f"),
            limit if isinstance(limit, str) else _fmt(limit, "g"),
            "yes" if t.get("met") else "no"]
@@ -674,6 +697,7 @@ def performance_markdown(report: dict, source: str = "", before: dict | None = N
         out += _scan_section(report["rail_modes_scan"])
     if report.get("right_hand_side"):
         out += _rhs_section(report["right_hand_side"])
+    out += bench_commands.commands_markdown(report)
     if report.get("targets"):
         out += _targets_section(report["targets"], before)
     out += _footer(report)
@@ -712,6 +736,14 @@ def run_bench(a) -> dict:
     slabs = tuple(int(c) for c in a.rhs_slabs.split(",")) if a.rhs_slabs else ()
     if slabs:
         report["right_hand_side"] = fresh(bench_rhs, slabs)
+    if not a.skip_commands:
+        report["make_run"] = bench_commands.bench_make_run()
+        print(json.dumps({"make_run_s": report["make_run"]["wall_s"]}), flush=True)
+        report["studies"] = bench_commands.bench_studies()       # here: it starts processes
+        print(json.dumps({"studies_speedup": report["studies"]["speedup"]}), flush=True)
+    if not a.skip_design:
+        report["dynamic_design"] = bench_commands.bench_design()
+        print(json.dumps({"dynamic_design_s": report["dynamic_design"]["wall_s"]}), flush=True)
     report["targets"] = targets(report)
     print(json.dumps(report["targets"], indent=1), flush=True)
     report["machine"]["load_average_at_end"] = os.getloadavg()
@@ -734,6 +766,10 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-generation", action="store_true",
                     help="do not time generating the default model and twice its rail modes "
                          "from a cold store")
+    ap.add_argument("--skip-commands", action="store_true",
+                    help="do not time make run's command and the study (serial against two workers)")
+    ap.add_argument("--skip-design", action="store_true",
+                    help="do not time the dynamic design benchmark (about 10 minutes)")
     ap.add_argument("--rhs-slabs", default=",".join(map(str, RHS_SLABS)),
                     help="slab counts of the right-hand-side scaling (10 rail modes per slab; "
                          "the first is the reference); empty: skip that section")

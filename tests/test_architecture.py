@@ -8,7 +8,7 @@ runtime/ is layered, bottom to top (a module may import its own layer and those 
     study/, optimize/             3  peers: neither imports the other
     report/                       4  tables and figures (the only place that imports matplotlib)
     api/                          5  the public Python API (`import fstdyn`)
-    commands/, bench.py           6  argparse faces
+    commands/, bench*.py          6  argparse faces (bench_commands.py: the bench's whole commands)
     cli.py                        7  the `fstdyn` command
 
 core/model.py is the runtime's one door into the artefact store: no other runtime module
@@ -29,7 +29,8 @@ ROOT = Path(__file__).resolve().parent.parent
 RUNTIME = ROOT / "runtime"
 
 LAYERS = {"errors": 0, "provenance": 0, "core": 1, "case": 2, "study": 3, "optimize": 3,
-          "report": 4, "api": 5, "commands": 6, "bench": 6, "cli": 7}
+          "report": 4, "api": 5, "commands": 6, "bench": 6,
+          "bench_commands": 6, "cli": 7}
 PEERS = {("study", "optimize"), ("optimize", "study")}
 
 

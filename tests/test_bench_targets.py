@@ -86,3 +86,35 @@ def test_the_page_puts_an_earlier_reports_target_values_beside_the_new():
     assert "| target | before (2026-12-13) | value | limit | met |" in page
     idas_row = next(ln for ln in page.splitlines() if ln.startswith("| default run: IDAS"))
     assert "| 1.380 | 1.510 | 0.8 | no |" in idas_row, idas_row
+
+
+def test_whole_command_targets_and_the_default_method():
+    """make run and the design are judged on wall time (only when they exited 0), the study
+    speedup as at least 1.6; the default method must be the fastest accurate one."""
+    ok = _acc(0.0001, 0.0001, 0.01)
+    r = {"date": "2026-12-17", "default_run_case4": {"model": {"rail_modes": 430}, "integrators": {
+        "zhai": {"wall_per_simulated_s": 0.67, "accuracy_vs_reference": ok},
+        "cvodes": {"wall_per_simulated_s": 2.9, "accuracy_vs_reference": ok},
+        "idas": {"wall_per_simulated_s": 0.60, "accuracy_vs_reference": _acc(val=0.7)}}},
+        "make_run": {"command": "fstdyn compare case1 case4", "wall_s": 30.0, "exit_code": 0,
+                     "timing_lines": ["[1/4] model: generated ... in 14.0 s"],
+                     "load_average_before": [1.0, 1.0, 1.0]},
+        "dynamic_design": {"spec": "optimize_dynamic.toml", "wall_s": 100.0, "exit_code": 1},
+        "studies": {"runs": 4, "model": "default", "method": "zhai", "workers": 2,
+                    "serial": {"wall_s": 28.0, "runs_per_min": 8.6},
+                    "local_cluster": {"wall_s": 18.0, "startup_s": 1.7, "runs_per_min": 13.3,
+                                      "runs_per_min_with_startup": 12.1},
+                    "speedup": 1.55, "speedup_with_startup": 1.4,
+                    "compute_scaling": {"rhs": {"iterations": 10, "alone_s": 1.0,
+                                                "pair_s": [1.2, 1.25], "speedup_2": 1.6}}}}
+    t = bench.targets(r)
+    assert t["make_run_s"]["met"] and "dynamic_design_s" not in t          # it failed: no value
+    assert t["studies_speedup_2_workers"] == {"value": 1.55, "limit": 1.6, "met": False,
+                                              "at_least": True}
+    assert t["two_processes_rhs_speedup"]["met"]
+    d = t["default_method_fastest_accurate"]       # IDAS is faster but outside the VAL bound
+    assert d["fastest_accurate"] == "zhai" and d["met"] == (d["default"] == "zhai")
+    r["targets"] = t
+    page = bench.performance_markdown(r)
+    assert "| study on the default model: 2 workers / serial, runs per minute | 1.550 | ≥ 1.6 | no |" in page
+    assert "## `make run` after the install" in page and "generated ... in 14.0 s" in page

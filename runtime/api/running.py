@@ -200,12 +200,14 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
         key = comparison_key(results[n].key for n in order)
         folder = case_results.tagged_folder(Path(out), "compare_" + "_".join(order), key)
         written = {k: v for k, v in comp.items() if k not in ("results", "folder")}
+        t0 = time.perf_counter()
         paths = case_report.write_comparison(written, folder)
         if figures:
             paths += case_report.case_figures({n: r.raw for n, r in results.items()}, folder,
                                               ref_name, comp["band_changes"])
         case_results.point_latest(folder)
         comp["folder"], comp["paths"] = folder, paths
+        comp["write_s"] = time.perf_counter() - t0
     return comp
 
 

@@ -154,7 +154,8 @@ def run_compare(args) -> int:
     print(case_report.comparison_text(comp))
     n_fig = len([p for p in comp["paths"] if p.suffix in (".png", ".pdf")])
     print(f"\ncomparison in {folder}/: comparison.txt, .csv, .md, .json"
-          + (f", {n_fig} figure files (PNG and PDF)" if not args.no_plots else ""))
+          + (f", {n_fig} figure files (PNG and PDF)" if not args.no_plots else "")
+          + (f", written in {comp['write_s']:.1f} s" if "write_s" in comp else ""))
     bad = [r for r in comp["results"].values() if not r.complete]
     for r in bad:
         _report_failure(r)

@@ -23,21 +23,25 @@ from fstdyn.runtime.study.tasks import prepare_models
 
 # ================================================================================ benchmark
 def bench(n_runs: int = 8, workers: int = 2, method: str = "zhai", out: Path | None = None,
-          log=log_stderr) -> dict:
-    """Runs per minute on the reduced model (1 car, 13 slabs, 130 rail modes, 1.75 s), serial
-    against a LocalCluster, and the split of the time per run. Fresh study folders each time
-    (nothing reused); the LocalCluster start-up is timed separately."""
+          log=log_stderr, spec: ModelSpec | None = None, run=None,
+          model: str = "reduced: 1 car, 13 slabs, 130 rail modes, 1.75 s") -> dict:
+    """Runs per minute of case 4 over n_runs seeds, serial against a LocalCluster of `workers`,
+    and the split of the time per run: on the reduced model (1 car, 13 slabs, 130 rail modes,
+    1.75 s) unless `spec` and `run` say otherwise (`model` describes them). Fresh study folders
+    each time (nothing reused); the LocalCluster start-up is timed separately."""
     from fstdyn.generated.spec import RailSpec, RunSpec, SlabSpec, TrainSpec
     from fstdyn.runtime.core import integrate
-    spec = ModelSpec(rail=RailSpec(n_modes=130), slab=SlabSpec(n_slabs=13),
-                     train=TrainSpec(n_cars=1))
-    cfg = case_config.CaseConfig(case="case4", spec=spec, run=RunSpec(duration=1.75),
+    if spec is None:
+        spec = ModelSpec(rail=RailSpec(n_modes=130), slab=SlabSpec(n_slabs=13),
+                         train=TrainSpec(n_cars=1))
+    run = run if run is not None else RunSpec(duration=1.75)
+    cfg = case_config.CaseConfig(case="case4", spec=spec, run=run,
                                 integrator=integrate.Options(method=method, progress=False))
     t0 = time.perf_counter()
     prepare_models([spec], log)
     t_gen = time.perf_counter() - t0
     tasks = ensemble_tasks({"case4": cfg}, seed_list(n_runs))
-    report = {"model": "reduced: 1 car, 13 slabs, 130 rail modes, 1.75 s", "method": method,
+    report = {"model": model, "method": method,
               "runs": n_runs, "workers": workers, "cpu_count": os.cpu_count(),
               "model_prepare_s": t_gen}
     with tempfile.TemporaryDirectory() as tmp:
