@@ -40,10 +40,6 @@ from fstdyn.generated.store import cpu_id
 EXACT_CFLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fPIC"]
 CFLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros",
           "-fno-trapping-math", "-fPIC", "-shared"]
-#: Flags of the other generated units (the IDAS oracle and its Newton matrix, the forward
-#: derivatives): -O2 compiles them in about 60 % of the time -O3 takes, and they are not the
-#: right-hand side that Zhai's method and CVODES call at every step (that unit keeps CFLAGS).
-BULK_CFLAGS = ["-O2" if f == "-O3" else f for f in CFLAGS]
 
 _DENSE_KERNEL = '''void casadi_mtimes_dense(const casadi_real* x, casadi_int nrow_x, casadi_int ncol_x,
     const casadi_real* y, casadi_int ncol_y, casadi_real* z, casadi_int tr) {
@@ -122,32 +118,33 @@ DENSE_KERNEL = CPatch(
 
 def c_units(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | None = None,
             with_sparsity: tuple[str, ...] = ()):
-    """The library's C as translation units with their gcc flags, (unit, flags) yielded one at a
-    time (so that the first compiles while the next is generated) and compiled side by side:
-    the `functions` (the right-hand side: CFLAGS), the `plain` ones (without derivatives, e.g.
-    jac_dae_idas, which CasADi finds by name: BULK_CFLAGS), each with the Jacobian sparsity of
-    those named in `with_sparsity` (`sparsity_c`); then the forward derivatives fwd1_<name> of
-    `functions` (exact Jacobian–vector products: BULK_CFLAGS). Unpatched. Each unit holds its
-    own copy of the static helpers and constants it uses."""
-    for stem, group, flags in (("main", functions, CFLAGS), ("plain", plain or {}, BULK_CFLAGS)):
+    """The library's C as three translation units, yielded one at a time (so that the first
+    compiles while the next is generated) and compiled side by side: the `functions` (the
+    right-hand side and the outputs), the `plain` ones (without derivatives, e.g. jac_dae_idas,
+    which CasADi finds by name), each with the Jacobian sparsity of those named in
+    `with_sparsity` (`sparsity_c`); then the forward derivatives fwd1_<name> of `functions`
+    (exact Jacobian–vector products). Unpatched. Each unit holds its own copy of the static
+    helpers and constants it uses. All at CFLAGS: the IDAS unit compiles in about 60 % of the
+    time at -O2, but IDAS then ran 1.2x slower, and fwd1_ode (the design optimisation's
+    sensitivities) 1.5x."""
+    for stem, group in (("main", functions), ("plain", plain or {})):
         if not group:
             continue
         cg = ca.CodeGenerator(f"{stem}.c", {"with_header": False})   # its name prefixes exports
         for f in group.values():
             cg.add(f, False)
-        yield (cg.dump() + "".join(sparsity_c(group[n]) for n in with_sparsity if n in group),
-               flags)
+        yield cg.dump() + "".join(sparsity_c(group[n]) for n in with_sparsity if n in group)
     cg = ca.CodeGenerator("fwd.c", {"with_header": False})
     for f in functions.values():
         cg.add(f.forward(1), False)
-    yield cg.dump(), BULK_CFLAGS
+    yield cg.dump()
 
 
 def c_source(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | None = None,
              with_sparsity: tuple[str, ...] = ()) -> str:
     """The units of `c_units` as one C file (it compiles as one: no symbol is defined twice
     except the static ones, which the units then share)."""
-    return "\n".join(unit for unit, _ in c_units(functions, plain, with_sparsity))
+    return "\n".join(c_units(functions, plain, with_sparsity))
 
 
 def jacobian_blocks(f: ca.Function) -> list[ca.Sparsity]:
@@ -259,11 +256,11 @@ def start_library(functions: dict[str, ca.Function], folder: Path, name: str = "
         jobs.append((c_path, o_path, subprocess.Popen(
             [gcc, *flags, "-c", str(c_path), "-o", str(o_path)],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
-    for unit, flags in c_units(functions, plain, with_sparsity):
+    for unit in c_units(functions, plain, with_sparsity):
         for patch in patches:          # in every unit that holds its pattern (the IDAS cache: one)
             unit, n = patch.pattern.subn(patch.rewrite, unit, count=1)
             hits[patch.name] += n
-        start(unit, [f for f in flags if f != "-shared"])
+        start(unit, [f for f in CFLAGS if f != "-shared"])
     for unit in (exact or {}).values():
         start(unit, EXACT_CFLAGS)
     for patch in patches:
