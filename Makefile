@@ -12,17 +12,20 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup run test test-all bench convergence clean
 
-# Not byte-compiled at install (--no-compile): of the about 500 MB installed only what is
-# imported is compiled, on first import. Compiling it all (pip one file at a time, or compileall
-# on every core) made a fresh clone's `make test` 9-23 s slower, its tests no faster.
+# Byte-compiled by compileall on every core rather than by pip one file at a time (the
+# installed packages are about 500 MB, CasADi's half of it), leaving out the packages' own test
+# folders (a quarter of the compile time). Left to compile on first import instead, the first
+# `make run` took 15 s longer (53.7 s against 36.7 s, paired), though `make test` was faster.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -e ".[test]"
+	$(PY) -m compileall -q -j 0 -x '/tests?/' $(VENV)/lib > /dev/null
 	touch $(STAMP)
 
 # The optional xarray/NetCDF export and its tests (make test-all)
 $(XSTAMP): $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -e ".[test,xarray]"
+	$(PY) -m compileall -q -j 0 -x '/tests?/' $(VENV)/lib > /dev/null
 	touch $(XSTAMP)
 
 setup: $(STAMP)
