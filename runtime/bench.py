@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import platform
 import resource
 import statistics
@@ -31,7 +30,7 @@ from fstdyn.generated.spec import ModelSpec
 from fstdyn.runtime import bench_commands
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
-from fstdyn.runtime.core import integrate, metrics, statics
+from fstdyn.runtime.core import integrate, metrics, processes, statics
 from fstdyn.runtime.core.buffers import BufferCall
 from fstdyn.runtime.core.model import Model
 
@@ -173,12 +172,10 @@ def bench_generation(n_modes: int | None = None) -> dict:
                 "artefact_MB": size / 1e6, "load_average_1min_before": load0}
 
 
-def fresh(fn, *args):
-    """fn(*args) in a new Python process. A process that has already run other models keeps
-    their memory: in it, the 860-mode run measured IDAS 7 % slower than Zhai, against 6 %
-    faster in a new process (the two taking turns in both), so each timed section starts afresh."""
-    with multiprocessing.get_context("spawn").Pool(1) as pool:
-        return pool.apply(fn, args)
+#: Each timed section runs in a new process: a process that has already run other models keeps
+#: their memory, and in one the 860-mode run measured IDAS 7 % slower than Zhai, against 6 %
+#: faster in a new process (the two taking turns in both).
+fresh = processes.in_new_process
 
 
 def bench_modes(counts: list[int], duration: float) -> list[dict]:

@@ -20,6 +20,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from fstdyn.runtime.core import processes
+
 DATA = Path(__file__).resolve().parent / "data"
 DESIGN_SPEC = DATA / "optimize_dynamic.toml"
 #: The stage lines of a run that carry its timing.
@@ -100,8 +102,7 @@ def compute_scaling(loops: dict | None = None, rounds: int = 3) -> dict:
     for kind, n in loops.items():
         alone, pair, speedups = [], [], []
         for _ in range(rounds):
-            with ctx.Pool(1) as pool:
-                alone.append(pool.apply(_loop_seconds, (kind, n)))
+            alone.append(processes.in_new_process(_loop_seconds, kind, n))
             with ctx.Manager() as mgr, ctx.Pool(2) as pool:
                 b = mgr.Barrier(2)
                 pair.append(pool.starmap(_loop_seconds, [(kind, n, b), (kind, n, b)]))

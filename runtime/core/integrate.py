@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from fstdyn.runtime.core import linear
 from fstdyn.runtime.core.buffers import BufferCall
 from fstdyn.runtime.core.model import Model
 
@@ -372,8 +373,7 @@ def zhai_stability_limit(model: Model, p: np.ndarray, x0: np.ndarray) -> float:
     """
     J = model.dense("ode_jac", 0.0, x0, p)[0]
     s, nd = model.dof_slices, model.n_dof
-    wheels = [s["u"].start + 10 * c + i for c in range(model.layout.n_cars) for i in range(6, 10)]
-    dofs = np.concatenate([np.arange(s["q"].start, s["q"].stop), np.asarray(wheels, int)])
+    dofs = np.concatenate([np.arange(s["q"].start, s["q"].stop), linear.car_dofs(model, "wheel")])
     keep = np.concatenate([dofs, dofs + nd])
     lam = np.linalg.eigvals(J[np.ix_(keep, keep)])
     omega = np.abs(lam)

@@ -28,6 +28,17 @@ CAR_MASSES = ("M_c", "J_c", "M_t", "J_t", "M_t", "J_t", "M_w", "M_w", "M_w", "M_
 CAR_PARTS = ("body", "body", "bogie", "bogie", "bogie", "bogie", "wheel", "wheel", "wheel", "wheel")
 
 
+def car_dofs(model: Model, part: str) -> np.ndarray:
+    """Indices of every car's `part` coordinates ("body", "bogie" or "wheel", CAR_PARTS) among
+    the model's displacements.
+
+    >>> car_dofs(model, "wheel")          # the 4 wheelsets of each car       # doctest: +SKIP
+    """
+    u0 = model.dof_slices["u"].start
+    return np.array([u0 + len(CAR_PARTS) * c + i for c in range(model.layout.n_cars)
+                     for i, name in enumerate(CAR_PARTS) if name == part], int)
+
+
 @dataclass
 class OperatingPoint:
     """A loaded static equilibrium: state x (displacements, zero velocities), parameters p,
@@ -163,9 +174,7 @@ class Modes:
         Ms = lay.modes_per_slab
         o = s["T"].start + lay.observed_slab * Ms
         if part in ("body", "bogie", "wheel"):
-            car = np.array([s["u"].start + 10 * c + i for c in range(lay.n_cars)
-                            for i, name in enumerate(CAR_PARTS) if name == part], int)
-            wanted = car
+            wanted = car_dofs(model, part)
         else:
             wanted = {"rail": np.arange(s["q"].start, s["q"].stop),
                       "slabs": np.arange(s["T"].start, s["T"].stop),

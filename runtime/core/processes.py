@@ -31,6 +31,18 @@ def can_fork() -> bool:
     return "fork" in multiprocessing.get_all_start_methods()
 
 
+def in_new_process(fn: Callable[..., Any], *args):
+    """fn(*args) in a new (spawned) Python process, its result returned here: a timing or a
+    large model starts from a clean process, and its memory is gone with it. fn must be a
+    module-level function.
+
+    >>> in_new_process(pow, 2, 10)
+    1024
+    """
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(fn, args)
+
+
 def forked_map(jobs: Sequence[Job], workers: int | None = None) -> list:
     """The results of fn(*args, **kwargs) for each (fn, args, kwargs) in `jobs`, in order: in up
     to `workers` forked processes (default: usable_cores()), or one after the other when there

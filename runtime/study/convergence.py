@@ -2,7 +2,7 @@
 
 One case on the default run (80 km/h, FRA class 5, seed 1981, 6.5 s), simulated with Zhai's
 method at each rail-mode count with its own stable step (integrate.zhai_dt), every count in a
-new process; each reported quantity is compared with the finest count:
+new process (processes.in_new_process); each reported quantity is compared with the finest count:
 
 - the slab's acceleration at the observed point as VAL per third-octave band, 1–200 Hz
   (dB re 1e-6 m/s²), and the isolator force per band (dB re 1 N): the levels `simulate` reports;
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import sys
 import time
@@ -32,7 +31,7 @@ from fstdyn.generated.spec import FASTENER_LAYOUTS, ModelSpec
 from fstdyn.runtime import provenance
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
-from fstdyn.runtime.core import integrate, metrics
+from fstdyn.runtime.core import integrate, metrics, processes
 
 COUNTS = (215, 430, 645, 860, 1075, 1290)
 BOUND_DB = 0.5                  # dB per band: the integrator-agreement bound of the band levels
@@ -70,12 +69,6 @@ def run_count(n_modes: int, case: str = "case4", layout: str = "uniform") -> dic
             **{k: s[k] for k in MAXIMA},
             "VAL_dB": s["VAL_dB"], "isolator_force_dB": _db(s["isolator_force_band_N"]),
             "wheel_force_dB": _db(metrics.band_rms(P - P.mean(), fs, bands))}
-
-
-def fresh(fn, *args):
-    """fn(*args) in a new Python process (each count's model and memory gone with it)."""
-    with multiprocessing.get_context("spawn").Pool(1) as pool:
-        return pool.apply(fn, args)
 
 
 def differences(runs: list[dict]) -> dict:
@@ -215,7 +208,7 @@ def main(argv=None) -> int:
     runs = []
     for n in counts:
         print(f"{n} rail modes ...", file=sys.stderr, flush=True)
-        r = fresh(run_count, n, a.case, a.layout)
+        r = processes.in_new_process(run_count, n, a.case, a.layout)   # its memory gone after
         print(f"  dt {r['dt_s']:.3g} s, {r['wall_s']:.0f} s" + (f", FAILED: {r['failure']}" if r["failure"] else ""),
               file=sys.stderr, flush=True)
         runs.append(r)
