@@ -24,12 +24,13 @@ functions tests/test_beams.py checks against SymPy and mpmath); nothing here rec
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
 import sympy as sp
 
-from . import beams, contact, fasteners, qzs, vehicle
+from . import beams, contact, fasteners, qzs, rowwise, vehicle
 from fstdyn.generated.spec import ModelSpec, check
 from .symbolic import to_casadi
 
@@ -188,7 +189,7 @@ class TrackMatrices:
         """The constant matrices the model's functions take (stored once, in npz)."""
         names = ["H", "Sg"]
         if self.factored:
-            names += ["F2", "F2T", "QA", "QAT"]
+            names += ["SgT", "F2", "F2T", "QA", "QAT"]
             names += ["G0"] if self.G0_sparse else ["QP", "QPT"]
         else:
             names += ["G0", "A", "AT"]
@@ -196,12 +197,30 @@ class TrackMatrices:
             names.append("G0n")
         return tuple(names)
 
-    def constants(self) -> dict[str, np.ndarray]:
-        """The large matrices, passed to the emitted functions as inputs (stored once, in npz)."""
-        table = {"F2": lambda: self.fA.F2, "F2T": lambda: self.fA.F2T,
+    def _matrices(self) -> dict[str, np.ndarray]:
+        table = {"SgT": lambda: np.ascontiguousarray(self.Sg.T), "F2": lambda: self.fA.F2, "F2T": lambda: self.fA.F2T,
                  "QA": lambda: self.fA.Q, "QAT": lambda: self.fA.QT,
                  "QP": lambda: self.fPhi.Q, "QPT": lambda: self.fPhi.QT}
         return {n: table[n]() if n in table else getattr(self, n) for n in self.constant_names()}
+
+    @cached_property
+    def row_wise(self) -> dict[str, rowwise.RowWise]:
+        """The factored path's sparse constants, multiplied row by row (generator/rowwise.py);
+        the dense path ("the formulation before") keeps CasADi's sparse products."""
+        if not self.factored:
+            return {}
+        return {n: rowwise.RowWise.of(a) for n, a in self._matrices().items() if rowwise.worth_it(a)}
+
+    def input_name(self, name: str) -> str:
+        """The emitted functions' input for the matrix `name`: `<name>_rows` (its RowWise.coef)
+        if it is one of row_wise, else `name`."""
+        return f"{name}_rows" if name in self.row_wise else name
+
+    def constants(self) -> dict[str, np.ndarray]:
+        """The large matrices, passed to the emitted functions as inputs (stored once, in npz),
+        by input_name: the row-wise coefficients of those in row_wise."""
+        return {self.input_name(n): self.row_wise[n].coef if n in self.row_wise else a
+                for n, a in self._matrices().items()}
 
 
 def _mv_t(MT, v):
@@ -242,11 +261,11 @@ def multiple_angle_sines(theta: ca.MX, n: int) -> tuple[ca.MX, ca.MX]:
     correctly rounded ones, within a few units of round-off of sin(k theta) itself."""
     b = max(1, int(np.ceil(np.sqrt(n))))
     nb = -(-(n + 1) // b)                                   # blocks covering k = 0..n
-    j = ca.DM(np.arange(b)).T * theta                       # 1 × b: j theta, j = 0..b-1
-    i = ca.DM(np.arange(nb) * b) * theta                    # nb × 1: i b theta
+    j = ca.DM(np.arange(b)) * theta                         # b × 1: j theta, j = 0..b-1
+    i = ca.DM(np.arange(nb) * b).T * theta                  # 1 × nb: i b theta
     sj, cj, si, ci = ca.sin(j), ca.cos(j), ca.sin(i), ca.cos(i)
-    sin_k = ca.vec((ca.mtimes(si, cj) + ca.mtimes(ci, sj)).T)   # k = i b + j, j fastest
-    cos_k = ca.vec((ca.mtimes(ci, cj) - ca.mtimes(si, sj)).T)
+    sin_k = ca.vec(ca.mtimes(cj, si) + ca.mtimes(sj, ci))   # b × nb: k = i b + j, j fastest
+    cos_k = ca.vec(ca.mtimes(cj, ci) - ca.mtimes(sj, si))
     return sin_k[1:n + 1], cos_k[1:n + 1]
 
 
@@ -299,7 +318,7 @@ class ModelGraph:
         self.lay = lay = layout(spec)
         self.mats = mats = track_matrices(spec)
         self.consts = {n: _symbol_like(n, a) for n, a in mats.constants().items()}
-        C = self.C = type("Consts", (), self.consts)
+        self.C = type("Consts", (), self.consts)
         self.knots = irregularity_knots(spec)
         self.t = ca.MX.sym("t")
         self.x = ca.MX.sym("x", 2 * lay.n_dof)
@@ -372,17 +391,24 @@ class ModelGraph:
     def isolator_force(self) -> ca.MX:
         """Eq. 14 at every isolator (N, upward on the slab)."""
         f = _elementwise(qzs.isolator_force(), [qzs.x, qzs.xdot, qzs.Kv, qzs.alpha, qzs.L, qzs.l_hat, qzs.Cv])
-        z = ca.mtimes(self.C.Sg, self.T)
-        zd = ca.mtimes(self.C.Sg, self.Td)
+        z = self.times("Sg", self.T)
+        zd = self.times("Sg", self.Td)
         P = self.P
         return f(z, zd, P["Kv"], P["alpha"], P["L"], P["l_hat"], P["Cv"])
+
+    def times(self, name: str, v: ca.MX) -> ca.MX:
+        """The constant matrix `name` (TrackMatrices.constant_names) times v: row by row if it
+        is one of TrackMatrices.row_wise, else CasADi's product."""
+        if name in self.mats.row_wise:
+            return rowwise.matvec(self.consts[self.mats.input_name(name)], self.mats.row_wise[name], v)
+        return ca.mtimes(self.consts[name], v)
 
     def accelerations(self, p_w: ca.MX, coupled: bool = True) -> ca.MX:
         """Generalised accelerations of rail, slabs and cars for wheel forces p_w (N).
 
         coupled=False drops the rail–slab fastener coupling (the dense A blocks): what is left
         has a block-diagonal Jacobian, the Newton-matrix approximation of generator/newton.py."""
-        P, m, lay = self.P, self.C, self.lay
+        P, lay = self.P, self.lay
         q, qd, T, Td = self.q, self.qd, self.T, self.Td
         rail_mix = P["K_f"] * q + P["C_f"] * qd                  # rail side of Eq. 10
         slab_mix = P["K_f"] * T + P["C_f"] * Td                  # slab side of Eq. 10
@@ -395,9 +421,9 @@ class ModelGraph:
         if lay.Nl:
             qdd += self.c_r * ca.mtimes(self.W_load.T, P["P_load"])
         F_iso = self.isolator_force()
-        Tdd = (slab_from_rail - ca.mtimes(m.H, slab_mix)
+        Tdd = (slab_from_rail - self.times("H", slab_mix)
                - self.K_n * T - 2 * P["zeta_s"] * self.sqrt_KM_s * Td
-               - ca.mtimes(m.Sg.T, F_iso)) / self.M_s
+               - self._slab_from_isolators(F_iso)) / self.M_s
         parts = [qdd, Tdd]
         if lay.Nc:
             M_d, C, K, f_g, B = _car_matrices(P, self.spec)
@@ -408,31 +434,37 @@ class ModelGraph:
             parts.append(ca.vec(rhs / ca.repmat(M_d, 1, lay.Nc)))
         return ca.vertcat(*parts)
 
+    def _slab_from_isolators(self, F_iso: ca.MX) -> ca.MX:
+        """Sg^T F_iso (nT): the isolator forces on the slab modes."""
+        if "SgT" in self.mats.constant_names():
+            return self.times("SgT", F_iso)
+        return ca.mtimes(self.C.Sg.T, F_iso)
+
     # --- the rail–fastener products (dense or factored, spec.rail_products) -----------
     def _rail_from_slab(self, v: ca.MX) -> ca.MX:
         """A v = Phi^T S_f v (N) for slab-mode values v (nT)."""
         if not self.mats.factored:
             return _mv_t(self.C.AT, v)
-        return fasteners.apply(self.C.F2, self.C.QA, v, self.lay.S, self.lay.Ms)
+        return self.times("QA", fasteners.slab_transform(self.C.F2, v, self.lay.S, self.lay.Ms))
 
     def _slab_from_rail(self, w: ca.MX) -> ca.MX:
         """A^T w = S_f^T Phi w (nT) for rail-mode values w (N)."""
         if not self.mats.factored:
             return _mv_t(self.C.A, w)
-        return fasteners.apply_transpose(self.C.F2T, self.C.QAT, w, self.lay.S, self.lay.Ms)
+        return fasteners.slab_transform_adjoint(self.C.F2T, self.times("QAT", w), self.lay.S, self.lay.Ms)
 
     def _rail_from_rail(self, w: ca.MX, coupled: bool = True) -> ca.MX:
         """G0 w = Phi^T Phi w (N); its strong entries G0n only for coupled=False (the
         Newton-matrix approximation, sparse for an uneven layout too)."""
         if self.mats.G0_sparse:
-            return ca.mtimes(self.C.G0, w)
+            return self.times("G0", w)
         if not coupled:
-            return ca.mtimes(self.C.G0n, w)
+            return self.times("G0n", w)
         if not self.mats.factored:
             return ca.mtimes(self.C.G0, w)
         n_f, S = self.mats.fPhi.c, self.lay.S
-        at_fasteners = fasteners.apply_transpose(self.C.F2T, self.C.QPT, w, S, n_f)
-        return fasteners.apply(self.C.F2, self.C.QP, at_fasteners, S, n_f)
+        at_fasteners = fasteners.slab_transform_adjoint(self.C.F2T, self.times("QPT", w), S, n_f)
+        return self.times("QP", fasteners.slab_transform(self.C.F2, at_fasteners, S, n_f))
 
     # --- model functions ---------------------------------------------------------------
     def ode(self) -> ca.MX:

@@ -41,7 +41,10 @@ EXACT_CFLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fPIC"]
 CFLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros",
           "-fno-trapping-math", "-fPIC", "-shared"]
 
-_DENSE_KERNEL = '''void casadi_mtimes_dense(const casadi_real* x, casadi_int nrow_x, casadi_int ncol_x,
+_DENSE_KERNEL = '''typedef double fstdyn_v4 __attribute__((vector_size(32)));
+static inline fstdyn_v4 fstdyn_ld(const double* p) { fstdyn_v4 v; __builtin_memcpy(&v, p, sizeof v); return v; }
+static inline void fstdyn_st(double* p, fstdyn_v4 v) { __builtin_memcpy(p, &v, sizeof v); }
+void casadi_mtimes_dense(const casadi_real* x, casadi_int nrow_x, casadi_int ncol_x,
     const casadi_real* y, casadi_int ncol_y, casadi_real* z, casadi_int tr) {
   /* fstdyn: register accumulators, so that gcc vectorises the products */
   casadi_int i, j, k;
@@ -60,10 +63,32 @@ _DENSE_KERNEL = '''void casadi_mtimes_dense(const casadi_real* x, casadi_int nro
       z[i] += acc;
     }
   } else {
+    /* blocks of 16 and then 4 rows of z held in vector registers over the whole sum (one
+       store per entry, not one per product); each entry sums over k in order, as the plain
+       loop does */
     for (i=0; i<ncol_y; ++i) {
-      for (k=0; k<ncol_x; ++k) {
-        casadi_real yk = y[k + i*ncol_x];
-        for (j=0; j<nrow_x; ++j) z[j + i*nrow_x] += x[j + k*nrow_x] * yk;
+      const casadi_real* yi = y + i*ncol_x;
+      casadi_real* zi = z + i*nrow_x;
+      for (j=0; j+16<=nrow_x; j+=16) {
+        fstdyn_v4 a0 = fstdyn_ld(zi+j), a1 = fstdyn_ld(zi+j+4);
+        fstdyn_v4 a2 = fstdyn_ld(zi+j+8), a3 = fstdyn_ld(zi+j+12);
+        for (k=0; k<ncol_x; ++k) {
+          const casadi_real* xk = x + j + k*nrow_x;
+          casadi_real yk = yi[k];
+          a0 += fstdyn_ld(xk) * yk; a1 += fstdyn_ld(xk+4) * yk;
+          a2 += fstdyn_ld(xk+8) * yk; a3 += fstdyn_ld(xk+12) * yk;
+        }
+        fstdyn_st(zi+j, a0); fstdyn_st(zi+j+4, a1); fstdyn_st(zi+j+8, a2); fstdyn_st(zi+j+12, a3);
+      }
+      for (; j+4<=nrow_x; j+=4) {
+        fstdyn_v4 a0 = fstdyn_ld(zi+j);
+        for (k=0; k<ncol_x; ++k) a0 += fstdyn_ld(x + j + k*nrow_x) * yi[k];
+        fstdyn_st(zi+j, a0);
+      }
+      for (; j<nrow_x; ++j) {
+        casadi_real acc = zi[j];
+        for (k=0; k<ncol_x; ++k) acc += x[j + k*nrow_x] * yi[k];
+        zi[j] = acc;
       }
     }
   }

@@ -77,7 +77,7 @@ def build_model(spec_dict: dict) -> Artefact:
         jacobian_nnz=JacobianNnz(ode_jac=functions["ode_jac"].sparsity_out(0).nnz(),
                                  dae_jac_ode=functions["dae_jac"].sparsity_out(0).nnz(),
                                  dae_jac_alg=functions["dae_jac"].sparsity_out(1).nnz()),
-        constants=tuple(graph.mats.constant_names()))
+        constants=tuple(graph.mats.constants()))
     constants = graph.mats.constants()
 
     def compile_hook(folder):
@@ -92,7 +92,8 @@ def build_model(spec_dict: dict) -> Artefact:
                              with_sparsity=WITH_SPARSITY, patches=model_patches(graph.lay.n_wheels),
                              exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)})
 
-    return Artefact(functions=functions, info=info, arrays=constants,
+    # the runtime reads the slab shapes at the isolators (statics, FRFs) whatever the inputs are
+    return Artefact(functions=functions, info=info, arrays={**constants, "Sg": graph.mats.Sg},
                     texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)
 
 

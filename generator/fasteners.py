@@ -151,13 +151,22 @@ def transform_transpose(F2T: ca.MX, U: ca.MX, S: int, halve_from: int = HALVE_FR
     return ca.vertcat(Ve, Vo)[order, :]
 
 
+def slab_transform(F2: ca.MX, v: ca.MX, S: int, c: int) -> ca.MX:
+    """vec(transform) of v ordered slab by slab (index s c + m): the (2S + 2) c entries that Q
+    spreads onto the rail modes (apply)."""
+    return ca.vec(transform(F2, ca.reshape(v, c, S).T, S))
+
+
+def slab_transform_adjoint(F2T: ca.MX, u: ca.MX, S: int, c: int) -> ca.MX:
+    """The adjoint of slab_transform: S c entries ordered slab by slab for u = Q^T w."""
+    return ca.vec(transform_transpose(F2T, ca.reshape(u, 2 * (S + 1), c), S).T)
+
+
 def apply(F2: ca.MX, Q: ca.MX, v: ca.MX, S: int, c: int) -> ca.MX:
     """(Phi^T kron(I_S, B)) v for v ordered slab by slab (index s c + m); N entries."""
-    Vt = ca.reshape(v, c, S).T                                  # S × c
-    return ca.mtimes(Q, ca.vec(transform(F2, Vt, S)))
+    return ca.mtimes(Q, slab_transform(F2, v, S, c))
 
 
 def apply_transpose(F2T: ca.MX, QT: ca.MX, w: ca.MX, S: int, c: int) -> ca.MX:
     """(Phi^T kron(I_S, B))^T w for w of N entries; S c entries ordered slab by slab."""
-    U = ca.reshape(ca.mtimes(QT, w), 2 * (S + 1), c)
-    return ca.vec(transform_transpose(F2T, U, S).T)
+    return slab_transform_adjoint(F2T, ca.mtimes(QT, w), S, c)

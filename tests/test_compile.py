@@ -47,6 +47,20 @@ def test_the_library_records_applied_and_missed_patches(tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
+@pytest.mark.parametrize("n,m,k", [(37, 11, 3), (16, 5, 1), (3, 7, 2), (1, 20, 3), (64, 43, 5)])
+def test_dense_kernel_is_the_matrix_product(tmp_path, n, m, k):
+    """The patched kernel's blocks of 16 and 4 rows and its remainder, and the row-vector case."""
+    A, B = ca.MX.sym("A", n, m), ca.MX.sym("B", m, k)
+    rec = compile_library({"f": ca.Function("f", [A, B], [ca.mtimes(A, B)])}, tmp_path,
+                          patches=(DENSE_KERNEL,))
+    assert rec.patches == (PatchRecord("dense_kernel", True),)
+    g = ca.external("f", str(tmp_path / rec.library))
+    rng = np.random.default_rng(n * m * k)
+    a, b = rng.standard_normal((n, m)), rng.standard_normal((m, k))
+    assert np.allclose(np.array(g(a, b)), a @ b, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
 def test_jacobian_sparsity_by_runs_is_casadis_pattern(tmp_path):
     """The library's run-length Jacobian patterns (with_sparsity) expand to the blocks CasADi
     computes, including an empty, a dense and a scattered block; a function not named carries
