@@ -1,6 +1,8 @@
 """Builders that turn a (kind, spec) into CasADi functions for the artefact store."""
 from __future__ import annotations
 
+import casadi as ca
+
 from fstdyn.generated.manifest import (
     IsolatorInfo,
     Irregularity,
@@ -25,6 +27,33 @@ COMPILED = ("ode", "outputs")
 #: (without them CasADi takes each block as dense: 17.7 million entries for dxdot/dp), and the
 #: IDAS functions of generator/newton.py. The outputs are asked for none.
 WITH_SPARSITY = ("ode", *newton.WITH_SPARSITY)
+
+
+#: The compiled directional derivatives <name>_jvp seed the states and these scalar parameters
+#: only. Left out: the speed and the first wheel's position, which move the wheels along the
+#: irregularity spline (its derivative there rebuilds the spline's derivative coefficients, one
+#: per coefficient, at every call: most of fwd1_<name>'s cost), the moving loads and the spline
+#: coefficients themselves.
+JVP_SCALARS = tuple(n for n in assemble.SCALARS if n not in ("v", "x_front0"))
+
+
+def jvp(f: ca.Function) -> ca.Function:
+    """<name>_jvp(t, x, p, fwd_x, fwd_p) -> (f's outputs, then fwd_<output> of each): f(t, x,
+    p) (t s, x states, p parameters) and its exact derivative along the states' seed fwd_x and
+    the parameters' seed fwd_p, of which only the JVP_SCALARS entries are used (the others are
+    taken as 0). One call gives what f and fwd1_<name> give together, at about half
+    fwd1_<name>'s cost: the dynamic design's forward sensitivities (runtime/optimize/dynamic.py)."""
+    t, x, p = ca.MX.sym("t"), ca.MX.sym("x", f.size1_in(1)), ca.MX.sym("p", f.size1_in(2))
+    fwd_x, fwd_p = ca.MX.sym("fwd_x", x.numel()), ca.MX.sym("fwd_p", p.numel())
+    out = f.call([t, x, p], True, False)                  # inlined: derivatives of its graph
+    idx = [list(assemble.SCALARS).index(n) for n in JVP_SCALARS]
+    seed_p = ca.MX(p.numel(), 1)                           # structurally zero elsewhere
+    seed_p[idx] = fwd_p[idx]
+    xp, seed = ca.vertcat(x, p), ca.vertcat(fwd_x, seed_p)
+    d = [ca.jtimes(o, xp, seed) for o in out]
+    return ca.Function(f"{f.name()}_jvp", [t, x, p, fwd_x, fwd_p], [*out, *d],
+                       ["t", "x", "p", "fwd_x", "fwd_p"],
+                       [*f.name_out(), *(f"fwd_{n}" for n in f.name_out())])
 
 
 def model_patches(n_wheels: int) -> tuple:
@@ -82,13 +111,14 @@ def build_model(spec_dict: dict) -> Artefact:
 
     def compile_hook(folder):
         """ode and outputs with the constant matrices built in, compiled (the fast path), and
-        the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py) and Zhai's
-        step loop (generator/zhai.py); started,
-        and finished by the returned function (the store writes the other files meanwhile).
+        the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py), their
+        directional derivatives <name>_jvp and Zhai's step loop (generator/zhai.py); started, and
+        finished by the returned function (the store writes the other files meanwhile).
         The dae is not compiled: IDAS runs on the oracle, and statics on the interpreted dae."""
         fast = {n: bind_constants(functions[n], constants, plain=True) for n in COMPILED}
         n_p = sum(b.size for b in info.parameters)
-        return start_library(fast, folder, plain=newton.idas_functions(graph),
+        plain = {**newton.idas_functions(graph), **{f"{n}_jvp": jvp(fast[n]) for n in COMPILED}}
+        return start_library(fast, folder, plain=plain,
                              with_sparsity=WITH_SPARSITY, patches=model_patches(graph.lay.n_wheels),
                              exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)})
 

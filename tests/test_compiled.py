@@ -108,7 +108,7 @@ def test_the_library_holds_the_expected_functions(one_car_model):
     names = one_car_model.compiled_functions()
     assert names, one_car_model.manifest.get("build")
     assert set(names) == ({n for n in names if n in one_car_model.artefact.functions} | set(IDAS)
-                          | {"zhai_steps"})
+                          | {"zhai_steps", "ode_jvp", "outputs_jvp"})
 
 
 @pytest.mark.parametrize("name", ["ode", "outputs"])
@@ -116,6 +116,28 @@ def test_compiled_equals_interpreted(one_car_model, points, name):
     m = one_car_model
     _agree(m.compiled(name), m[name], points, seed=1)
     _agree(m.compiled(f"fwd1_{name}"), m[name].forward(1), points, seed=2)
+
+
+@pytest.mark.parametrize("name", ["ode", "outputs"])
+def test_compiled_jvp_is_the_forward_derivative_along_states_and_scalars(one_car_model, points, name):
+    """<name>_jvp: the function and its forward derivative along fwd_x and the JVP_SCALARS
+    entries of fwd_p, against the interpreted forward derivative with the other entries of the
+    parameters' seed (speed, start position, loads, spline coefficients) and time's set to 0."""
+    from fstdyn.generator.emit import JVP_SCALARS
+    m = one_car_model
+    f, fwd = m[name], m[name].forward(1)
+    keep = np.zeros(m.n_p)
+    keep[[m.parameter_blocks[n].start for n in JVP_SCALARS]] = 1.0
+    assert keep.sum() == len(JVP_SCALARS) and keep[m.parameter_blocks["v"].start] == 0
+    t, x, p = ca.MX.sym("t"), ca.MX.sym("x", m.n_x), ca.MX.sym("p", m.n_p)
+    dx, dp = ca.MX.sym("fwd_x", m.n_x), ca.MX.sym("fwd_p", m.n_p)
+    y = f(t, x, p)
+    y = list(y) if isinstance(y, (list, tuple)) else [y]
+    d = fwd(t, x, p, *y, 0, dx, dp * ca.DM(keep))
+    d = list(d) if isinstance(d, (list, tuple)) else [d]
+    ref = ca.Function(f"{name}_jvp_ref", [t, x, p, dx, dp], [*y, *d], ["t", "x", "p", "fwd_x", "fwd_p"],
+                      [*f.name_out(), *(f"fwd_{n}" for n in f.name_out())])
+    _agree(m.compiled(f"{name}_jvp"), ref, points, seed=3)
 
 
 def test_compiled_idas_functions_equal_the_generators(one_car_model, points):

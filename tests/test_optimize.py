@@ -143,21 +143,45 @@ def test_design_load_from_the_coupled_static_solve():
 
 
 # ------------------------------------------------------------------------------ dynamic NLP
+def _tiny_problem(method: str = "zhai"):
+    d = optimize_design.default_design("case4", free=("Kv", "alpha", "l_hat"))
+    return optimize_dynamic.DynamicProblem(design=d, spec=tiny_spec(), run=RunSpec(duration=0.3, margin=3.0),
+                                           window=(0.0, 0.3), bands=(10.0, 12.5), method=method,
+                                           rtol=1e-10, atol=1e-13)
+
+
 @pytest.fixture(scope="module")
 def tiny_evaluator():
-    d = optimize_design.default_design("case4", free=("Kv", "alpha", "l_hat"))
-    prob = optimize_dynamic.DynamicProblem(design=d, spec=tiny_spec(), run=RunSpec(duration=0.3, margin=3.0),
-                                   window=(0.0, 0.3), bands=(10.0, 12.5), rtol=1e-10, atol=1e-13)
-    return optimize_dynamic.DynamicEvaluator(prob)
+    return optimize_dynamic.DynamicEvaluator(_tiny_problem())
 
 
 @pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
 @pytest.mark.slow
-def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evaluator):
-    chk = optimize_dynamic.sensitivity_check(tiny_evaluator, h=1e-4)
+@pytest.mark.parametrize("method", optimize_dynamic.METHODS)
+def test_sensitivities_match_central_differences_of_whole_simulations(tiny_evaluator, method):
+    """Zhai's steps on the sensitivity-augmented system (the default) and CVODES's forward
+    sensitivities, each against central differences of whole simulations with its own method."""
+    ev = (tiny_evaluator if method == "zhai" else
+          optimize_dynamic.DynamicEvaluator(_tiny_problem(method), model=tiny_evaluator.model))
+    chk = optimize_dynamic.sensitivity_check(ev, h=1e-4)
     assert chk["max_relative_error"] < 1e-4, chk["relative_error"]
     A = np.array(chk["sensitivity"])
     assert np.all(np.abs(A).max(axis=1) > 0)          # every function depends on the design
+
+
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+@pytest.mark.slow
+def test_zhai_and_cvodes_designs_agree(tiny_evaluator):
+    """Objective, constraints and their gradients by Zhai's steps (compiled ode_jvp and
+    outputs_jvp) and by CVODES at tight tolerances (fwd1_ode): two integrators, two
+    derivative paths, the same numbers to well within the design's needs."""
+    cv = optimize_dynamic.DynamicEvaluator(_tiny_problem("cvodes"), model=tiny_evaluator.model)
+    w = tiny_evaluator.prob.design.scaled(optimize_design.group_values("case4"))
+    a, b = tiny_evaluator.evaluate(w, sens=True), cv.evaluate(w, sens=True)
+    assert a.f == pytest.approx(b.f, abs=0.05)       # dB: the bench's bound on the design's objective
+    assert np.allclose(a.g, b.g, rtol=2e-3)
+    D = lambda e: np.vstack([e.df, e.dg])
+    assert np.allclose(D(a), D(b), rtol=0.02, atol=0.02 * np.abs(D(b)).max())
 
 
 @pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
@@ -266,6 +290,8 @@ def test_optimize_command_dynamic_records_model_run_and_integrator(fstdyn, tmp_p
     ('kind = "moving"\n', "kind"),
     ('kind = "static"\n[constraints]\nF_req_kN = -3\n', "F_req_kN"),
     ('kind = "dynamic"\n[objective]\nbands_hz = [9.0]\n', "bands_hz"),
+    ('kind = "dynamic"\n[integrator]\nmethod = "idas"\n', "[integrator] method"),
+    ('kind = "dynamic"\n[integrator]\nmethod = "cvodes"\ndt = 1e-4\n', "[integrator] dt"),
     ('kind = "static"\n[design\n', "malformed"),
 ])
 def test_optimize_command_bad_input(fstdyn, tmp_path, capsys, text, word):

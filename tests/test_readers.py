@@ -158,7 +158,7 @@ def test_isolator_values_are_checked_alike_in_isolator_design_and_sweeps(key, va
      "[run] margin_m"),
     ("optimize", 'kind = "dynamic"\n[irregularity]\nprofile = "p.csv"\n',
      "[irregularity] profile"),
-    ("optimize", 'kind = "dynamic"\n[integrator]\nmethod = "zhai"\n', "[integrator] method"),
+    ("optimize", 'kind = "dynamic"\n[integrator]\natol_v = 1e-6\n', "[integrator] atol_v"),
 ])
 def test_a_key_this_kind_of_file_cannot_use_says_where_it_belongs(command, text, names, tmp_path):
     path = tmp_path / "f.toml"

@@ -15,6 +15,7 @@ from typing import Callable, Iterable
 from fstdyn.generated import atomic
 from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
+from fstdyn.runtime.case.run import CaseLog
 from fstdyn.runtime.core import metrics, processes
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.provenance import provenance
@@ -31,22 +32,6 @@ def stderr_log(msg: str) -> None:
     side by side do not interleave)."""
     sys.stderr.write(msg + "\n")
     sys.stderr.flush()
-
-
-class CaseLog:
-    """A log whose lines start with the case's name, so that the stage lines of cases
-    simulated in turn or side by side say which case they belong to (picklable when `log` is,
-    to reach a forked worker).
-
-    >>> CaseLog("case4", print)("[2/4] static equilibrium")
-    case4: [2/4] static equilibrium
-    """
-
-    def __init__(self, name: str, log: Log):
-        self.name, self.log = name, log
-
-    def __call__(self, msg: str) -> None:
-        self.log(f"{self.name}: {msg}")
 
 
 def saved(case: Case, out: str | Path, note: Log | None = None) -> Result | None:

@@ -8,6 +8,7 @@ import signal
 import sys
 import threading
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -17,6 +18,22 @@ from fstdyn.runtime.core import integrate, irregularity, metrics, statics
 from fstdyn.runtime.core.model import Model, artefact_path, default_values, hertz_constant, is_stored
 from fstdyn.runtime.core.threads import single_blas_thread
 from fstdyn.runtime.errors import InputError
+
+
+class CaseLog:
+    """A log whose lines start with the case's name, so that the stage lines of cases
+    simulated in turn or side by side say which case they belong to (picklable when `log` is,
+    to reach a forked worker).
+
+    >>> CaseLog("case4", print)("[2/4] static equilibrium")
+    case4: [2/4] static equilibrium
+    """
+
+    def __init__(self, name: str, log: Callable[[str], None]):
+        self.name, self.log = name, log
+
+    def __call__(self, msg: str) -> None:
+        self.log(f"{self.name}: {msg}")
 
 
 # ------------------------------------------------------------------------------ set-up

@@ -6,6 +6,7 @@ exact gradients are obtained (forward sensitivities).
 """
 from __future__ import annotations
 
+import pickle
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -18,7 +19,7 @@ import numpy as np
 from fstdyn.generated.spec import ModelSpec, RunSpec, validate_run
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
-from fstdyn.runtime.core import irregularity, metrics, statics
+from fstdyn.runtime.core import integrate, irregularity, metrics, processes, statics
 from fstdyn.runtime.core.buffers import BufferCall
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.isolator import isolator_functions
@@ -41,6 +42,10 @@ A_REF = metrics.A_REF
 #: objective signals: name -> (output, level reference, unit of the level)
 QUANTITIES = {"slab_acceleration": ("A_s", A_REF, "dB re 1e-6 m/s^2"),
               "support_force": ("F_iso_total", 1.0, "dB re 1 N")}
+
+
+#: The integrators the dynamic design's forward sensitivities run on (DynamicProblem.method).
+METHODS = ("zhai", "cvodes")
 
 
 class EvaluationError(RuntimeError):
@@ -86,8 +91,10 @@ class DynamicProblem:
     K_min: float = 1.0 * KN_PER_MM
     guard_limit: float = 3.0 * MM
     guard_grid: int = 31
-    rtol: float = 1e-6
-    atol: float = 1e-9
+    method: str = "zhai"                # or "cvodes" (BDF, functional iteration, rtol/atol)
+    dt: float | None = None             # Zhai's step (s); None: the model's stable step
+    rtol: float = 1e-6                  # CVODES only
+    atol: float = 1e-9                  # CVODES only
     dt_out: float = 5e-4
     max_iter: int = 40
     tol: float = 1e-5
@@ -162,13 +169,19 @@ class DynamicEvaluator:
     Per design w (scaled free variables): p(w); the static equilibrium by statics.solve
     (Newton, snap-through refused) and its sensitivity from the implicit function theorem,
     dz0/dw = -(da/dz)^-1 da/dp E (exact Jacobian, and the model's forward-mode derivative
-    fwd1_ode); then one CasADi CVODES integrator over the sensitivity-augmented ODE
+    fwd1_ode); then the sensitivity-augmented system
 
         x' = f(t, x, p),   S_j' = (df/dx) S_j + (df/dp) E_j,   S_j(0) = dx0/dw_j
 
-    whose right-hand side calls the model's compiled ode and its exact forward derivative
-    (no Jacobian is formed: BDF with functional iteration, the error test on x and S alike);
-    outputs and their sensitivities on the window from the outputs function and its forward
+    integrated by Zhai's method (method = "zhai", the default) or by CVODES. Zhai's steps are
+    linear in the accelerations, so the same steps on the augmented second-order system
+    (displacements [X; S_X,j], velocities [V; S_V,j], accelerations [a; S_a,j]) give the exact
+    derivatives of Zhai's solution itself: the gradient is that of the objective Ipopt sees,
+    to round-off. The accelerations' derivatives come from the model's compiled ode_jvp (the
+    ode and its derivative along the states and the isolator parameters in one call). CVODES
+    runs BDF with functional iteration on the same augmented ODE (no Jacobian formed, the
+    error test on x and S alike), its right-hand side the compiled ode and fwd1_ode.
+    Outputs and their sensitivities on the window from the outputs function and its forward
     derivative; objective and constraints by a CasADi function of the window's outputs (DFT
     band energy, KS maxima) and its exact Jacobian (reverse mode), chained to dY/dw.
     """
@@ -208,6 +221,7 @@ class DynamicEvaluator:
         self._ode_fwd = self._forward(self._ode, "ode")
         self._out_fwd = self._out.forward(1)
         self._integ: dict[bool, ca.Function] = {}
+        self._zhai: dict = {}
         self._cache: dict[bytes, DynamicEval] = {}
         self.n_sim = {"nominal": 0, "sensitivity": 0}
         self.sim_wall = {"nominal": 0.0, "sensitivity": 0.0}
@@ -323,6 +337,77 @@ class DynamicEvaluator:
                                           grid, opts)
         return self._integ[sens]
 
+    def zhai_step(self, x0: np.ndarray, p: np.ndarray) -> float:
+        """Zhai's step (s): the problem's dt, or the model's stable step at the first design
+        evaluated (integrate.zhai_dt: set by the rail and wheel modes, which the isolator
+        design does not move)."""
+        if "dt" not in self._zhai:
+            self._zhai["dt"] = self.prob.dt or integrate.zhai_dt(self.model, p, x0, self.prob.dt_out)
+            self.log(f"dynamic design: Zhai's method at dt = {self._zhai['dt']:.4g} s"
+                     + ("" if self.prob.dt else " (the model's stable step)")
+                     + '; [integrator] rtol and atol apply to method = "cvodes" only')
+        return self._zhai["dt"]
+
+    def _jvp(self) -> ca.Function:
+        """(t, x, p, fwd_x, fwd_p) -> (xdot, fwd_xdot): the compiled ode_jvp, or without one the
+        ode and its forward derivative (the same numbers, at about twice the cost)."""
+        try:
+            return self.model.compiled("ode_jvp")
+        except LookupError:
+            t, P = ca.MX.sym("t"), ca.MX.sym("p", self.model.n_p)
+            x, dx, dp = (ca.MX.sym(n, self.model.n_x if n != "fwd_p" else self.model.n_p)
+                         for n in ("x", "fwd_x", "fwd_p"))
+            fx = self._ode(t, x, P)
+            return ca.Function("ode_jvp", [t, x, P, dx, dp], [fx, self._ode_fwd(t, x, P, fx, 0, dx, dp)],
+                               ["t", "x", "p", "fwd_x", "fwd_p"], ["xdot", "fwd_xdot"])
+
+    def _sensitivity_accelerations(self, p: np.ndarray):
+        """acc(t, X, V) of the sensitivity-augmented second-order system (displacements
+        [X; S_X,1..k], velocities [V; S_V,1..k]): [a; S_a,1..k] with S_a,j = da/dx [S_X,j; S_V,j]
+        + da/dp E_j, one ode_jvp call per design variable (the first also gives a)."""
+        if "acc" not in self._zhai:
+            nd, k, f = self.model.n_dof, len(self.names), self._jvp()
+            tin, xin, pin = np.zeros(1), np.zeros(2 * nd), np.zeros(self.model.n_p)
+            calls = [BufferCall(f, {"t": tin, "x": xin, "p": pin, "fwd_p": self.E[:, j].copy()})
+                     for j in range(k)]
+
+            def accel(t_: float, X: np.ndarray, V: np.ndarray) -> np.ndarray:
+                tin[0] = t_
+                xin[:nd], xin[nd:] = X[:nd], V[:nd]
+                a = np.empty(nd * (1 + k))
+                for j, c in enumerate(calls, 1):
+                    seed = c.args["fwd_x"]
+                    seed[:nd], seed[nd:] = X[nd * j:nd * (j + 1)], V[nd * j:nd * (j + 1)]
+                    c()
+                    a[nd * j:nd * (j + 1)] = c.res[1][nd:]
+                a[:nd] = calls[0].res[0][nd:]
+                return a
+            self._zhai["acc"] = (accel, pin)
+        accel, pin = self._zhai["acc"]
+        pin[:] = p
+        return accel
+
+    def _zhai_states(self, x0: np.ndarray, p: np.ndarray, S0: np.ndarray | None = None):
+        """(states at the output times self.t[1:] as columns, laid out as the CVODES
+        integrator's [x; S_1; ...; S_k] if S0 (dx0/dw, n_x × k) is given; Zhai steps)."""
+        m, nd = self.model, self.model.n_dof
+        dt = self.zhai_step(x0, p)
+        every = int(round(self.prob.dt_out / dt))
+        n_steps = (len(self.t) - 1) * every
+        if S0 is None:
+            loop = integrate.ZhaiLoop.of(m, p) or integrate.zhai_chunk
+            X = loop(integrate.zhai_accelerations(m, p), x0, None, 0.0, n_steps, dt, every, True)[3]
+        else:
+            k = S0.shape[1]
+            xa = np.concatenate([x0[:nd], S0[:nd].T.ravel(), x0[nd:], S0[nd:].T.ravel()])
+            Xa = integrate.zhai_chunk(self._sensitivity_accelerations(p), xa, None, 0.0, n_steps,
+                                      dt, every, True)[3]
+            # rows [X; S_X,1..k; V; S_V,1..k] -> [X; V; S_X,1; S_V,1; ...]
+            X = Xa.reshape(2, 1 + k, nd, -1).transpose(1, 0, 2, 3).reshape(2 * nd * (1 + k), -1)
+        if not np.all(np.isfinite(X)):
+            raise EvaluationError(f"Zhai's method diverged at dt = {dt:.4g} s (non-finite state)")
+        return X, n_steps
+
     # --- evaluation ------------------------------------------------------------------------
     def p_of(self, w) -> np.ndarray:
         p = self.p_base.copy()
@@ -357,11 +442,16 @@ class DynamicEvaluator:
         return self._out_buf(self.t[self.win], X, p)
 
     def _outputs_fwd(self, X: np.ndarray, S: np.ndarray, p: np.ndarray, j: int) -> dict:
-        """Forward derivatives of the outputs along (S, E_j) at the window's samples."""
+        """Forward derivatives of the outputs along (S, E_j) at the window's samples: the
+        compiled outputs_jvp (or, without one, the outputs' forward derivative)."""
         if not hasattr(self, "_fwd_buf"):
-            self._fwd_buf = SampleCall(self._out_fwd, self.model.n_x, self.model.n_p,
-                                      names=self._out.name_out(), forward=True)
-        return self._fwd_buf(self.t[self.win], X, p, S, self.E[:, j])
+            try:
+                f, names = self.model.compiled("outputs_jvp"), None
+            except LookupError:
+                f, names = self._out_fwd, self._out.name_out()
+            self._fwd_buf = SampleCall(f, self.model.n_x, self.model.n_p, names=names, forward=True)
+        Y = self._fwd_buf(self.t[self.win], X, p, S, self.E[:, j])
+        return {n[4:]: v for n, v in Y.items() if n.startswith("fwd_")} or Y
 
     def _signal(self, Y: dict) -> np.ndarray:
         """The objective's signal (1 × samples): slab acceleration at the point, or the
@@ -384,20 +474,18 @@ class DynamicEvaluator:
         p = self.p_of(w)
         st = self.static(p)
         kind = "sensitivity" if sens else "nominal"
+        S0 = self.static_sensitivity(st.x, p) if sens else None
         try:
-            if sens:
-                S0 = self.static_sensitivity(st.x, p)
-                F = self._integrator(True)
-                res = F(x0=np.concatenate([st.x, S0.T.ravel()]), p=p)
+            if self.prob.method == "zhai":
+                xf, nsteps = self._zhai_states(st.x, p, S0)
             else:
-                F = self._integrator(False)
-                res = F(x0=st.x, p=p)
+                F = self._integrator(sens)
+                res = F(x0=np.concatenate([st.x, S0.T.ravel()]) if sens else st.x, p=p)
+                xf, nsteps = np.array(res["xf"]), int(F.stats().get("nsteps", 0))
         except RuntimeError as exc:
             raise EvaluationError(f"integration failed: {str(exc).splitlines()[-1][:200]}") from None
         self.n_sim[kind] += 1
-        nsteps = int(F.stats().get("nsteps", 0))
-        Xall = np.hstack([np.concatenate([st.x, S0.T.ravel()] if sens else [st.x])[:, None],
-                          np.array(res["xf"])])
+        Xall = np.hstack([np.concatenate([st.x, S0.T.ravel()] if sens else [st.x])[:, None], xf])
         Xw = Xall[:, self.win]
         Y = self._outputs(Xw[:nx], p)
         args = [self._signal(Y), Y["Z_s"], Y["Z_r"], Y["P_w"]]
@@ -569,8 +657,9 @@ class DynamicResult:
                         "bands_hz": list(pr.bands), "window": pr.window,
                         "limits": {"slab_m": pr.slab_limit, "rail_m": pr.rail_limit,
                                    "wheel_load_reduction": pr.wlr_limit},
-                        "ks_rho": pr.ks_rho, "K_min_N_m": pr.K_min, "rtol": pr.rtol,
-                        "atol": pr.atol, "dt_out": pr.dt_out, "overrides": pr.overrides},
+                        "ks_rho": pr.ks_rho, "K_min_N_m": pr.K_min, "method": pr.method,
+                        "dt_s": pr.dt, "rtol": pr.rtol, "atol": pr.atol, "dt_out": pr.dt_out,
+                        "overrides": pr.overrides},
             "optimum": self.optimum, "start": self.start, "ipopt": self.ipopt,
             "history": self.history, "evaluations": self.evaluations,
             "failures": self.failures, "model": self.model, "window": self.window,
@@ -681,7 +770,8 @@ def solve_dynamic(prob: DynamicProblem, progress: Callable[[str], None] | None =
              "iter_count": int(st.get("iter_count", 0)), "wall_s": wall,
              "wall_min": wall / 60.0, "objective_dB": float(sol["f"])}
     evals = {"simulations": dict(ev.n_sim), "simulation_wall_s": dict(ev.sim_wall),
-             "n_failures": len(failures)}
+             "n_failures": len(failures), "method": prob.method,
+             "zhai_dt_s": ev._zhai.get("dt") if prob.method == "zhai" else None}
     mdl = {"artefact": ev.model.artefact.path.name if ev.model.artefact.path else None,
            "n_states": ev.model.n_x, "n_rail_modes": ev.model.layout.n_rail_modes,
            "n_slabs": ev.model.layout.n_slabs, "n_cars": ev.model.layout.n_cars,
@@ -694,30 +784,19 @@ def solve_dynamic(prob: DynamicProblem, progress: Callable[[str], None] | None =
                          evaluations=evals, failures=failures, model=mdl, window=win)
 
 
-def full_model_check(res: DynamicResult, cases=("case1", "case4"), spec: ModelSpec | None = None,
-                     log: Callable[[str], None] | None = None, integrator=None) -> dict:
-    """Re-simulate the optimum and `cases` with the full default model (case_run.run_case) on
-    the problem's irregularity sample: safety checks, VAL per band and the combined level of the
-    objective bands (from the reported band levels), beside each case."""
-    from fstdyn.runtime.core import integrate
-    pr = res.problem
-    spec = spec or ModelSpec()
-    model, _ = case_run.load_model(spec, log)
-    opt = integrator or integrate.Options(progress=False)
-    out = {"spec": "default" if spec == ModelSpec() else spec.structural(), "runs": {}}
-    designs = [("optimum", res.optimum["values"])] + [(c, group_values(c)) for c in cases]
-    for name, vals in designs:
-        cfg = case_config.CaseConfig(case=name, isolator=dict(vals), overrides=dict(pr.overrides),
-                                    spec=spec, track_class=pr.track_class, seed=pr.seed,
-                                    band=tuple(pr.band_m), psd_k=pr.psd_k, integrator=opt)
-        r = case_run.run_case(cfg, model=model, log=log)
-        s = r.summary
-        nominal = np.asarray(s["bands_hz"], float)
-        val = np.asarray(s["VAL_dB"], float)
-        sel = [int(np.argmin(np.abs(nominal - b))) for b in pr.bands]
-        comb = 10 * np.log10(np.sum(10 ** (val[sel] / 10)))
-        out["runs"][name] = {
-            "values": vals, "complete": r.complete, "safety": s.get("safety"),
+def _full_model_run(pr: DynamicProblem, spec: ModelSpec, opt, name: str, vals: dict, log) -> dict:
+    """One design of full_model_check on the full model: its safety, maxima and band levels."""
+    model, _ = case_run.load_model(spec, None)                 # loaded by the parent already
+    cfg = case_config.CaseConfig(case=name, isolator=dict(vals), overrides=dict(pr.overrides),
+                                 spec=spec, track_class=pr.track_class, seed=pr.seed,
+                                 band=tuple(pr.band_m), psd_k=pr.psd_k, integrator=opt)
+    r = case_run.run_case(cfg, model=model, log=log)
+    s = r.summary
+    nominal = np.asarray(s["bands_hz"], float)
+    val = np.asarray(s["VAL_dB"], float)
+    sel = [int(np.argmin(np.abs(nominal - b))) for b in pr.bands]
+    comb = 10 * np.log10(np.sum(10 ** (val[sel] / 10)))
+    return {"values": vals, "complete": r.complete, "safety": s.get("safety"),
             "max_slab_mm": s.get("max_slab_slab_mm"), "max_rail_mm": s.get("max_rail_slab_mm"),
             "wheel_load_reduction": s.get("wheel_load_reduction"),
             "VAL_bands_dB": {str(b): float(val[j]) for b, j in zip(pr.bands, sel)},
@@ -727,6 +806,32 @@ def full_model_check(res: DynamicResult, cases=("case1", "case4"), spec: ModelSp
             "max_isolator_force_kN": s.get("max_isolator_force_kN"),
             "resonance_band_hz": s.get("resonance_band_hz"),
             "integration_s": s.get("timing_s", {}).get("integration")}
+
+
+def full_model_check(res: DynamicResult, cases=("case1", "case4"), spec: ModelSpec | None = None,
+                     log: Callable[[str], None] | None = None, integrator=None) -> dict:
+    """Re-simulate the optimum and `cases` with the full default model (case_run.run_case) on
+    the problem's irregularity sample: safety checks, VAL per band and the combined level of the
+    objective bands (from the reported band levels), beside each case. The runs go side by
+    side, one per usable core, in forked processes that share the loaded model (one after the
+    other when `log` cannot reach a forked worker)."""
+    from fstdyn.runtime.core import integrate
+    pr = res.problem
+    spec = spec or ModelSpec()
+    case_run.load_model(spec, log)                             # once, for every run below
+    opt = integrator or integrate.Options(progress=False)
+    out = {"spec": "default" if spec == ModelSpec() else spec.structural(), "runs": {}}
+    designs = [("optimum", res.optimum["values"])] + [(c, group_values(c)) for c in cases]
+    try:
+        pickle.dumps(log)
+        workers = None                                         # one per usable core
+    except Exception:                                          # e.g. a lambda
+        workers = 1
+    jobs = [(_full_model_run, (pr, spec, opt, name, vals,
+                               case_run.CaseLog(name, log) if log else None), {})
+            for name, vals in designs]
+    for (name, _), run in zip(designs, processes.forked_map(jobs, workers)):
+        out["runs"][name] = run
     o = out["runs"]["optimum"]
     o["safe"] = bool(o["complete"] and all(c["ok"] for c in o["safety"]))
     for c in cases:

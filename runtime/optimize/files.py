@@ -51,7 +51,8 @@ table is optional; unknown keys are errors (one line, exit status 2).
     [irregularity] class = 5, seed = 1981, band_m = [0.1, 30.0], k = 0.25
     [objective]   quantity = "slab_acceleration" (or "support_force"),
                   bands_hz = [8.0, 10.0, 12.5], point = 6 (index into slab_points; default mid)
-    [integrator]  rtol = 1e-6, atol = 1e-9, dt_out = 5e-4
+    [integrator]  method = "zhai" (default; or "cvodes"), dt (Zhai's step, s; default the
+                  model's stable step), rtol = 1e-6, atol = 1e-9 (CVODES), dt_out = 5e-4
     [parameters]  SI overrides of runtime/data/track.toml (e.g. Cv = 2400.0)
     [check]       full_model = true (re-simulate the optimum and [compare] cases with the full
                   default model), method = "cvodes"
@@ -59,7 +60,7 @@ table is optional; unknown keys are errors (one line, exit status 2).
 [model], [run], [irregularity], [integrator] and [parameters] are read by the readers case
 files and sweep files use (runtime/case/files.py), and [design] values are checked as a case
 file's [isolator]: the same bad value gets the same message in every kind of file. The keys an
-optimisation cannot use ([irregularity] profile, [integrator] method, atol_v, dt) are refused.
+optimisation cannot use ([irregularity] profile, [integrator] atol_v, method "idas") are refused.
 
 Results in DIR/<name>/: result.json, report.txt and figures (PNG and PDF).
 Exit status: 0 solved and feasible; 1 Ipopt failed or the optimum violates a constraint when
@@ -362,10 +363,17 @@ def load(path) -> tuple[str, str, object, dict]:
         kw["bands"] = tuple(float(b) for b in bl)
     if "point" in obj:
         kw["point"] = _int("[objective] point", obj["point"], where, 0)
-    case_files.refuse(d.get("integrator"), "[integrator]", ("method", "atol_v", "dt"),
-                      "only in a case or sweep file (the optimisation integrates with CVODES; "
-                      "[check] method chooses the full-model check's integrator)", where)
+    case_files.refuse(d.get("integrator"), "[integrator]", ("atol_v",),
+                      "only in a case or sweep file (IDAS's velocity tolerance; the dynamic "
+                      "design integrates with Zhai's method or CVODES)", where)
     kw.update(case_files.read_integrator(d.get("integrator", {}), where))
+    if kw.get("method", "zhai") not in optimize_dynamic.METHODS:
+        raise InputError("[integrator] method", kw["method"], " or ".join(f'"{m}"' for m in optimize_dynamic.METHODS)
+                         + " (the forward sensitivities run on these; [check] method chooses the "
+                         "full-model check's integrator)", where)
+    if "dt" in kw and kw.get("method", "zhai") != "zhai":
+        raise InputError("[integrator] dt", kw["dt"], 'only with method = "zhai" (CVODES '
+                         "chooses its own steps within rtol and atol)", where)
     kw["overrides"] = case_files.read_parameters(d.get("parameters", {}), where)
     chk = toml_table(d, "check", ("full_model", "method"), where)
     extras["full_model"] = _bool("[check] full_model", chk.get("full_model", True), where)

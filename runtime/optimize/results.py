@@ -45,8 +45,9 @@ def configuration(kind: str, name: str, prob: StaticProblem | DynamicProblem,
                   extras: dict) -> dict:
     """The full configuration of an optimisation (what its provenance records): the spec file
     and its SHA-256, the problem, and for a dynamic one the generated model's key, the
-    integrator of the sensitivities (CasADi CVODES, forward sensitivities; rtol, atol in m,
-    dt_out in s) and the full-model check (cases, integrator)."""
+    integrator of the forward sensitivities (Zhai's method with its step dt in s, None for
+    the model's stable step, or CasADi CVODES with rtol and atol in m; dt_out in s) and the
+    full-model check (cases, integrator)."""
     spec_file = extras.get("spec_file")
     rec = {"optimisation": kind, "name": name, "file": spec_file,
            "file_sha256": _file_sha256(spec_file) if spec_file else None,
@@ -54,8 +55,10 @@ def configuration(kind: str, name: str, prob: StaticProblem | DynamicProblem,
     if isinstance(prob, DynamicProblem):
         rec["model_key"] = core_model.artefact_key("model", prob.spec)[:16]
         rec["run"] = {"duration_s": prob.run.duration, "speed_kmh": prob.run.speed * 3.6}
-        rec["integrator"] = {"method": "cvodes", "sensitivities": "forward", "rtol": prob.rtol,
-                             "atol": prob.atol, "dt_out": prob.dt_out}
+        rec["integrator"] = {"method": prob.method, "sensitivities": "forward",
+                             "dt_out": prob.dt_out,
+                             **({"dt": prob.dt} if prob.method == "zhai" else
+                                {"rtol": prob.rtol, "atol": prob.atol})}
         rec["full_model_check"] = {"enabled": extras.get("full_model", True),
                                    "method": extras.get("method"),
                                    "cases": list(extras.get("cases", ()))}
