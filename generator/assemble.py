@@ -150,6 +150,8 @@ class TrackMatrices:
     factored: bool = False   # products through fA (and fPhi) instead of A (and G0)
     fA: fasteners.SlabPeriodic | None = None       # A = Phi^T S_f slab by slab
     fPhi: fasteners.SlabPeriodic | None = None     # Phi^T slab by slab (uneven layouts only)
+    H_slab: np.ndarray | None = None                # one slab's block of H (Ms × Ms)
+    Sg_slab: np.ndarray | None = None               # one slab's block of Sg (n_iso × Ms)
 
     @property
     def AT(self) -> np.ndarray:
@@ -197,6 +199,15 @@ class TrackMatrices:
             names.append("G0n")
         return tuple(names)
 
+    @property
+    def slab_blocks(self) -> dict[str, np.ndarray]:
+        """The factored path's block-diagonal constants by their one slab's block: H, Sg and
+        Sg^T are kron(I_S, B), whose product with v is B times v slab by slab (a small dense
+        product, ModelGraph.times); the dense path keeps CasADi's sparse products."""
+        if not self.factored:
+            return {}
+        return {"H": self.H_slab, "Sg": self.Sg_slab, "SgT": np.ascontiguousarray(self.Sg_slab.T)}
+
     def _matrices(self) -> dict[str, np.ndarray]:
         table = {"SgT": lambda: np.ascontiguousarray(self.Sg.T), "F2": lambda: self.fA.F2, "F2T": lambda: self.fA.F2T,
                  "QA": lambda: self.fA.Q, "QAT": lambda: self.fA.QT,
@@ -209,17 +220,24 @@ class TrackMatrices:
         the dense path ("the formulation before") keeps CasADi's sparse products."""
         if not self.factored:
             return {}
-        return {n: rowwise.RowWise.of(a) for n, a in self._matrices().items() if rowwise.worth_it(a)}
+        return {n: rowwise.RowWise.of(a) for n, a in self._matrices().items()
+                if n not in self.slab_blocks and rowwise.worth_it(a)}
 
     def input_name(self, name: str) -> str:
-        """The emitted functions' input for the matrix `name`: `<name>_rows` (its RowWise.coef)
-        if it is one of row_wise, else `name`."""
+        """The emitted functions' input for the matrix `name`: `<name>_slab` (its one slab's
+        block) if it is one of slab_blocks, `<name>_rows` (its RowWise.coef) if one of
+        row_wise, else `name`."""
+        if name in self.slab_blocks:
+            return f"{name}_slab"
         return f"{name}_rows" if name in self.row_wise else name
 
     def constants(self) -> dict[str, np.ndarray]:
         """The large matrices, passed to the emitted functions as inputs (stored once, in npz),
-        by input_name: the row-wise coefficients of those in row_wise."""
-        return {self.input_name(n): self.row_wise[n].coef if n in self.row_wise else a
+        by input_name: one slab's block of those in slab_blocks, the row-wise coefficients of
+        those in row_wise."""
+        blocks = self.slab_blocks
+        return {self.input_name(n): blocks[n] if n in blocks else
+                self.row_wise[n].coef if n in self.row_wise else a
                 for n, a in self._matrices().items()}
 
 
@@ -242,8 +260,10 @@ def track_matrices(spec: ModelSpec) -> TrackMatrices:
     Sg_block = beams.slab_shapes(sl.n_bending, sl.length, np.asarray(sl.isolator_positions))
     H = Sf.T @ Sf
     H[np.abs(H) < 1e-14 * np.abs(H).max()] = 0.0
+    H_slab = Sf_block.T @ Sf_block
+    H_slab[np.abs(H_slab) < 1e-14 * np.abs(H).max()] = 0.0
     mats = TrackMatrices(kpi=kpi, G0=G0, A=Phi.T @ Sf, H=H, Sg=np.kron(np.eye(lay.S), Sg_block),
-                         n_fasteners=Phi.shape[0])
+                         n_fasteners=Phi.shape[0], H_slab=H_slab, Sg_slab=Sg_block)
     if spec.rail_products == "factored":
         mats.factored = True
         mats.fA = fasteners.slab_periodic(kpi, lay.S, sl.length, xf_local, Sf_block)
@@ -399,8 +419,12 @@ class ModelGraph:
     def times(self, name: str, v: ca.MX) -> ca.MX:
         """The constant matrix `name` (TrackMatrices.constant_names) times v: row by row if it
         is one of TrackMatrices.row_wise, else CasADi's product."""
-        if name in self.mats.row_wise:
-            return rowwise.matvec(self.consts[self.mats.input_name(name)], self.mats.row_wise[name], v)
+        mats = self.mats
+        if name in mats.slab_blocks:
+            B = self.consts[mats.input_name(name)]
+            return ca.vec(ca.mtimes(B, ca.reshape(v, B.size2(), self.lay.S)))
+        if name in mats.row_wise:
+            return rowwise.matvec(self.consts[mats.input_name(name)], mats.row_wise[name], v)
         return ca.mtimes(self.consts[name], v)
 
     def accelerations(self, p_w: ca.MX, coupled: bool = True) -> ca.MX:
