@@ -38,12 +38,14 @@ class SlabPeriodic:
     """Phi^T kron(I_S, B) in factored form: constant F2 and Q, and their transposes."""
     S: int                # slabs
     c: int                # columns of B (per slab)
-    F2: np.ndarray        # [sin; cos](s r pi / S0), r = 0..S0, s = 0..S0-1, S0 = odd_part(S)
+    F2: np.ndarray        # folded_transform_matrix(S0), S0 = odd_part(S)
     Q: np.ndarray         # N × (2S + 2) c: sigma_k CB[k, m] and DB[k, m] at residue r_k
 
     @property
     def F2T(self) -> np.ndarray:
-        return np.ascontiguousarray(self.F2.T)
+        """[F_A^T, F_B^T] of F2 = [F_A, F_B] (transform_transpose)."""
+        n = self.F2.shape[1] // 2
+        return np.hstack([self.F2[:, :n].T, self.F2[:, n:].T])
 
     @property
     def QT(self) -> np.ndarray:
@@ -83,6 +85,28 @@ def slab_transform_matrix(S: int) -> np.ndarray:
     return F2
 
 
+def _halves(S: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """The rows of the dense transform (sine rows r = 0..S, then cosine rows) that the folded
+    product takes from the differences V[s] - V[S - s] (set A: sines of even r, cosines of odd
+    r) and from the sums V[s] + V[S - s] (set B: the others), and the pair count h."""
+    r = np.arange(S + 1)
+    A = np.concatenate([r[r % 2 == 0], S + 1 + r[r % 2 == 1]])
+    B = np.concatenate([r[r % 2 == 1], S + 1 + r[r % 2 == 0]])
+    return A, B, (S - 1) // 2
+
+
+def folded_transform_matrix(S: int) -> np.ndarray:
+    """The dense transform folded over the slab pairs (s, S - s): [F_A, F_B], each (S + 1) ×
+    (h + 1 + [S even]) for h = (S - 1) // 2 pairs: columns s = 1..h (on the differences for the
+    rows A of _halves, on the sums for B), then s = 0 and, for even S, s = S / 2. Because
+    sin(pi (S - s) r / S) = -(-1)^r sin(pi s r / S) and cos(pi (S - s) r / S) = (-1)^r
+    cos(pi s r / S), half the multiply-adds of slab_transform_matrix give the same values."""
+    F = slab_transform_matrix(S)
+    A, B, h = _halves(S)
+    cols = list(range(1, h + 1)) + [0] + ([S // 2] if S % 2 == 0 else [])
+    return np.hstack([F[A][:, cols], F[B][:, cols]])
+
+
 def fold(n_modes: int, S: int) -> tuple[np.ndarray, np.ndarray]:
     """(r_k, sigma_k) for k = 1..n_modes: sin(s k pi / S) = sigma_k sin(s r_k pi / S) and
     cos(s k pi / S) = cos(s r_k pi / S) for every integer s, with r_k in 0..S."""
@@ -99,7 +123,7 @@ def slab_periodic(kpi: np.ndarray, S: int, L_s: float, x_local, B: np.ndarray) -
     phi = np.outer(kpi, x_local)                               # N × n_f
     CB, DB = np.cos(phi) @ B, np.sin(phi) @ B                  # N × c
     r, sigma = fold(N, S)
-    F2 = slab_transform_matrix(odd_part(S))
+    F2 = folded_transform_matrix(odd_part(S))
     R = S + 1
     Q = np.zeros((N, 2 * R * c))
     rows = np.arange(N)
@@ -115,12 +139,46 @@ def _twiddles(S: int, c: int) -> tuple[ca.DM, ca.DM]:
     return ca.DM(np.tile(np.cos(ang)[:, None], (1, c))), ca.DM(np.tile(np.sin(ang)[:, None], (1, c)))
 
 
+def _pairs(V: ca.MX, S: int) -> tuple[ca.MX, ca.MX]:
+    """The folded product's inputs from V (S × c): [V[s] - V[S - s]; V[0]; (V[S/2])] and
+    [V[s] + V[S - s]; V[0]; (V[S/2])], s = 1..h."""
+    h = (S - 1) // 2
+    single = [V[0:1, :]] + ([V[S // 2:S // 2 + 1, :]] if S % 2 == 0 else [])
+    if h == 0:
+        return ca.vertcat(*single), ca.vertcat(*single)
+    lo, hi = V[1:h + 1, :], V[list(range(S - 1, S - h - 1, -1)), :]
+    return ca.vertcat(lo - hi, *single), ca.vertcat(lo + hi, *single)
+
+
+def _folded(F2: ca.MX, V: ca.MX, S: int) -> ca.MX:
+    """The dense transform of V (S × c) through the folded matrix F2 = [F_A, F_B]."""
+    A, B, _ = _halves(S)
+    n = F2.size2() // 2
+    XA, XB = _pairs(V, S)
+    Y = ca.vertcat(ca.mtimes(F2[:, :n], XA), ca.mtimes(F2[:, n:], XB))
+    return Y[np.argsort(np.concatenate([A, B])).tolist(), :]
+
+
+def _folded_adjoint(F2T: ca.MX, U: ca.MX, S: int) -> ca.MX:
+    """The adjoint of _folded: S × c from U ((2S + 2) × c), F2T = [F_A^T, F_B^T]."""
+    A, B, h = _halves(S)
+    XA = ca.mtimes(F2T[:, :S + 1], U[A.tolist(), :])
+    XB = ca.mtimes(F2T[:, S + 1:], U[B.tolist(), :])
+    single = XA[h:, :] + XB[h:, :]                       # V[0] (and V[S/2])
+    if h == 0:
+        return single
+    M, P = XA[:h, :], XB[:h, :]
+    hi = (P - M)[list(range(h - 1, -1, -1)), :]           # V[S - h], ..., V[S - 1]
+    return ca.vertcat(single[0:1, :], P + M, single[1:, :], hi)
+
+
 def transform(F2: ca.MX, V: ca.MX, S: int, halve_from: int = HALVE_FROM) -> ca.MX:
     """[sin; cos] parts of Y[r] = sum_s V[s] e^(i pi s r / S), r = 0..S, for V (S × c):
     (2S + 2) × c. Even S of at least `halve_from`: from the transforms of the even and the odd
-    slabs (half length); F2 is the dense transform of length odd_part(S, halve_from)."""
+    slabs (half length); F2 is the folded dense transform of length odd_part(S, halve_from)
+    (folded_transform_matrix)."""
     if S % 2 or S < halve_from:
-        return ca.mtimes(F2, V)
+        return _folded(F2, V, S)
     h, c = S // 2, V.size2()
     E = transform(F2, V[0::2, :], h, halve_from)
     O = transform(F2, V[1::2, :], h, halve_from)
@@ -136,7 +194,7 @@ def transform(F2: ca.MX, V: ca.MX, S: int, halve_from: int = HALVE_FROM) -> ca.M
 def transform_transpose(F2T: ca.MX, U: ca.MX, S: int, halve_from: int = HALVE_FROM) -> ca.MX:
     """The adjoint of transform: for U ((2S + 2) × c, sine rows first), S × c."""
     if S % 2 or S < halve_from:
-        return ca.mtimes(F2T, U)
+        return _folded_adjoint(F2T, U, S)
     h, c = S // 2, U.size2()
     Us, Uc = U[:S + 1, :], U[S + 1:, :]
     tc, ts = _twiddles(S, c)

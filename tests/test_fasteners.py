@@ -106,16 +106,21 @@ def test_multiple_angle_sines_match_libm():
             assert np.max(np.abs(c - np.cos(k * th))) < 1e-12
 
 
-@pytest.mark.parametrize("S", [1, 3, 8, 12])
-def test_slab_transform_and_its_adjoint(S):
-    """The halving transform equals the dense [sin; cos](s r pi / S), and its adjoint the
-    transposed matrix, for odd S, a power of two and S = 4 · 3."""
-    F2 = fasteners.slab_transform_matrix(fasteners.odd_part(S, halve_from=2))
+@pytest.mark.parametrize("S, halve_from", [(1, 2), (3, 2), (8, 2), (12, 2), (43, 2), (2, 16),
+                                           (6, 16), (8, 16), (86, 16)])
+def test_slab_transform_and_its_adjoint(S, halve_from):
+    """The halving transform over the folded dense one equals the dense [sin; cos](s r pi / S),
+    and its adjoint the transposed matrix: odd S, a power of two and S = 4 · 3 halved down to
+    1 or 3 (halve_from=2), even lengths left dense (folded with the single s = S / 2), and the
+    default's 43 and 86 slabs."""
+    S0 = fasteners.odd_part(S, halve_from=halve_from)
+    F2 = fasteners.folded_transform_matrix(S0)
+    n = F2.shape[1] // 2
+    F2T = np.hstack([F2[:, :n].T, F2[:, n:].T])
     dense = fasteners.slab_transform_matrix(S)
     V, U = ca.MX.sym("V", S, 2), ca.MX.sym("U", 2 * S + 2, 2)
-    # halve_from=2: every even length halved, the halving itself checked at these small S
-    f = ca.Function("f", [V, U], [fasteners.transform(ca.DM(F2), V, S, halve_from=2),
-                                  fasteners.transform_transpose(ca.DM(F2.T), U, S, halve_from=2)])
+    f = ca.Function("f", [V, U], [fasteners.transform(ca.DM(F2), V, S, halve_from=halve_from),
+                                  fasteners.transform_transpose(ca.DM(F2T), U, S, halve_from=halve_from)])
     rng = np.random.default_rng(S)
     vv, uu = rng.standard_normal((S, 2)), rng.standard_normal((2 * S + 2, 2))
     y, x = (np.array(o) for o in f(vv, uu))
