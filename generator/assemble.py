@@ -424,7 +424,8 @@ class ModelGraph:
             B = self.consts[mats.input_name(name)]
             return ca.vec(ca.mtimes(B, ca.reshape(v, B.size2(), self.lay.S)))
         if name in mats.row_wise:
-            return rowwise.matvec(self.consts[mats.input_name(name)], mats.row_wise[name], v)
+            return rowwise.matvec(self.consts[mats.input_name(name)], mats.row_wise[name], v,
+                                  f"{name}_rows")
         return ca.mtimes(self.consts[name], v)
 
     def accelerations(self, p_w: ca.MX, coupled: bool = True) -> ca.MX:

@@ -142,13 +142,13 @@ DENSE_KERNEL = CPatch(
 
 
 def c_units(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | None = None,
-            with_sparsity: tuple[str, ...] = ()):
+            with_sparsity: tuple[str, ...] = (), forward: tuple[str, ...] | None = None):
     """The library's C as three translation units, yielded one at a time (so that the first
     compiles while the next is generated) and compiled side by side: the `functions` (the
     right-hand side and the outputs), the `plain` ones (without derivatives, e.g. jac_dae_idas,
     which CasADi finds by name), each with the Jacobian sparsity of those named in
-    `with_sparsity` (`sparsity_c`); then the forward derivatives fwd1_<name> of `functions`
-    (exact Jacobian–vector products). Unpatched. Each unit holds its own copy of the static
+    `with_sparsity` (`sparsity_c`); then the forward derivatives fwd1_<name> of the
+    `functions` named in `forward` (all of them if None; exact Jacobian–vector products). Unpatched. Each unit holds its own copy of the static
     helpers and constants it uses. All at CFLAGS: the IDAS unit compiles in about 60 % of the
     time at -O2, but IDAS then ran 1.2x slower, and fwd1_ode (the design optimisation's
     sensitivities) 1.5x."""
@@ -159,9 +159,12 @@ def c_units(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | N
         for f in group.values():
             cg.add(f, False)
         yield cg.dump() + "".join(sparsity_c(group[n]) for n in with_sparsity if n in group)
+    names = [n for n in functions if forward is None or n in forward]
+    if not names:
+        return
     cg = ca.CodeGenerator("fwd.c", {"with_header": False})
-    for f in functions.values():
-        cg.add(f.forward(1), False)
+    for n in names:
+        cg.add(functions[n].forward(1), False)
     yield cg.dump()
 
 
@@ -256,7 +259,8 @@ def start_library(functions: dict[str, ca.Function], folder: Path, name: str = "
                   plain: dict[str, ca.Function] | None = None,
                   with_sparsity: tuple[str, ...] = (),
                   patches: tuple[CPatch, ...] = (DENSE_KERNEL,),
-                  exact: dict[str, str] | None = None) -> Callable[[], CompiledLibrary]:
+                  exact: dict[str, str] | None = None,
+                  forward: tuple[str, ...] | None = None) -> Callable[[], CompiledLibrary]:
     """Generate the C units of the library (`c_units`), patch them (`patches`, see
     patch_units) and start compiling each in `folder` as soon as it is written; the returned
     function waits for the compilers, links <name>.so and returns the manifest's record of the
@@ -281,7 +285,7 @@ def start_library(functions: dict[str, ca.Function], folder: Path, name: str = "
         jobs.append((c_path, o_path, subprocess.Popen(
             [gcc, *flags, "-c", str(c_path), "-o", str(o_path)],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
-    for unit in c_units(functions, plain, with_sparsity):
+    for unit in c_units(functions, plain, with_sparsity, forward):
         for patch in patches:          # in every unit that holds its pattern (the IDAS cache: one)
             unit, n = patch.pattern.subn(patch.rewrite, unit, count=1)
             hits[patch.name] += n

@@ -19,9 +19,14 @@ from . import assemble, equations, newton, qzs, zhai
 from .compile import DENSE_KERNEL, start_library
 
 
-#: The artefact's functions compiled with their forward derivatives: CVODES, Zhai and the
-#: dynamic design run on the ode, every run on the outputs.
+#: The artefact's functions compiled (CVODES, Zhai and the dynamic design run on the ode, every
+#: run on the outputs), each with its directional derivative <name>_jvp (jvp).
 COMPILED = ("ode", "outputs")
+#: The compiled functions that also carry CasADi's forward derivative fwd1_<name>: the ode's
+#: serves CVODES's sensitivities and CasADi's own derivatives of the compiled ode. Nothing
+#: differentiates the compiled outputs but the dynamic design, through outputs_jvp
+#: (fwd1_outputs cost more gcc time than outputs_jvp).
+FORWARD = ("ode",)
 #: The compiled functions that carry their Jacobian sparsity (generator/compile.py): the ode,
 #: whose t, x and p blocks CVODES and the dynamic design ask for when they build an integrator
 #: (without them CasADi takes each block as dense: 17.7 million entries for dxdot/dp), and the
@@ -120,7 +125,8 @@ def build_model(spec_dict: dict) -> Artefact:
         plain = {**newton.idas_functions(graph), **{f"{n}_jvp": jvp(fast[n]) for n in COMPILED}}
         return start_library(fast, folder, plain=plain,
                              with_sparsity=WITH_SPARSITY, patches=model_patches(graph.lay.n_wheels),
-                             exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)})
+                             exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)},
+                             forward=FORWARD)
 
     # the runtime reads the slab shapes at the isolators (statics, FRFs) whatever the inputs are
     return Artefact(functions=functions, info=info, arrays={**constants, "Sg": graph.mats.Sg},

@@ -62,12 +62,18 @@ def worth_it(M: np.ndarray) -> bool:
     return bool(np.count_nonzero(M) <= 0.5 * M.size)
 
 
-def matvec(coef: ca.MX, rw: RowWise, v: ca.MX) -> ca.MX:
+def matvec(coef: ca.MX, rw: RowWise, v: ca.MX, name: str = "rowwise") -> ca.MX:
     """M v for the matrix rw represents, with its coefficients as the (n_rows × width) MX coef
-    (a model input, bound to rw.coef when compiled) and v a column of rw.n_cols entries."""
+    (a model input, bound to rw.coef when compiled) and v a column of rw.n_cols entries.
+
+    The product is a call of a function `name` (not inlined): a Jacobian of the model then
+    calls that function's derivative, instead of repeating the gather's index table in every
+    direction it propagates (the default model's ode_jac serialised to 98 MB so, against 50)."""
     n, width = rw.coef.shape
     if width == 1 and np.array_equal(rw.cols[:, 0], np.arange(n)):
         return coef * v                                        # diagonal
-    gathered = ca.vertcat(v, ca.MX.zeros(1, 1))[rw.cols.ravel(order="F").tolist()]
-    products = coef * ca.reshape(gathered, n, width)
-    return ca.sum2(products) if width > 1 else products
+    vs, cs = ca.MX.sym("v", rw.n_cols), ca.MX.sym("coef", n, width)
+    gathered = ca.vertcat(vs, ca.MX.zeros(1, 1))[rw.cols.ravel(order="F").tolist()]
+    products = cs * ca.reshape(gathered, n, width)
+    f = ca.Function(name, [vs, cs], [ca.sum2(products) if width > 1 else products])
+    return f(v, coef)

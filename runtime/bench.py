@@ -343,17 +343,20 @@ def _cpu_seconds_per_call(call, n: int) -> float:
 def rail_slab_product_flops(n_modes: int, n_slabs: int, per_slab: int, factored: bool) -> int:
     """Floating-point operations (multiplies and adds) of the products A v and A^T w with
     A = Phi^T S_f (n_modes × n_slabs per_slab), dense or slab by slab (generator/fasteners.py:
-    halving transforms down to the odd part of the slab count, twiddles, and the sparse spread
-    of 2 per_slab entries per mode)."""
+    halving transforms while the slab count is even and at least 16, twiddles, the dense base
+    folded over the slab pairs (s, S - s), and the sparse spread of 2 per_slab entries per
+    mode)."""
     if not factored:
         return 2 * 2 * n_modes * n_slabs * per_slab
     S, c, flops = n_slabs, per_slab, 2 * 2 * 2 * n_modes * per_slab       # spread, both ways
     levels = 1
-    while S % 2 == 0:
+    while S % 2 == 0 and S >= 16:                    # generator/fasteners.py HALVE_FROM
         flops += 2 * levels * 8 * (S + 1) * c        # twiddles and sums, both ways
         S //= 2
         levels *= 2
-    return flops + 2 * levels * 2 * 2 * (S + 1) * S * c
+    h = (S - 1) // 2                                  # pairs; columns h + 1 (+ 1 for even S)
+    base = 2 * 2 * (S + 1) * (h + 1 + (S % 2 == 0)) * c + 2 * h * c
+    return flops + 2 * levels * base
 
 
 def peak_flops() -> float | None:

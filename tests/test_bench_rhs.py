@@ -6,8 +6,11 @@ from fstdyn.runtime import bench
 def test_product_flops_dense_and_slab_by_slab():
     # dense: A v and A^T w, 430 × 215 each, a multiply and an add per entry
     assert bench.rail_slab_product_flops(430, 43, 5, factored=False) == 4 * 430 * 215
-    # slab by slab, 43 slabs (odd: no halving): spread 2 × 2 × 2 N c, transform 8 (S + 1) S c
-    assert bench.rail_slab_product_flops(430, 43, 5, factored=True) == 8 * 430 * 5 + 8 * 44 * 43 * 5
+    # slab by slab, 43 slabs (odd: no halving): spread 2 × 2 × 2 N c; the transform folded
+    # over the 21 slab pairs, both ways: two halves of 44 rows × 22 columns (a multiply and an
+    # add each) per slab mode, and the pairs' 21 sums and 21 differences
+    assert bench.rail_slab_product_flops(430, 43, 5, factored=True) == \
+        8 * 430 * 5 + 2 * (2 * 2 * 44 * 22 * 5 + 2 * 21 * 5)
     # doubling the track at the same density: the factored count grows about twofold
     f43, f86 = (bench.rail_slab_product_flops(10 * S, S, 5, True) for S in (43, 86))
     assert 1.9 < f86 / f43 < 2.3

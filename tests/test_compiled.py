@@ -113,9 +113,14 @@ def test_the_library_holds_the_expected_functions(one_car_model):
 
 @pytest.mark.parametrize("name", ["ode", "outputs"])
 def test_compiled_equals_interpreted(one_car_model, points, name):
+    from fstdyn.generator.emit import FORWARD
     m = one_car_model
     _agree(m.compiled(name), m[name], points, seed=1)
-    _agree(m.compiled(f"fwd1_{name}"), m[name].forward(1), points, seed=2)
+    if name in FORWARD:
+        _agree(m.compiled(f"fwd1_{name}"), m[name].forward(1), points, seed=2)
+    else:
+        with pytest.raises(LookupError):
+            m.compiled(f"fwd1_{name}")
 
 
 @pytest.mark.parametrize("name", ["ode", "outputs"])

@@ -165,8 +165,8 @@ class Model:
 
     def compiled_functions(self) -> list[str]:
         """Names of the functions in the artefact's compiled library ([] without one); the
-        library also holds fwd1_<name>, the forward derivative, of those that are also
-        interpreted functions of the artefact (ode, dae, outputs)."""
+        library also holds fwd1_ode, the ode's forward derivative, and <name>_jvp, the ode's
+        and the outputs' directional derivatives along the states and scalar parameters."""
         lib = self.manifest.library
         return list(lib.functions) if lib is not None and lib.library is not None else []
 

@@ -219,7 +219,6 @@ class DynamicEvaluator:
             self._out = m.fast("outputs")
         self.compiled = isinstance(self._ode, ca.Function) and self._ode.is_a("External")
         self._ode_fwd = self._forward(self._ode, "ode")
-        self._out_fwd = self._out.forward(1)
         self._integ: dict[bool, ca.Function] = {}
         self._zhai: dict = {}
         self._cache: dict[bytes, DynamicEval] = {}
@@ -448,7 +447,7 @@ class DynamicEvaluator:
             try:
                 f, names = self.model.compiled("outputs_jvp"), None
             except LookupError:
-                f, names = self._out_fwd, self._out.name_out()
+                f, names = self._out.forward(1), self._out.name_out()
             self._fwd_buf = SampleCall(f, self.model.n_x, self.model.n_p, names=names, forward=True)
         Y = self._fwd_buf(self.t[self.win], X, p, S, self.E[:, j])
         return {n[4:]: v for n, v in Y.items() if n.startswith("fwd_")} or Y
