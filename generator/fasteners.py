@@ -150,26 +150,40 @@ def _pairs(V: ca.MX, S: int) -> tuple[ca.MX, ca.MX]:
     return ca.vertcat(lo - hi, *single), ca.vertcat(lo + hi, *single)
 
 
+def _called(name: str, build, F: ca.MX, X: ca.MX) -> ca.MX:
+    """build(F, X) as a call of a function of its own (not inlined): a Jacobian of the model
+    then calls its derivative instead of repeating its gathers' index tables in every
+    direction (as generator/rowwise.py)."""
+    Fs, Xs = ca.MX.sym("F", F.sparsity()), ca.MX.sym("X", X.sparsity())
+    return ca.Function(name, [Fs, Xs], [build(Fs, Xs)])(F, X)
+
+
 def _folded(F2: ca.MX, V: ca.MX, S: int) -> ca.MX:
     """The dense transform of V (S × c) through the folded matrix F2 = [F_A, F_B]."""
     A, B, _ = _halves(S)
-    n = F2.size2() // 2
-    XA, XB = _pairs(V, S)
-    Y = ca.vertcat(ca.mtimes(F2[:, :n], XA), ca.mtimes(F2[:, n:], XB))
-    return Y[np.argsort(np.concatenate([A, B])).tolist(), :]
+
+    def build(F, X):
+        n = F.size2() // 2
+        XA, XB = _pairs(X, S)
+        Y = ca.vertcat(ca.mtimes(F[:, :n], XA), ca.mtimes(F[:, n:], XB))
+        return Y[np.argsort(np.concatenate([A, B])).tolist(), :]
+    return _called(f"slab_transform_{S}", build, F2, V)
 
 
 def _folded_adjoint(F2T: ca.MX, U: ca.MX, S: int) -> ca.MX:
     """The adjoint of _folded: S × c from U ((2S + 2) × c), F2T = [F_A^T, F_B^T]."""
     A, B, h = _halves(S)
-    XA = ca.mtimes(F2T[:, :S + 1], U[A.tolist(), :])
-    XB = ca.mtimes(F2T[:, S + 1:], U[B.tolist(), :])
-    single = XA[h:, :] + XB[h:, :]                       # V[0] (and V[S/2])
-    if h == 0:
-        return single
-    M, P = XA[:h, :], XB[:h, :]
-    hi = (P - M)[list(range(h - 1, -1, -1)), :]           # V[S - h], ..., V[S - 1]
-    return ca.vertcat(single[0:1, :], P + M, single[1:, :], hi)
+
+    def build(F, X):
+        XA = ca.mtimes(F[:, :S + 1], X[A.tolist(), :])
+        XB = ca.mtimes(F[:, S + 1:], X[B.tolist(), :])
+        single = XA[h:, :] + XB[h:, :]                   # V[0] (and V[S/2])
+        if h == 0:
+            return single
+        M, P = XA[:h, :], XB[:h, :]
+        hi = (P - M)[list(range(h - 1, -1, -1)), :]       # V[S - h], ..., V[S - 1]
+        return ca.vertcat(single[0:1, :], P + M, single[1:, :], hi)
+    return _called(f"slab_transform_adjoint_{S}", build, F2T, U)
 
 
 def transform(F2: ca.MX, V: ca.MX, S: int, halve_from: int = HALVE_FROM) -> ca.MX:
