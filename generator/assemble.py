@@ -417,8 +417,9 @@ class ModelGraph:
         return f(z, zd, P["Kv"], P["alpha"], P["L"], P["l_hat"], P["Cv"])
 
     def times(self, name: str, v: ca.MX) -> ca.MX:
-        """The constant matrix `name` (TrackMatrices.constant_names) times v: row by row if it
-        is one of TrackMatrices.row_wise, else CasADi's product."""
+        """The constant matrix `name` (TrackMatrices.constant_names) times v: one slab's block
+        times v slab by slab if it is one of TrackMatrices.slab_blocks, row by row if one of
+        TrackMatrices.row_wise, else CasADi's product."""
         mats = self.mats
         if name in mats.slab_blocks:
             B = self.consts[mats.input_name(name)]

@@ -96,6 +96,7 @@ def build_model(spec_dict: dict) -> Artefact:
     spec = from_dict(spec_dict)
     graph = assemble.ModelGraph(spec)
     functions = graph.functions()
+    constants = graph.mats.constants()
     info = ModelInfo(
         layout=model_layout(spec, graph),
         states=tuple(Named(n, u) for n, u in assemble.state_names(spec)),
@@ -111,8 +112,7 @@ def build_model(spec_dict: dict) -> Artefact:
         jacobian_nnz=JacobianNnz(ode_jac=functions["ode_jac"].sparsity_out(0).nnz(),
                                  dae_jac_ode=functions["dae_jac"].sparsity_out(0).nnz(),
                                  dae_jac_alg=functions["dae_jac"].sparsity_out(1).nnz()),
-        constants=tuple(graph.mats.constants()))
-    constants = graph.mats.constants()
+        constants=tuple(constants))
 
     def compile_hook(folder):
         """ode and outputs with the constant matrices built in, compiled (the fast path), and

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .rowwise import as_call
+
 
 @dataclass(frozen=True)
 class SlabPeriodic:
@@ -150,14 +152,6 @@ def _pairs(V: ca.MX, S: int) -> tuple[ca.MX, ca.MX]:
     return ca.vertcat(lo - hi, *single), ca.vertcat(lo + hi, *single)
 
 
-def _called(name: str, build, F: ca.MX, X: ca.MX) -> ca.MX:
-    """build(F, X) as a call of a function of its own (not inlined): a Jacobian of the model
-    then calls its derivative instead of repeating its gathers' index tables in every
-    direction (as generator/rowwise.py)."""
-    Fs, Xs = ca.MX.sym("F", F.sparsity()), ca.MX.sym("X", X.sparsity())
-    return ca.Function(name, [Fs, Xs], [build(Fs, Xs)])(F, X)
-
-
 def _folded(F2: ca.MX, V: ca.MX, S: int) -> ca.MX:
     """The dense transform of V (S × c) through the folded matrix F2 = [F_A, F_B]."""
     A, B, _ = _halves(S)
@@ -167,7 +161,7 @@ def _folded(F2: ca.MX, V: ca.MX, S: int) -> ca.MX:
         XA, XB = _pairs(X, S)
         Y = ca.vertcat(ca.mtimes(F[:, :n], XA), ca.mtimes(F[:, n:], XB))
         return Y[np.argsort(np.concatenate([A, B])).tolist(), :]
-    return _called(f"slab_transform_{S}", build, F2, V)
+    return as_call(f"slab_transform_{S}", build, F2, V)          # it gathers rows
 
 
 def _folded_adjoint(F2T: ca.MX, U: ca.MX, S: int) -> ca.MX:
@@ -183,7 +177,7 @@ def _folded_adjoint(F2T: ca.MX, U: ca.MX, S: int) -> ca.MX:
         M, P = XA[:h, :], XB[:h, :]
         hi = (P - M)[list(range(h - 1, -1, -1)), :]       # V[S - h], ..., V[S - 1]
         return ca.vertcat(single[0:1, :], P + M, single[1:, :], hi)
-    return _called(f"slab_transform_adjoint_{S}", build, F2T, U)
+    return as_call(f"slab_transform_adjoint_{S}", build, F2T, U)
 
 
 def transform(F2: ca.MX, V: ca.MX, S: int, halve_from: int = HALVE_FROM) -> ca.MX:

@@ -4,9 +4,8 @@ CasADi's sparse matrix-vector product (casadi_mtimes) walks the matrix column by
 scatters each product into a work vector through its row index: an indirect write per
 nonzero, and the largest part of the model's right-hand side after the dense products. The
 matrices of the track coupling have few nonzeros per row and nearly the same number in every
-row (Q and Q^T of the slab-periodic factorisation, the slab shapes at the isolators, the slab
-block of the fastener stiffness, G0), so they are stored row by row instead (the ELLPACK
-format): for M (n × m) with at most w nonzeros per row,
+row (Q and Q^T of the slab-periodic factorisation, G0, the Newton matrix's G0n), so they are
+stored row by row instead (the ELLPACK format): for M (n × m) with at most w nonzeros per row,
 
     coef[i, j] = M[i, cols[i, j]],   (M v)_i = sum_j coef[i, j] v[cols[i, j]],
 
@@ -14,10 +13,15 @@ rows with fewer nonzeros padded with coefficient 0 at column m, which reads an a
 In CasADi that is a gather of v (a copy through a constant index table), an elementwise
 product with coef and a dense row sum: loops that gcc vectorises, and graphs whose exact
 derivatives and sparsity patterns are those of M v (the padding reads a constant).
+
+A gather's index table is repeated in every direction a CasADi Jacobian propagates through
+it, which bloats the serialised Jacobians; `as_call` keeps such pieces in functions of their
+own, whose derivatives the Jacobian calls instead.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -62,18 +66,23 @@ def worth_it(M: np.ndarray) -> bool:
     return bool(np.count_nonzero(M) <= 0.5 * M.size)
 
 
+def as_call(name: str, build: Callable[..., ca.MX], *args: ca.MX) -> ca.MX:
+    """build(*args) as a call of a function `name` of its own (not inlined into the caller's
+    graph), for pieces with gathers (see the module's docstring)."""
+    syms = [ca.MX.sym(f"in{i}", a.sparsity()) for i, a in enumerate(args)]
+    return ca.Function(name, syms, [build(*syms)])(*args)
+
+
 def matvec(coef: ca.MX, rw: RowWise, v: ca.MX, name: str = "rowwise") -> ca.MX:
     """M v for the matrix rw represents, with its coefficients as the (n_rows × width) MX coef
-    (a model input, bound to rw.coef when compiled) and v a column of rw.n_cols entries.
-
-    The product is a call of a function `name` (not inlined): a Jacobian of the model then
-    calls that function's derivative, instead of repeating the gather's index table in every
-    direction it propagates (the default model's ode_jac serialised to 98 MB so, against 50)."""
+    (a model input, bound to rw.coef when compiled) and v a column of rw.n_cols entries; a
+    call of the function `name` (as_call)."""
     n, width = rw.coef.shape
     if width == 1 and np.array_equal(rw.cols[:, 0], np.arange(n)):
         return coef * v                                        # diagonal
-    vs, cs = ca.MX.sym("v", rw.n_cols), ca.MX.sym("coef", n, width)
-    gathered = ca.vertcat(vs, ca.MX.zeros(1, 1))[rw.cols.ravel(order="F").tolist()]
-    products = cs * ca.reshape(gathered, n, width)
-    f = ca.Function(name, [vs, cs], [ca.sum2(products) if width > 1 else products])
-    return f(v, coef)
+
+    def build(vs, cs):
+        gathered = ca.vertcat(vs, ca.MX.zeros(1, 1))[rw.cols.ravel(order="F").tolist()]
+        products = cs * ca.reshape(gathered, n, width)
+        return ca.sum2(products) if width > 1 else products
+    return as_call(name, build, v, coef)

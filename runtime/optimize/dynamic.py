@@ -445,12 +445,12 @@ class DynamicEvaluator:
         compiled outputs_jvp (or, without one, the outputs' forward derivative)."""
         if not hasattr(self, "_fwd_buf"):
             try:
-                f, names = self.model.compiled("outputs_jvp"), None
+                f = self.model.compiled("outputs_jvp")     # outputs, then fwd_<output>
             except LookupError:
-                f, names = self._out.forward(1), self._out.name_out()
-            self._fwd_buf = SampleCall(f, self.model.n_x, self.model.n_p, names=names, forward=True)
+                f = self._out.forward(1)                    # fwd_<output>
+            self._fwd_buf = SampleCall(f, self.model.n_x, self.model.n_p, forward=True)
         Y = self._fwd_buf(self.t[self.win], X, p, S, self.E[:, j])
-        return {n[4:]: v for n, v in Y.items() if n.startswith("fwd_")} or Y
+        return {n[len("fwd_"):]: v for n, v in Y.items() if n.startswith("fwd_")}
 
     def _signal(self, Y: dict) -> np.ndarray:
         """The objective's signal (1 × samples): slab acceleration at the point, or the
