@@ -524,23 +524,20 @@ class ModelGraph:
                 "F_iso_total": ca.sum1(F_iso)}
 
     def functions(self) -> dict[str, ca.Function]:
-        """The emitted functions; each takes the constant matrices as trailing inputs."""
+        """The emitted functions; each takes the constant matrices as trailing inputs. No
+        Jacobians: the runtime takes exact derivatives from the compiled directional derivatives
+        (generator/emit.py), which build faster and load in no time."""
         t, x, z, p = self.t, self.x, self.z, self.p
         cs, cn = list(self.consts.values()), list(self.consts)
         rhs = self.ode()
         ode_alg = self.dae()
         out = self.outputs()
-        xz = ca.vertcat(x, z)
 
         def fn(name, ins, in_names, outs, out_names):
             return ca.Function(name, ins + cs, outs, in_names + cn, out_names)
 
         return {
             "ode": fn("ode", [t, x, p], ["t", "x", "p"], [rhs], ["xdot"]),
-            "ode_jac": fn("ode_jac", [t, x, p], ["t", "x", "p"], [ca.jacobian(rhs, x)], ["jac_xdot_x"]),
             "dae": fn("dae", [t, x, z, p], ["t", "x", "z", "p"], list(ode_alg), ["ode", "alg"]),
-            "dae_jac": fn("dae_jac", [t, x, z, p], ["t", "x", "z", "p"],
-                          [ca.jacobian(ode_alg[0], xz), ca.jacobian(ode_alg[1], xz)],
-                          ["jac_ode_xz", "jac_alg_xz"]),
             "outputs": fn("outputs", [t, x, p], ["t", "x", "p"], list(out.values()), list(out)),
         }

@@ -179,10 +179,16 @@ def jacobian_blocks(f: ca.Function) -> list[ca.Sparsity]:
     """The (non-compact) pattern of every Jacobian block of f, output-major (the order of
     jac_<name>_sparsity_out). Computed without CasADi's hierarchical sparsity: on the default
     model's dxdot/dp that took 14 s, plain forward/reverse sweeps 1.4 s, for the same pattern."""
+    return [block_sparsity(f, o, i) for o in range(f.n_out()) for i in range(f.n_in())]
+
+
+def block_sparsity(f: ca.Function, o: int, i: int) -> ca.Sparsity:
+    """The (non-compact) pattern of d(output o)/d(input i) of f, by plain forward/reverse
+    sweeps (jacobian_blocks)."""
     hierarchical = ca.GlobalOptions.getHierarchicalSparsity()
     ca.GlobalOptions.setHierarchicalSparsity(False)
     try:
-        return [f.jac_sparsity(o, i, False) for o in range(f.n_out()) for i in range(f.n_in())]
+        return f.jac_sparsity(o, i, False)
     finally:
         ca.GlobalOptions.setHierarchicalSparsity(hierarchical)
 

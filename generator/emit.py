@@ -16,7 +16,7 @@ from fstdyn.generated.spec import from_dict
 from fstdyn.generated.store import Artefact, bind_constants
 
 from . import assemble, equations, newton, qzs, zhai
-from .compile import DENSE_KERNEL, start_library
+from .compile import DENSE_KERNEL, block_sparsity, start_library
 
 
 #: The artefact's functions compiled (CVODES, Zhai and the dynamic design run on the ode, every
@@ -91,8 +91,17 @@ def model_layout(spec, graph: assemble.ModelGraph) -> Layout:
         train_span=spec.train_span(), idas_quasi_static_from=newton.quasi_static_from(graph))
 
 
+def jacobian_nnz(ode: ca.Function, dae: ca.Function) -> JacobianNnz:
+    """The nonzeros of the exact Jacobians d xdot/dx and d(ode, alg)/d(x, z) (the manifest
+    records them; the artefact holds no Jacobian functions)."""
+    def nnz(f, o, inputs):
+        return sum(block_sparsity(f, o, f.index_in(n)).nnz() for n in inputs)
+    return JacobianNnz(ode_jac=nnz(ode, 0, ("x",)), dae_jac_ode=nnz(dae, 0, ("x", "z")),
+                       dae_jac_alg=nnz(dae, 1, ("x", "z")))
+
+
 def build_model(spec_dict: dict) -> Artefact:
-    """The coupled vehicle–track model: ode, dae, their Jacobians and outputs."""
+    """The coupled vehicle–track model: ode, dae and outputs, and the compiled library."""
     spec = from_dict(spec_dict)
     graph = assemble.ModelGraph(spec)
     functions = graph.functions()
@@ -109,9 +118,7 @@ def build_model(spec_dict: dict) -> Artefact:
                  "P_w": "N, wheel-rail forces", "dz": "m, contact compressions",
                  "F_iso": "N, isolator forces under the observed slab",
                  "F_iso_total": "N, their sum"},
-        jacobian_nnz=JacobianNnz(ode_jac=functions["ode_jac"].sparsity_out(0).nnz(),
-                                 dae_jac_ode=functions["dae_jac"].sparsity_out(0).nnz(),
-                                 dae_jac_alg=functions["dae_jac"].sparsity_out(1).nnz()),
+        jacobian_nnz=jacobian_nnz(functions["ode"], functions["dae"]),
         constants=tuple(constants))
 
     def compile_hook(folder):

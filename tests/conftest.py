@@ -62,3 +62,16 @@ def reduced_run():
     from fstdyn.generated.spec import RunSpec
     spec = ModelSpec(rail=RailSpec(n_modes=130), slab=SlabSpec(n_slabs=13), train=TrainSpec(n_cars=1))
     return spec, RunSpec(duration=1.75)
+
+
+def interpreted_jacobian(f, out: int, wrt: tuple[str, ...]):
+    """d(output `out`)/d(inputs `wrt`, stacked) of the interpreted CasADi function f, built by
+    CasADi's own AD on f's graph (the artefact holds no Jacobian functions): a reference for the
+    runtime's derivatives from the compiled directional derivatives. Returns a function of f's
+    inputs giving a dense NumPy array."""
+    import casadi as ca
+    import numpy as np
+    ins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    y = f.call(ins)[out]
+    J = ca.Function("J", ins, [ca.jacobian(y, ca.vertcat(*(ins[f.index_in(n)] for n in wrt)))])
+    return lambda *args: np.array(J(*args))

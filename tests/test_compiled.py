@@ -17,6 +17,7 @@ from conftest import one_car_spec
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core import statics
+from fstdyn.runtime.core.model import Model
 
 REL = 1e-12
 N_POINTS = 3
@@ -159,8 +160,8 @@ def test_compiled_idas_functions_equal_the_generators(one_car_model, points):
 
 
 def test_compiled_refuses_what_the_library_lacks(one_car_model):
-    with pytest.raises(LookupError, match="ode_jac"):
-        one_car_model.compiled("ode_jac")          # interpreted only: never compiled
+    with pytest.raises(LookupError, match="fwd1_outputs"):
+        one_car_model.compiled("fwd1_outputs")     # the outputs carry outputs_jvp instead
     with pytest.raises(LookupError, match="dae"):
         one_car_model.compiled("dae")              # IDAS runs on the oracle, statics interpreted
 
@@ -193,3 +194,26 @@ def test_compiled_zhai_loop_is_the_numpy_loop(one_car_model, points):
     for u, v in zip(a_prev["numpy"], a_prev["compiled"]):
         assert u.shape == v.shape and np.array_equal(u, v)
     assert np.abs(a_prev["numpy"][3] - x[:, None]).max() > 0      # the states moved
+
+
+def test_state_columns_without_a_compiled_library_use_the_interpreted_functions(one_car_model):
+    """Without the compiled <name>_jvp (no compiler, another CPU), Model.jvp builds the same
+    directional derivative on the interpreted function, with a warning: the exact derivatives
+    the runtime takes (statics, linearisation, FRFs) are the compiled ones to round-off."""
+    m = one_car_model
+    bare = Model(m.artefact)                     # fresh caches
+
+    def refuse(name):
+        raise LookupError(f"no compiled {name}: test")
+    bare.compiled = refuse
+    p = m.parameters()
+    x = np.random.default_rng(5).normal(size=m.n_x) * 1e-5
+    cols = np.arange(0, m.n_x, 7)
+    with pytest.warns(UserWarning, match="interpreted ode_jvp"):
+        got = bare.state_columns("ode", 0.0, x, p, cols)["xdot"]
+    ref = m.state_columns("ode", 0.0, x, p, cols)["xdot"]
+    assert np.max(np.abs(got - ref)) <= 1e-10 * np.max(np.abs(ref))
+    with pytest.warns(UserWarning, match="interpreted outputs_jvp"):
+        got = bare.state_columns("outputs", 0.0, x, p, cols)["P_w"]
+    ref = m.state_columns("outputs", 0.0, x, p, cols)["P_w"]
+    assert np.max(np.abs(got - ref)) <= 1e-10 * np.max(np.abs(ref))

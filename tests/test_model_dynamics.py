@@ -4,7 +4,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import load_spec
+from conftest import interpreted_jacobian, load_spec
 
 from fstdyn.runtime.core import statics
 from fstdyn.runtime.core.model import Model
@@ -85,13 +85,15 @@ def test_ode_jacobian_matches_central_differences(one_car_model):
     dz = np.array(m["outputs"](t, lifted, p)[m["outputs"].name_out().index("dz")]).ravel()
     assert dz[0] < 0 < dz[1:].min()
     f = lambda x: np.array(m["ode"](t, x, p)).ravel()
+    ref = interpreted_jacobian(m["ode"], 0, ("x",))
     for x in (near, lifted):
-        J = np.array(m["ode_jac"](t, x, p))
+        J = m.ode_jacobian(t, x, p)                  # from the compiled ode_jvp
         err = _rel_err(J, _fd_jacobian(f, x, 1e-3 * scale))
         assert err < 1e-6, err
+        assert _rel_err(J, ref(t, x, p)) < 1e-12
 
 
-def test_dae_jacobian_matches_central_differences_and_ode(one_car_model):
+def test_dae_derivatives_match_central_differences_and_ode(one_car_model):
     m = one_car_model
     rng = np.random.default_rng(2)
     p, near, lifted, scale = _states_to_check(m, rng)
@@ -101,10 +103,14 @@ def test_dae_jacobian_matches_central_differences_and_ode(one_car_model):
         ode, alg = (np.array(v).ravel() for v in m["dae"](t, x, z, p))
         assert np.allclose(ode, np.array(m["ode"](t, x, p)).ravel(), rtol=1e-12, atol=0)
         assert np.max(np.abs(alg)) <= 1e-9 * np.max(np.abs(z))
-        xz = np.concatenate([x, z + rng.uniform(-100, 100, z.size)])
-        h = np.concatenate([1e-3 * scale, np.full(z.size, 1e-2)])
-        J_ode, J_alg = (np.array(v) for v in m["dae_jac"](t, xz[:m.n_x], xz[m.n_x:], p))
-        for k, J in enumerate((J_ode, J_alg)):
-            f = lambda y: np.array(m["dae"](t, y[:m.n_x], y[m.n_x:], p)[k]).ravel()
-            err = _rel_err(J, _fd_jacobian(f, xz, h))
-            assert err < 1e-6, (k, err)
+        zz = z + rng.uniform(-100, 100, z.size)
+        n = m.n_dof
+        # what the runtime takes of the DAE's derivatives: the accelerations by the
+        # displacements with the contact forces held (statics.stiffness), by the forces
+        # (statics.force_columns)
+        acc = lambda d: np.array(m["dae"](t, np.concatenate([d, x[n:]]), zz, p)[0]).ravel()[n:]
+        err = _rel_err(statics.stiffness(m, t, x, p, zz), _fd_jacobian(acc, x[:n], 1e-3 * scale[:n]))
+        assert err < 1e-6, err
+        acc_z = lambda w: np.array(m["dae"](t, x, w, p)[0]).ravel()[n:]
+        err = _rel_err(statics.force_columns(m, t, p), _fd_jacobian(acc_z, zz, np.full(z.size, 1e-2)))
+        assert err < 1e-6, err

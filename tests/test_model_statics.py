@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import load_spec
+from conftest import interpreted_jacobian, load_spec
 
 from fstdyn.runtime.core import statics
 from fstdyn.runtime.core.model import Model, default_values
@@ -114,3 +114,32 @@ def test_snap_through_isolator_is_refused(one_car_model):
     p = m.parameters(x_front0=30.0, Kv=10e6, alpha=0.5, L=0.010, l_hat=0.3)
     with pytest.raises(statics.StaticError, match="snap-through"):
         statics.solve(m, p)
+
+
+def test_stiffness_from_compiled_directions_equals_the_interpreted_jacobians(one_car_model):
+    """statics.stiffness builds da/dd from the compiled directional derivatives (and, for the
+    DAE form that holds the contact forces, subtracts their share B dP/dd): it must equal
+    CasADi's Jacobians of the interpreted ode and dae at a state away from equilibrium, in
+    contact, to round-off; so must Model.ode_jacobian on any subset of columns."""
+    m = one_car_model
+    n = m.n_dof
+    p = m.parameters()
+    rng = np.random.default_rng(3)
+    x = statics.solve(m, p).x.copy()
+    x += rng.normal(size=m.n_x) * np.concatenate([np.full(n, 1e-6), np.full(n, 1e-3)])
+    assert np.all(np.asarray(m["outputs"](0.0, x, p)[m["outputs"].name_out().index("dz")]) > 0)
+    z = rng.uniform(5e4, 1e5, m.n_z)
+    J_ode = interpreted_jacobian(m["ode"], 0, ("x",))(0.0, x, p)
+    J_dae = interpreted_jacobian(m["dae"], 0, ("x",))(0.0, x, z, p)
+    for J, ref in ((statics.stiffness(m, 0.0, x, p), J_ode[n:, :n]),
+                   (statics.stiffness(m, 0.0, x, p, z), J_dae[n:, :n])):
+        scale = np.abs(ref).max(axis=0)
+        assert np.max(np.abs(J - ref).max(axis=0) / scale) < 1e-10
+    # the contact share is not negligible: the two forms differ in the rail-mode columns
+    q = m.dof_slices["q"]
+    diff = statics.stiffness(m, 0.0, x, p) - statics.stiffness(m, 0.0, x, p, z)
+    assert np.abs(diff[:, q]).max() > 1e-3 * np.abs(J_ode[n:, q]).max()
+    cols = rng.choice(m.n_x, 40, replace=False)
+    ref = J_ode[:, cols]
+    assert np.max(np.abs(m.ode_jacobian(0.0, x, p, cols) - ref).max(axis=0)
+                  / np.maximum(np.abs(ref).max(axis=0), 1e-300)) < 1e-10

@@ -10,9 +10,8 @@ import ctypes
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import one_car_spec
+from conftest import interpreted_jacobian, one_car_spec
 
-from fstdyn.generated.store import bind_constants
 from fstdyn.runtime import bench
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
@@ -36,8 +35,7 @@ def setup(one_car_model):
 
 
 def _exact_jacobian(m, p, x, z):
-    J = bind_constants(m["dae_jac"], m.artefact.arrays)(T_C + TAU, x, z, p)
-    return np.array(J[0]), np.array(J[1])
+    return tuple(interpreted_jacobian(m["dae"], k, ("x", "z"))(T_C + TAU, x, z, p) for k in (0, 1))
 
 
 def _approx_blocks(oracle, p, x, z):

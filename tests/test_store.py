@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import casadi as ca
 import pytest
 
 from fstdyn.generated import store
@@ -95,9 +96,12 @@ def test_same_spec_generates_once(small_artefact):
     a = small_artefact
     assert len(SMALL_BUILDS) == 1
     assert a.manifest.key == store.artefact_key("model", SMALL.structural())
-    assert set(a.manifest.functions) == {"ode", "ode_jac", "dae", "dae_jac", "outputs"}
+    assert set(a.manifest.functions) == {"ode", "dae", "outputs"}
     assert len(a.manifest.model.states) == a["ode"].size1_out(0)
-    assert a.manifest.model.jacobian_nnz.ode_jac == a["ode_jac"].sparsity_out(0).nnz()
+    ode = a["ode"]
+    x = ca.MX.sym("x", ode.sparsity_in(1))
+    J = ca.jacobian(ode(ca.MX.sym("t"), x, ca.MX.sym("p", ode.sparsity_in(2))), x)
+    assert a.manifest.model.jacobian_nnz.ode_jac == J.sparsity().nnz()
     assert "## Rail" in a.texts["equations.md"] and "## Car" in a.texts["equations.md"]
 
 

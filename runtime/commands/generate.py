@@ -89,12 +89,13 @@ def run(args) -> int:
     if args.bench:
         p = model.parameters(x_front0=lay.rail_length / 2 + lay.train_span / 2)
         x = np.full(model.n_x, 1e-5)
-        for name in ("ode", "ode_jac"):
-            f = model[name]
-            f(0.0, x, p)
-            n = 50 if name == "ode" else 5
+        calls = {"ode (interpreted)": (lambda: model["ode"](0.0, x, p), 50),
+                 "ode (fast path)": (lambda: model.fast("ode")(0.0, x, p), 200),
+                 "ode Jacobian": (lambda: model.ode_jacobian(0.0, x, p), 3)}
+        for name, (call, n) in calls.items():
+            call()
             t0 = time.perf_counter()
             for _ in range(n):
-                f(0.0, x, p)
-            print(f"  one {name:8s} call {(time.perf_counter() - t0) / n * 1e3:8.3f} ms")
+                call()
+            print(f"  one {name:18s} call {(time.perf_counter() - t0) / n * 1e3:8.3f} ms")
     return 0

@@ -9,9 +9,9 @@ the same model with the slabs held to the invert (both on a rigid invert): its f
 invert is the fastener forces' (of the observed slab's fasteners, and of all).
 
 Every vector comes from the generated functions' exact derivatives: the state matrix from
-ode_jac, the rail-force input from the derivative of the rail displacement output with respect
+the ode's, the rail-force input from the derivative of the rail displacement output with respect
 to the rail modes (the mass-normalised modes make the two the same vector), the roughness input
-from dae_jac (the contact force's input vector times the Hertz stiffness), the isolator forces
+from the DAE form's contact-force columns times the Hertz stiffness, the isolator forces
 from the generated isolator law's stiffness at each isolator's static displacement.
 
 The response H(f) = C (i 2 pi f I - A)^-1 B + D is evaluated in modal form, A = V diag(lambda)
@@ -119,13 +119,12 @@ def excited_wheel(model: Model, op: linear.OperatingPoint) -> int:
 def contact_input(model: Model, op: linear.OperatingPoint, wheel: int) -> tuple[np.ndarray, float]:
     """(d xdot / d z_j, k_H): the state-derivative change per newton of contact force at wheel j
     (rail pushed down, wheel up: the DAE form's contact forces are inputs) and the Hertz
-    stiffness (N/m) at its static compression, from dae_jac."""
-    n_x = model.n_x
-    z = op.wheel_forces
-    Jo, Ja = model.dense("dae_jac", 0.0, op.x, z, op.p)
-    u0 = model.dof_slices["u"].start
-    iw = u0 + 10 * (wheel // 4) + 6 + wheel % 4
-    return Jo[:, n_x + wheel], float(-Ja[wheel, iw])
+    stiffness (N/m) at its static compression, dP_j/dZ_w,j: the DAE form's force columns
+    (statics.force_columns) and the outputs' exact derivative."""
+    iw = statics.wheel_dofs(model)[wheel]
+    k_H = model.state_columns("outputs", 0.0, op.x, op.p, [iw])["P_w"][wheel, 0]
+    B = statics.force_columns(model, 0.0, op.p)
+    return np.concatenate([np.zeros(model.n_dof), B[:, wheel]]), float(k_H)
 
 
 def isolator_rows(model: Model, op: linear.OperatingPoint) -> tuple[np.ndarray, np.ndarray]:
@@ -154,16 +153,15 @@ def isolator_rows(model: Model, op: linear.OperatingPoint) -> tuple[np.ndarray, 
 def fastener_rows(model: Model, op: linear.OperatingPoint) -> tuple[np.ndarray, np.ndarray]:
     """Rows of the force the rail's fasteners put into a slab held still (the reference track's
     force into the invert), through the observed slab's fasteners and all fasteners: M_s times
-    the rail-mode columns of the slabs' bounce rows of ode_jac (the bounce shape is 1 at every
+    the rail-mode columns of the slabs' bounce rows of the ode's Jacobian (the bounce shape is 1 at every
     fastener, and a fixed slab contributes no other term)."""
-    J = model.dense("ode_jac", 0.0, op.x, op.p)[0]
     n, lay, s = model.n_dof, model.layout, model.dof_slices
     M_s = linear.modal_masses(model, op.p)[s["T"].start]
     bounce = s["T"].start + lay.modes_per_slab * np.arange(lay.n_slabs)
     cols = np.concatenate([np.arange(s["q"].start, s["q"].stop),
                            n + np.arange(s["q"].start, s["q"].stop)])
     F = np.zeros((lay.n_slabs, model.n_x))
-    F[:, cols] = M_s * J[np.ix_(n + bounce, cols)]
+    F[:, cols] = M_s * model.ode_jacobian(0.0, op.x, op.p, cols)[n + bounce]
     return F[lay.observed_slab], F.sum(axis=0)
 
 

@@ -371,11 +371,10 @@ def zhai_stability_limit(model: Model, p: np.ndarray, x0: np.ndarray) -> float:
 
     >>> zhai_stability_limit(model, p, x0)        # 1.24e-4 s on the default model
     """
-    J = model.dense("ode_jac", 0.0, x0, p)[0]
     s, nd = model.dof_slices, model.n_dof
     dofs = np.concatenate([np.arange(s["q"].start, s["q"].stop), linear.car_dofs(model, "wheel")])
     keep = np.concatenate([dofs, dofs + nd])
-    lam = np.linalg.eigvals(J[np.ix_(keep, keep)])
+    lam = np.linalg.eigvals(model.ode_jacobian(0.0, x0, p, keep)[keep])
     omega = np.abs(lam)
     lam, omega = lam[omega > 0], omega[omega > 0]
     zeta = np.where(np.abs(lam.imag) > 0, -lam.real / omega, 1.0)

@@ -139,10 +139,9 @@ def linearise(model: Model, op: OperatingPoint, slabs_fixed: bool = False) -> Li
     """The exact Jacobian of the generated ode at the operating point, restricted to the kept
     states (the empty track keeps the track only; slabs_fixed drops the slabs: the reference
     track on a rigid invert)."""
-    J = model.dense("ode_jac", 0.0, op.x, op.p)[0]
     dofs = kept_dofs(model, track_only=op.empty, slabs_fixed=slabs_fixed)
     st = np.concatenate([dofs, dofs + model.n_dof])
-    return Linearisation(model=model, op=op, A=J[np.ix_(st, st)], dofs=dofs,
+    return Linearisation(model=model, op=op, A=model.ode_jacobian(0.0, op.x, op.p, st)[st], dofs=dofs,
                          mass=modal_masses(model, op.p)[dofs])
 
 

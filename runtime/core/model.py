@@ -92,10 +92,9 @@ class Model:
     def dense(self, name: str, *args) -> list[np.ndarray]:
         """Every output of the function `name` at `args`, as dense NumPy arrays: the same values
         as ``np.array(model[name](*args)[i])``, without the conversion through CasADi's DM
-        (a Python list of every element: seconds for the default model's 1386 x 1402 DAE
-        Jacobian, which has 0.6 million nonzeros of 1.9 million entries).
+        (a Python list of every element: seconds for a matrix of a million entries).
 
-        >>> J = model.dense("ode_jac", 0.0, x, p)[0]      # doctest: +SKIP
+        >>> xdot, alg = model.dense("dae", 0.0, x, z, p)      # doctest: +SKIP
         """
         if name not in self._dense:
             f = self[name]
@@ -116,6 +115,69 @@ class Model:
     @cached_property
     def _dense(self) -> dict:
         return {}
+
+    def jvp(self, name: str) -> ca.Function:
+        """<name>_jvp(t, x, p, fwd_x, fwd_p) -> (the outputs of `name`, then fwd_<output> of
+        each): `name` ("ode" or "outputs") and its exact derivative along the state direction
+        fwd_x and the parameter direction fwd_p. The compiled one where the artefact has it
+        (its fwd_p moves the scalar parameters only, not v, x_front0, the moving loads or the
+        spline coefficients: generator/emit.py JVP_SCALARS); else built on the interpreted
+        function (every parameter, several times slower), with a warning saying why.
+
+        >>> xdot, dxdot = model.jvp("ode")(0.0, x, p, dx, np.zeros(model.n_p))   # doctest: +SKIP
+        """
+        key = f"{name}_jvp"
+        if key not in self._fast:
+            try:
+                self._fast[key] = self.compiled(key)
+            except LookupError as exc:
+                warnings.warn(f"using the interpreted {key} ({exc}); it is several times slower",
+                              stacklevel=2)
+                self._fast[key] = _interpreted_jvp(self[name])
+        return self._fast[key]
+
+    def state_columns(self, name: str, t: float, x: np.ndarray, p: np.ndarray,
+                      columns: np.ndarray) -> dict[str, np.ndarray]:
+        """The exact derivatives of every output of `name` ("ode" or "outputs") with respect to
+        the states `columns` at (t (s), x, p), by output name: dense arrays (the output's size ×
+        the number of columns), from <name>_jvp (Model.jvp), one state direction per call.
+
+        A few hundred columns take a tenth of a second on the default model: the artefact holds
+        no Jacobian functions (the interpreted ones took seconds to load and to generate).
+
+        >>> n = model.n_dof
+        >>> K = model.state_columns("ode", 0.0, x, p, np.arange(n))["xdot"][n:]  # doctest: +SKIP
+        """
+        if name not in self._columns:
+            self._columns[name] = BufferCall(self.jvp(name))
+        call = self._columns[name]
+        call.args["t"][:], call.args["x"][:], call.args["p"][:] = t, x, p
+        seed = call.args["fwd_x"]
+        n_out = len(call.res) // 2                  # the outputs, then their derivatives
+        cols = np.asarray(columns, int)
+        out = [np.empty((r.size, cols.size)) for r in call.res[n_out:]]
+        seed[:] = 0.0
+        for j, c in enumerate(cols):
+            seed[c] = 1.0
+            res = call()
+            seed[c] = 0.0
+            for o, r in zip(out, res[n_out:]):
+                o[:, j] = r
+        return dict(zip(call.names_out[:n_out], out))
+
+    @cached_property
+    def _columns(self) -> dict:
+        return {}
+
+    def ode_jacobian(self, t: float, x: np.ndarray, p: np.ndarray,
+                     columns: np.ndarray | None = None) -> np.ndarray:
+        """dxdot/dx at (t (s), x, p), exact and dense: every row, the state columns `columns`
+        (all if None), by state_columns.
+
+        >>> J = model.ode_jacobian(0.0, x, p)       # (n_x, n_x)   # doctest: +SKIP
+        """
+        cols = np.arange(self.n_x) if columns is None else columns
+        return self.state_columns("ode", t, x, p, cols)["xdot"]
 
     def fast(self, name: str) -> ca.Function:
         """The compiled version of `name` ("ode" or "outputs") if the artefact has a usable one,
@@ -255,6 +317,20 @@ class Model:
         out.update({k + "_dot": v[s] for k, s in self.dof_slices.items()})
         return out
 
+
+
+def _interpreted_jvp(f: ca.Function) -> ca.Function:
+    """f(t, x, p) and its forward derivative along (fwd_x, fwd_p), with the signature of the
+    compiled <name>_jvp (Model.jvp)."""
+    t, x, p = ca.MX.sym("t"), ca.MX.sym("x", f.size1_in(1)), ca.MX.sym("p", f.size1_in(2))
+    fwd_x, fwd_p = ca.MX.sym("fwd_x", x.numel()), ca.MX.sym("fwd_p", p.numel())
+    out = f(t, x, p)
+    out = list(out) if isinstance(out, (list, tuple)) else [out]
+    xp, seed = ca.vertcat(x, p), ca.vertcat(fwd_x, fwd_p)
+    return ca.Function(f"{f.name()}_jvp", [t, x, p, fwd_x, fwd_p],
+                       [*out, *(ca.jtimes(o, xp, seed) for o in out)],
+                       ["t", "x", "p", "fwd_x", "fwd_p"],
+                       [*f.name_out(), *(f"fwd_{n}" for n in f.name_out())])
 
 
 # ============================================================================ the one door

@@ -54,6 +54,44 @@ def wheel_dofs(model: Model) -> np.ndarray:
     return np.array([u0 + 10 * c + 6 + j for c in range(model.layout.n_cars) for j in range(4)], int)
 
 
+def stiffness(model: Model, t: float, x: np.ndarray, p: np.ndarray,
+              z: np.ndarray | None = None) -> np.ndarray:
+    """da/dd (1/s^2 in mass-normalised rail modes, else of the coordinates' units): the
+    accelerations' exact derivatives with respect to the displacements at the state x (n_dof ×
+    n_dof). Those of the ode, or with the contact forces z (N) given, those of the DAE form,
+    which holds the contact forces at z.
+
+    From the directional derivatives (Model.ode_jacobian, Model.state_columns): for the DAE
+    form the ode's minus the contact forces' share B dP/dd (B = da/dz, force_columns; dP/dd
+    along the rail modes and wheels, the only coordinates the compressions move with).
+
+    >>> K = stiffness(model, 0.0, state.x, p)        # doctest: +SKIP
+    """
+    n = model.n_dof
+    J = model.ode_jacobian(t, x, p, np.arange(n))[n:]
+    if z is None:
+        return J
+    on = np.concatenate([np.arange(n)[model.dof_slices["q"]], wheel_dofs(model)])
+    dP = np.zeros((z.size, n))
+    dP[:, on] = model.state_columns("outputs", t, x, p, on)["P_w"]
+    return J - force_columns(model, t, p) @ dP
+
+
+def force_columns(model: Model, t: float, p: np.ndarray) -> np.ndarray:
+    """B = da/dz (n_dof × n_wheels, 1/kg in the cars' coordinates): the accelerations per
+    newton of each contact force at time t (s), in the DAE form (its contact forces are inputs). They
+    are linear in z and B depends on the wheels' positions only, so each column is the difference
+    of the DAE's accelerations at rest with that wheel's force at the static wheel load and with
+    none (exact to round-off)."""
+    n, x = model.n_dof, np.zeros(model.n_x)
+    s = model.static_wheel_load()
+
+    def acc(zz):
+        return np.array(model["dae"](t, x, zz, p)[0]).ravel()[n:]
+    a0 = acc(np.zeros(model.n_z))
+    return np.column_stack([(acc(s * e) - a0) / s for e in np.eye(model.n_z)])
+
+
 def _full(model: Model, d: np.ndarray) -> np.ndarray:
     return np.concatenate([d, np.zeros(model.n_dof)])
 
@@ -78,7 +116,7 @@ def _initial_guess(model: Model, p: np.ndarray, t0: float, P0: float) -> np.ndar
 
     def jac(df):
         d[free] = df
-        return model.dense("dae_jac", t0, _full(model, d), z, p)[0][n:, :n][np.ix_(free, free)]
+        return stiffness(model, t0, _full(model, d), p, z)[np.ix_(free, free)]
     for _ in range(2):          # second pass: bodies and bogies consistent with the placed wheels
         d[free] = _newton(res, jac, d[free])[0]
         dz = _output(model, "dz", t0, _full(model, d), p)
@@ -129,7 +167,7 @@ def solve(model: Model, p: np.ndarray, t0: float = 0.0, P0: float | None = None)
         return np.array(model["ode"](t0, _full(model, d), p)).ravel()[n:]
 
     def jac(d):
-        return model.dense("ode_jac", t0, _full(model, d), p)[0][n:, :n]
+        return stiffness(model, t0, _full(model, d), p)
     d, stats = _newton(res, jac, d0)
     x = np.concatenate([d, np.zeros(n)])
     res = float(np.max(np.abs(np.array(model["ode"](t0, x, p))[n:]))) if n else 0.0
@@ -137,8 +175,7 @@ def solve(model: Model, p: np.ndarray, t0: float = 0.0, P0: float | None = None)
         raise StaticError(f"static equilibrium not found at t = {t0} s: Newton stopped after "
                           f"{stats.get('iter_count', '?')} iterations ({stats.get('return_status', '?')}), "
                           f"residual {res:.3g}")
-    J = model.dense("ode_jac", t0, x, p)[0][n:, :n]
-    eig = np.linalg.eigvals(-J)
+    eig = np.linalg.eigvals(-stiffness(model, t0, x, p))
     min_eig = float(np.min(eig.real))
     P_w, dz = _output(model, "P_w", t0, x, p), _output(model, "dz", t0, x, p)
     if nz and np.any(dz <= 0):

@@ -347,25 +347,12 @@ class DynamicEvaluator:
                      + '; [integrator] rtol and atol apply to method = "cvodes" only')
         return self._zhai["dt"]
 
-    def _jvp(self) -> ca.Function:
-        """(t, x, p, fwd_x, fwd_p) -> (xdot, fwd_xdot): the compiled ode_jvp, or without one the
-        ode and its forward derivative (the same numbers, at about twice the cost)."""
-        try:
-            return self.model.compiled("ode_jvp")
-        except LookupError:
-            t, P = ca.MX.sym("t"), ca.MX.sym("p", self.model.n_p)
-            x, dx, dp = (ca.MX.sym(n, self.model.n_x if n != "fwd_p" else self.model.n_p)
-                         for n in ("x", "fwd_x", "fwd_p"))
-            fx = self._ode(t, x, P)
-            return ca.Function("ode_jvp", [t, x, P, dx, dp], [fx, self._ode_fwd(t, x, P, fx, 0, dx, dp)],
-                               ["t", "x", "p", "fwd_x", "fwd_p"], ["xdot", "fwd_xdot"])
-
     def _sensitivity_accelerations(self, p: np.ndarray):
         """acc(t, X, V) of the sensitivity-augmented second-order system (displacements
         [X; S_X,1..k], velocities [V; S_V,1..k]): [a; S_a,1..k] with S_a,j = da/dx [S_X,j; S_V,j]
         + da/dp E_j, one ode_jvp call per design variable (the first also gives a)."""
         if "acc" not in self._zhai:
-            nd, k, f = self.model.n_dof, len(self.names), self._jvp()
+            nd, k, f = self.model.n_dof, len(self.names), self.model.jvp("ode")
             tin, xin, pin = np.zeros(1), np.zeros(2 * nd), np.zeros(self.model.n_p)
             calls = [BufferCall(f, {"t": tin, "x": xin, "p": pin, "fwd_p": self.E[:, j].copy()})
                      for j in range(k)]
@@ -425,7 +412,7 @@ class DynamicEvaluator:
         """dx0/dw (n_x × n_design): velocities 0, displacements by the implicit function theorem."""
         m = self.model
         nd, nx = m.n_dof, m.n_x
-        Jz = m.dense("ode_jac", 0.0, x0, p)[0][nd:, :nd]
+        Jz = m.ode_jacobian(0.0, x0, p, np.arange(nd))[nd:]
         f0 = self._ode(0.0, x0, p)
         S0 = np.zeros((nx, len(self.names)))
         for j in range(len(self.names)):
@@ -442,13 +429,10 @@ class DynamicEvaluator:
 
     def _outputs_fwd(self, X: np.ndarray, S: np.ndarray, p: np.ndarray, j: int) -> dict:
         """Forward derivatives of the outputs along (S, E_j) at the window's samples: the
-        compiled outputs_jvp (or, without one, the outputs' forward derivative)."""
+        outputs_jvp (Model.jvp: outputs, then fwd_<output>)."""
         if not hasattr(self, "_fwd_buf"):
-            try:
-                f = self.model.compiled("outputs_jvp")     # outputs, then fwd_<output>
-            except LookupError:
-                f = self._out.forward(1)                    # fwd_<output>
-            self._fwd_buf = SampleCall(f, self.model.n_x, self.model.n_p, forward=True)
+            self._fwd_buf = SampleCall(self.model.jvp("outputs"), self.model.n_x, self.model.n_p,
+                                       forward=True)
         Y = self._fwd_buf(self.t[self.win], X, p, S, self.E[:, j])
         return {n[len("fwd_"):]: v for n, v in Y.items() if n.startswith("fwd_")}
 

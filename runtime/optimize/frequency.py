@@ -110,7 +110,7 @@ class TransmittedForce:
         args = [op.p[b[name]][0] for name in ("Kv", "alpha", "L", "l_hat")]
         _, dKdz, dFdth, dKdth = _law_derivatives(z, args)
         # r(d, theta) = accelerations = 0; the isolators enter the slab rows as -Sg^T F(z) / M_s
-        J = model.dense("ode_jac", 0.0, op.x, op.p)[0][n:, :n]
+        J = model.ode_jacobian(0.0, op.x, op.p, np.arange(n))[n:]
         dr = np.zeros((n, len(DESIGN)))
         dr[T] = -Sg.T @ dFdth / M_s
         dd = -np.linalg.solve(J, dr)                              # d(displacements)/dtheta
