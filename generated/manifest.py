@@ -5,7 +5,8 @@
 names, timings) and one record per kind: `ModelInfo` (layout, state and parameter names with
 units, the irregularity's knot vector, Jacobian sizes) or `IsolatorInfo` (inputs, units), and,
 when the generator compiled C, `CompiledLibrary` (the library's symbol names, flags, CPU and
-the C patches, applied or not).
+the C patches, applied or not), and the record of the library compiled on first use from the C
+units the artefact holds (`deferred`).
 
 `Manifest.from_json` checks every field's presence and type and refuses unknown ones
 (`ManifestError`): a manifest of another schema or a hand-edited one never reaches the runtime
@@ -40,6 +41,7 @@ class CompiledLibrary:
     compile_seconds: float | None = None
     error: str | None = None
     patches: tuple[PatchRecord, ...] = ()
+    sources: tuple[str, ...] = ()      # a library built on first use: its C units in the folder
 
     def has(self, name: str) -> bool:
         """True if the library exists and carries the function `name`."""
@@ -140,6 +142,7 @@ class Manifest:
     model: ModelInfo | None = None
     isolator: IsolatorInfo | None = None
     library: CompiledLibrary | None = None
+    deferred: CompiledLibrary | None = None  # compiled on first use (store.deferred_library)
 
     KEY_FIELDS = ("schema", "kind", "spec", "generator", "sympy", "casadi")
 

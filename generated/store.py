@@ -23,7 +23,7 @@ import os
 import platform
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import metadata
 from pathlib import Path
 from collections.abc import Mapping
@@ -36,7 +36,7 @@ from . import atomic
 from .manifest import CompiledLibrary, IsolatorInfo, Manifest, ManifestError, ModelInfo
 
 #: Bump when the layout of manifest.json changes (2: typed manifest, knot vector, C patches).
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 FUNCTION_SUFFIX = ".casadi.gz"
 MANIFEST = "manifest.json"
 _PACKAGE_DIR = Path(__file__).resolve().parent
@@ -60,6 +60,8 @@ class Artefact:
     # returns the library's record, or a function returning it once the build has finished
     # (the compiler then runs while the functions are serialised)
     build_hook: "Callable[[Path], CompiledLibrary | Callable[[], CompiledLibrary]] | None" = None
+    # the C units and record of a library compiled on first use (deferred_library), on write
+    deferred_hook: "Callable[[], tuple[list[str], CompiledLibrary]] | None" = None
     manifest: Manifest | None = None                      # set by the store (write and load)
     path: Path | None = None
 
@@ -158,6 +160,7 @@ def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final
     try:
         files = {}
         library = art.build_hook(tmp) if art.build_hook is not None else None
+        deferred = _write_deferred(art, tmp, files)
         for name, fn in art.functions.items():
             f = tmp / f"{name}{FUNCTION_SUFFIX}"
             f.write_bytes(gzip.compress(fn.serialize().encode(), 6))   # CasADi's text form is ~20× compressible
@@ -177,13 +180,83 @@ def _write(art: Artefact, kind: str, spec: dict, key: str, seconds: float, final
             files=files, generation_seconds=round(seconds, 3),
             generated_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             model=art.info if isinstance(art.info, ModelInfo) else None,
-            isolator=art.info if isinstance(art.info, IsolatorInfo) else None, library=library)
+            isolator=art.info if isinstance(art.info, IsolatorInfo) else None, library=library,
+            deferred=deferred)
         (tmp / MANIFEST).write_text(manifest.to_json())
         os.chmod(tmp, 0o755)
         atomic.publish(tmp, final)            # another process won the race: keep theirs
     except BaseException:
         atomic.remove(tmp)
         raise
+
+
+def _write_deferred(art: Artefact, tmp: Path, files: dict) -> CompiledLibrary | None:
+    """The deferred library's C units as <stem>_<i>.c.gz (hashed like every file); its record."""
+    if art.deferred_hook is None:
+        return None
+    units, rec = art.deferred_hook()
+    names = []
+    for i, unit in enumerate(units):
+        f = tmp / f"{Path(rec.library).stem}_{i}.c.gz"
+        f.write_bytes(gzip.compress(unit.encode(), 6))
+        files[f.name] = _sha256_file(f)
+        names.append(f.name)
+    return replace(rec, sources=tuple(names))
+
+
+def deferred_library(art: Artefact, note: Callable[[str], None] | None = None) -> Path:
+    """The path of the artefact's deferred library (the IDAS and CVODES functions), compiled
+    from its stored C units on first use, in about 10 s on the default model (a note says so);
+    LookupError saying why if it cannot be had (none recorded, another CPU, no compiler, gcc's
+    error).
+
+    The library is written beside a stamp <library>.json (its SHA-256 and CPU), each
+    atomically: a library without a matching stamp (interrupted, damaged, another CPU's) is
+    compiled again. Processes that compile it at the same time write the same file.
+
+    >>> deferred_library(model.artefact)      # doctest: +SKIP
+    PosixPath('.../model-e4cff7c10c35ea6d/derivatives.so')
+    """
+    rec = art.manifest.deferred
+    if rec is None or not rec.library:
+        raise LookupError("the artefact has no deferred library")
+    so, stamp = art.path / rec.library, art.path / f"{rec.library}.json"
+    if _stamp_ok(so, stamp):
+        return so
+    if rec.cpu != cpu_id():
+        raise LookupError(f"its C was generated for another CPU ({rec.cpu}, this is {cpu_id()})")
+    from fstdyn.generator.compile import compile_sources   # the store's door into the generator
+    (note or note_stderr)(f"compiling {rec.library} of {art.path.name} on first use (the IDAS "
+                          f"and CVODES functions) ...")
+    t0 = time.perf_counter()
+    try:
+        atomic.clean_stale_temporaries(art.path)          # what an interrupted build left
+        units = [gzip.decompress((art.path / s).read_bytes()).decode() for s in rec.sources]
+        tmp = atomic.make_temporary(so)
+        try:
+            core = art.manifest.library
+            if core is None or not core.library:
+                raise LookupError(f"it links the model's compiled library, and there is none "
+                                  f"({core.error if core is not None else 'not built'})")
+            failed = compile_sources(units, tmp, Path(rec.library).stem, art.path / core.library)
+            if failed is not None:
+                raise LookupError(failed)
+            os.replace(tmp / rec.library, so)
+        finally:
+            atomic.remove(tmp)
+        atomic.write_file(stamp, json.dumps({"sha256": _sha256_file(so), "cpu": cpu_id(),
+                                             "compile_seconds": round(time.perf_counter() - t0, 2)}))
+    except OSError as exc:
+        raise LookupError(f"cannot build {so}: {exc}") from None
+    return so
+
+
+def _stamp_ok(so: Path, stamp: Path) -> bool:
+    try:
+        s = json.loads(stamp.read_text())
+        return s["cpu"] == cpu_id() and _sha256_file(so) == s["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
 
 
 def read_manifest(path: Path) -> Manifest:
@@ -269,7 +342,7 @@ def load(kind: str, spec: dict, generate: bool = True,
             arrays = {n: npz[n] for n in npz.files}
     functions = FunctionFiles(path, manifest.functions, arrays)
     texts = {n: (path / n).read_text() for n in manifest.files
-             if not n.endswith((FUNCTION_SUFFIX, ".npz", ".so"))}
+             if not n.endswith((FUNCTION_SUFFIX, ".npz", ".so", ".gz"))}
     return Artefact(functions=functions, info=manifest.model or manifest.isolator, texts=texts,
                     arrays=arrays, manifest=manifest, path=path)
 

@@ -21,6 +21,7 @@ every nonzero, 6 million for dxdot/dp of the default model, which made the libra
 """
 from __future__ import annotations
 
+import itertools
 import re
 import shutil
 import subprocess
@@ -142,23 +143,27 @@ DENSE_KERNEL = CPatch(
 
 
 def c_units(functions: dict[str, ca.Function], plain: dict[str, ca.Function] | None = None,
-            with_sparsity: tuple[str, ...] = (), forward: tuple[str, ...] | None = None):
+            with_sparsity: tuple[str, ...] = (), forward: tuple[str, ...] | None = None,
+            with_functions: bool = True):
     """The library's C as three translation units, yielded one at a time (so that the first
     compiles while the next is generated) and compiled side by side: the `functions` (the
     right-hand side and the outputs), the `plain` ones (without derivatives, e.g. jac_dae_idas,
     which CasADi finds by name), each with the Jacobian sparsity of those named in
     `with_sparsity` (`sparsity_c`); then the forward derivatives fwd1_<name> of the
-    `functions` named in `forward` (all of them if None; exact Jacobian–vector products). Unpatched. Each unit holds its own copy of the static
+    `functions` named in `forward` (all of them if None; exact Jacobian–vector products).
+    with_functions=False leaves out the unit of the `functions` themselves (a library that links
+    the one that has them), their sparsity then going with the plain unit. Unpatched. Each unit holds its own copy of the static
     helpers and constants it uses. All at CFLAGS: the IDAS unit compiles in about 60 % of the
     time at -O2, but IDAS then ran 1.2x slower, and fwd1_ode (the design optimisation's
     sensitivities) 1.5x."""
-    for stem, group in (("main", functions), ("plain", plain or {})):
+    for stem, group in (("main", functions if with_functions else {}), ("plain", plain or {})):
         if not group:
             continue
         cg = ca.CodeGenerator(f"{stem}.c", {"with_header": False})   # its name prefixes exports
         for f in group.values():
             cg.add(f, False)
-        yield cg.dump() + "".join(sparsity_c(group[n]) for n in with_sparsity if n in group)
+        held = {**group, **({} if with_functions or stem == "main" else functions)}
+        yield cg.dump() + "".join(sparsity_c(held[n]) for n in with_sparsity if n in held)
     names = [n for n in functions if forward is None or n in forward]
     if not names:
         return
@@ -261,6 +266,61 @@ def sparsity_c(f: ca.Function) -> str:
         data=",".join(map(str, flat.tolist())) or "0")
 
 
+def _patched(units, patches: tuple[CPatch, ...], hits: dict[str, int]):
+    """The units, each with every patch applied where it holds the pattern (the IDAS cache: one
+    unit), counting the hits per patch."""
+    for unit in units:
+        for patch in patches:
+            unit, n = patch.pattern.subn(patch.rewrite, unit, count=1)
+            hits[patch.name] += n
+        yield unit
+
+
+def _patch_records(patches: tuple[CPatch, ...], hits: dict[str, int]) -> tuple[PatchRecord, ...]:
+    for patch in patches:
+        if not hits[patch.name]:
+            warn_not_applied(patch)
+    return tuple(PatchRecord(p.name, hits[p.name] > 0) for p in patches)
+
+
+def _start_compiling(units, folder: Path, name: str, gcc: str,
+                     link: tuple[str, ...] = ()) -> Callable[[], str | None]:
+    """Start gcc on each (C text, flags) of `units` as soon as it comes, side by side, in
+    `folder`; the returned function waits, links <name>.so (with the extra arguments `link`)
+    and returns None, or gcc's error. The .c and .o files are removed either way."""
+    jobs = []
+    for unit, flags in units:
+        c_path, o_path = folder / f"{name}_{len(jobs)}.c", folder / f"{name}_{len(jobs)}.o"
+        c_path.write_text(unit)
+        jobs.append((c_path, o_path, subprocess.Popen(
+            [gcc, *flags, "-c", str(c_path), "-o", str(o_path)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
+
+    def finish() -> str | None:
+        errors = []
+        for _, _, proc in jobs:
+            err = proc.communicate()[1]                   # waits, and closes the pipe
+            errors.append(err if proc.returncode else None)
+        linked = None
+        if not any(errors):
+            linked = subprocess.run([gcc, "-shared", *(str(o) for _, o, _ in jobs), *link, "-o",
+                                     str(folder / f"{name}.so"), "-lm"], capture_output=True, text=True)
+        for c_path, o_path, _ in jobs:                # reproducible: keep the artefact small
+            c_path.unlink()
+            o_path.unlink(missing_ok=True)
+        failed = next((e for e in errors if e), None) or (linked.stderr if linked.returncode else None)
+        return None if failed is None else f"{Path(gcc).name} failed: {failed.strip()[-300:]}"
+    return finish
+
+
+def _compiler() -> str | None:
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+#: What a library record says when there is no compiler.
+NO_COMPILER = "no C compiler (gcc/cc) on PATH"
+
+
 def start_library(functions: dict[str, ca.Function], folder: Path, name: str = "compiled",
                   plain: dict[str, ca.Function] | None = None,
                   with_sparsity: tuple[str, ...] = (),
@@ -279,49 +339,58 @@ def start_library(functions: dict[str, ca.Function], folder: Path, name: str = "
     """
     symbols = tuple(sorted([*functions, *(plain or {}), *(exact or {})]))
     rec = dict(functions=symbols, library=None, cflags=tuple(CFLAGS), cpu=cpu_id())
-    gcc = shutil.which("gcc") or shutil.which("cc")
+    gcc = _compiler()
     if gcc is None:
-        return lambda: CompiledLibrary(**rec, error="no C compiler (gcc/cc) on PATH")
+        return lambda: CompiledLibrary(**rec, error=NO_COMPILER)
     t0 = time.perf_counter()
-    jobs, hits = [], dict.fromkeys((p.name for p in patches), 0)
-
-    def start(unit: str, flags: list[str]) -> None:
-        c_path, o_path = folder / f"{name}_{len(jobs)}.c", folder / f"{name}_{len(jobs)}.o"
-        c_path.write_text(unit)
-        jobs.append((c_path, o_path, subprocess.Popen(
-            [gcc, *flags, "-c", str(c_path), "-o", str(o_path)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)))
-    for unit in c_units(functions, plain, with_sparsity, forward):
-        for patch in patches:          # in every unit that holds its pattern (the IDAS cache: one)
-            unit, n = patch.pattern.subn(patch.rewrite, unit, count=1)
-            hits[patch.name] += n
-        start(unit, [f for f in CFLAGS if f != "-shared"])
-    for unit in (exact or {}).values():
-        start(unit, EXACT_CFLAGS)
-    for patch in patches:
-        if not hits[patch.name]:
-            warn_not_applied(patch)
-    rec["patches"] = tuple(PatchRecord(p.name, hits[p.name] > 0) for p in patches)
+    hits = dict.fromkeys((p.name for p in patches), 0)
+    flags = [f for f in CFLAGS if f != "-shared"]
+    units = itertools.chain(           # each starts compiling while the next is generated
+        ((u, flags) for u in _patched(c_units(functions, plain, with_sparsity, forward), patches, hits)),
+        ((u, EXACT_CFLAGS) for u in (exact or {}).values()))
+    waiting = _start_compiling(units, folder, name, gcc)
+    rec["patches"] = _patch_records(patches, hits)          # every unit generated by now
 
     def finish() -> CompiledLibrary:
-        errors = []
-        for _, _, proc in jobs:
-            err = proc.communicate()[1]                   # waits, and closes the pipe
-            errors.append(err if proc.returncode else None)
-        so_path = folder / f"{name}.so"
-        link = None
-        if not any(errors):
-            link = subprocess.run([gcc, "-shared", *(str(o) for _, o, _ in jobs), "-o",
-                                   str(so_path), "-lm"], capture_output=True, text=True)
-        for c_path, o_path, _ in jobs:                # reproducible: keep the artefact small
-            c_path.unlink()
-            o_path.unlink(missing_ok=True)
+        failed = waiting()
         rec["compile_seconds"] = round(time.perf_counter() - t0, 2)
-        failed = next((e for e in errors if e), None) or (link.stderr if link.returncode else None)
         if failed is not None:
-            return CompiledLibrary(**rec, error=f"{Path(gcc).name} failed: {failed.strip()[-300:]}")
-        return CompiledLibrary(**{**rec, "library": so_path.name})
+            return CompiledLibrary(**rec, error=failed)
+        return CompiledLibrary(**{**rec, "library": f"{name}.so"})
     return finish
+
+
+def library_sources(functions: dict[str, ca.Function], name: str,
+                    plain: dict[str, ca.Function] | None = None,
+                    with_sparsity: tuple[str, ...] = (),
+                    patches: tuple[CPatch, ...] = (DENSE_KERNEL,),
+                    forward: tuple[str, ...] | None = None) -> tuple[list[str], CompiledLibrary]:
+    """The patched C units of a library compiled on first use (compile_sources) and its record
+    for the manifest: the functions, the file <name>.so it will be, the flags and patches
+    (`library` set, `compile_seconds` None: not compiled yet). The `functions` themselves are
+    not in it: it links the library that has them (compile_sources `link_with`), and holds
+    their forward derivatives and Jacobian sparsity."""
+    hits = dict.fromkeys((p.name for p in patches), 0)
+    units = list(_patched(c_units(functions, plain, with_sparsity, forward, with_functions=False),
+                          patches, hits))
+    fwd = [f"fwd1_{n}" for n in functions if forward is None or n in forward]
+    rec = CompiledLibrary(functions=tuple(sorted([*(plain or {}), *fwd])), library=f"{name}.so", cflags=tuple(CFLAGS), cpu=cpu_id(),
+                          patches=_patch_records(patches, hits))
+    return units, rec
+
+
+def compile_sources(units: list[str], folder: Path, name: str, link_with: Path) -> str | None:
+    """Compile the C units of library_sources side by side in `folder` and link <name>.so there
+    against the library `link_with`, found beside it when loaded (rpath $ORIGIN: the artefact
+    folder may move); None, or why not (no compiler, gcc's error)."""
+    gcc = _compiler()
+    if gcc is None:
+        return NO_COMPILER
+    flags = [f for f in CFLAGS if f != "-shared"]
+    # --no-as-needed: no symbol of it is used here, but dlsym looks up the functions through it
+    link = (f"-L{link_with.parent}", "-Wl,--no-as-needed", f"-l:{link_with.name}",
+            "-Wl,-rpath,$ORIGIN")
+    return _start_compiling(((u, flags) for u in units), folder, name, gcc, link)()
 
 
 def compile_library(*args, **kwargs) -> CompiledLibrary:

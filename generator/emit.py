@@ -16,21 +16,24 @@ from fstdyn.generated.spec import from_dict
 from fstdyn.generated.store import Artefact, bind_constants
 
 from . import assemble, equations, newton, qzs, zhai
-from .compile import DENSE_KERNEL, block_sparsity, start_library
+from .compile import DENSE_KERNEL, block_sparsity, library_sources, start_library
 
 
-#: The artefact's functions compiled (CVODES, Zhai and the dynamic design run on the ode, every
-#: run on the outputs), each with its directional derivative <name>_jvp (jvp).
+#: The artefact's functions compiled at generation (Zhai, the outputs of every run), each with
+#: its directional derivative <name>_jvp (jvp: statics, linearisations, the dynamic design),
+#: in the library compiled.so.
 COMPILED = ("ode", "outputs")
-#: The compiled functions that also carry CasADi's forward derivative fwd1_<name>: the ode's
-#: serves CVODES's sensitivities and CasADi's own derivatives of the compiled ode. Nothing
-#: differentiates the compiled outputs but the dynamic design, through outputs_jvp
-#: (fwd1_outputs cost more gcc time than outputs_jvp).
+#: The library compiled on first use (store.deferred_library), from C units generated with the
+#: model: the same functions with CasADi's forward derivative fwd1_<name> of those in FORWARD
+#: (CVODES, its sensitivities, CasADi's own derivatives of the compiled ode) and the IDAS
+#: functions of generator/newton.py. A run of the default method needs none of it: its gcc
+#: time (about two thirds of the whole) is spent when a run first asks for it.
+DEFERRED = "derivatives"
 FORWARD = ("ode",)
-#: The compiled functions that carry their Jacobian sparsity (generator/compile.py): the ode,
-#: whose t, x and p blocks CVODES and the dynamic design ask for when they build an integrator
-#: (without them CasADi takes each block as dense: 17.7 million entries for dxdot/dp), and the
-#: IDAS functions of generator/newton.py. The outputs are asked for none.
+#: The deferred library's functions that carry their Jacobian sparsity (generator/compile.py):
+#: the ode, whose t, x and p blocks CVODES and the dynamic design ask for when they build an
+#: integrator (without them CasADi takes each block as dense: 17.7 million entries for
+#: dxdot/dp), and the IDAS functions of generator/newton.py.
 WITH_SPARSITY = ("ode", *newton.WITH_SPARSITY)
 
 
@@ -62,8 +65,8 @@ def jvp(f: ca.Function) -> ca.Function:
 
 
 def model_patches(n_wheels: int) -> tuple:
-    """The patches a model's generated C is expected to take, in the order applied (each is
-    recorded in the manifest). Without wheels the wheel sines are unused and CasADi emits no
+    """The patches the C of a model's deferred library is expected to take, in the order
+    applied (each is recorded in the manifest; compiled.so takes DENSE_KERNEL). Without wheels the wheel sines are unused and CasADi emits no
     function to cache."""
     return (DENSE_KERNEL, newton.WHEEL_SINCOS_CACHE) if n_wheels else (DENSE_KERNEL,)
 
@@ -121,23 +124,36 @@ def build_model(spec_dict: dict) -> Artefact:
         jacobian_nnz=jacobian_nnz(functions["ode"], functions["dae"]),
         constants=tuple(constants))
 
+    fast = {}
+
+    def compiled_functions() -> dict[str, ca.Function]:
+        """ode and outputs with the constant matrices built in (the fast path)."""
+        if not fast:
+            fast.update({n: bind_constants(functions[n], constants, plain=True) for n in COMPILED})
+        return fast
+
     def compile_hook(folder):
-        """ode and outputs with the constant matrices built in, compiled (the fast path), and
-        the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py), their
-        directional derivatives <name>_jvp and Zhai's step loop (generator/zhai.py); started, and
-        finished by the returned function (the store writes the other files meanwhile).
-        The dae is not compiled: IDAS runs on the oracle, and statics on the interpreted dae."""
-        fast = {n: bind_constants(functions[n], constants, plain=True) for n in COMPILED}
+        """The library compiled.so: the fast ode and outputs, their directional derivatives
+        <name>_jvp and Zhai's step loop (generator/zhai.py); started, and finished by the
+        returned function (the store writes the other files meanwhile)."""
+        f = compiled_functions()
         n_p = sum(b.size for b in info.parameters)
-        plain = {**newton.idas_functions(graph), **{f"{n}_jvp": jvp(fast[n]) for n in COMPILED}}
-        return start_library(fast, folder, plain=plain,
-                             with_sparsity=WITH_SPARSITY, patches=model_patches(graph.lay.n_wheels),
-                             exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)},
-                             forward=FORWARD)
+        return start_library(f, folder, plain={f"{n}_jvp": jvp(f[n]) for n in COMPILED},
+                             patches=(DENSE_KERNEL,), forward=(),
+                             exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)})
+
+    def deferred_hook():
+        """The C units of the library compiled on first use (DEFERRED): the fast ode and outputs
+        with fwd1_ode, the IDAS oracle with its sparse Newton-matrix Jacobian (generator/newton.py).
+        The dae is not compiled: IDAS runs on the oracle, and statics on the interpreted dae."""
+        return library_sources(compiled_functions(), DEFERRED, plain=newton.idas_functions(graph),
+                               with_sparsity=WITH_SPARSITY,
+                               patches=model_patches(graph.lay.n_wheels), forward=FORWARD)
 
     # the runtime reads the slab shapes at the isolators (statics, FRFs) whatever the inputs are
     return Artefact(functions=functions, info=info, arrays={**constants, "Sg": graph.mats.Sg},
-                    texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook)
+                    texts={"equations.md": equations.markdown(spec)}, build_hook=compile_hook,
+                    deferred_hook=deferred_hook)
 
 
 BUILDERS = {"isolator": build_isolator, "model": build_model}

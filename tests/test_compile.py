@@ -18,10 +18,10 @@ ABSENT = CPatch(name="absent", replaces="a function CasADi never emits", why="te
 
 
 def test_every_expected_patch_applied_on_a_generated_model(one_car_model):
-    lib = one_car_model.manifest.library
     expected = emit.model_patches(one_car_model.layout.n_wheels)
     assert len(expected) == 2
-    assert lib.patches == tuple(PatchRecord(p.name, True) for p in expected)
+    assert one_car_model.manifest.deferred.patches == tuple(PatchRecord(p.name, True) for p in expected)
+    assert one_car_model.manifest.library.patches == (PatchRecord(DENSE_KERNEL.name, True),)
 
 
 def test_a_patch_whose_pattern_is_absent_warns_and_leaves_the_source():

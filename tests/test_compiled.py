@@ -104,12 +104,14 @@ def points(one_car_model):
 
 
 def test_the_library_holds_the_expected_functions(one_car_model):
-    """Each function of the library has a check below: the artefact's own (with its forward
-    derivative), the IDAS oracle's, rebuilt by the generator, or Zhai's step loop."""
+    """Each function of the libraries has a check below: the artefact's own (with the ode's
+    forward derivative, in the deferred library), the IDAS oracle's, rebuilt by the generator,
+    or Zhai's step loop."""
     names = one_car_model.compiled_functions()
     assert names, one_car_model.manifest.get("build")
     assert set(names) == ({n for n in names if n in one_car_model.artefact.functions} | set(IDAS)
-                          | {"zhai_steps", "ode_jvp", "outputs_jvp"})
+                          | {"zhai_steps", "ode_jvp", "outputs_jvp", "fwd1_ode"})
+    assert set(one_car_model.manifest.deferred.functions) == {*IDAS, "fwd1_ode"}
 
 
 @pytest.mark.parametrize("name", ["ode", "outputs"])
@@ -167,10 +169,11 @@ def test_compiled_refuses_what_the_library_lacks(one_car_model):
 
 
 def test_the_ode_carries_its_exact_jacobian_sparsity(one_car_model):
-    """CVODES asks the compiled ode for its Jacobian blocks (t, x, p): the library's patterns
-    are the interpreted function's, not CasADi's dense guess."""
+    """CVODES asks the compiled ode for its Jacobian blocks (t, x, p): the patterns of the
+    library that holds fwd1_ode are the interpreted function's, not CasADi's dense guess."""
     m = one_car_model
-    ext, ode = m.compiled("ode"), m["ode"]
+    ext, ode = m.fast("ode", derivatives=True), m["ode"]
+    assert ext.is_a("External")
     for i in range(ode.n_in()):
         assert ext.jac_sparsity(0, i, False) == ode.jac_sparsity(0, i, False), ode.name_in(i)
     assert not ext.jac_sparsity(0, 2).is_dense()

@@ -58,7 +58,7 @@ def test_cached_wheel_sines_follow_time(setup):
     """The library caches the wheels' sines per position (generator/newton.py, WHEEL_SINCOS_CACHE):
     residuals at alternating times, and at a repeated time, are each the model's."""
     m, p, x, z, oracle = setup
-    assert ("wheel_sincos_cache", True) in [(r.name, r.applied) for r in m.manifest.library.patches]
+    assert ("wheel_sincos_cache", True) in [(r.name, r.applied) for r in m.manifest.deferred.patches]
     pe = np.concatenate([p, [T_C]])
     for tau in (TAU, 2 * TAU, TAU, TAU, 0.0):
         ode, _ = m["dae"](T_C + tau, x, z, p)
@@ -105,7 +105,7 @@ def test_idas_takes_its_functions_from_the_library(setup):
     ode, alg = F.get_function("daeF")(TAU, x, z, pe, [])
     o = oracle(TAU, x, z, pe, [])
     assert np.array_equal(np.array(ode), np.array(o[0])) and np.array_equal(np.array(alg), np.array(o[1]))
-    lib = ctypes.CDLL(str(m.library_path))
+    lib = ctypes.CDLL(str(m.library_of("daeF")))
     assert hasattr(lib, "jac_daeF_sparsity_out")     # else CasADi probes it: 1 s at 860 modes
 
 

@@ -120,7 +120,9 @@ def test_manifest_round_trips_and_holds_the_knots(small_artefact):
     assert Manifest.from_json(m.to_json()) == m
     assert m.model.irregularity.knots == tuple(emit.assemble.irregularity_knots(SMALL))
     assert m.model.layout.n_states == a["ode"].size1_out(0)
-    assert m.library.has("dae_idas") and (a.path / m.library.library).is_file()
+    assert m.library.has("ode_jvp") and (a.path / m.library.library).is_file()
+    assert "dae_idas" in m.deferred.functions and m.deferred.sources
+    assert all(s in m.files for s in m.deferred.sources)
 
 
 @pytest.mark.parametrize("spoil, match", [
@@ -146,3 +148,23 @@ def test_unparsable_manifest_is_stale_and_listed_so(manifest_json):
     with pytest.raises(store.StaleArtefactError, match="not JSON"):
         store.load("model", SMALL.structural(), generate=False)
     assert [s.problem.startswith("stale") for s in store.list_artefacts()] == [True]
+
+
+def test_the_deferred_library_is_compiled_on_first_use_and_rebuilt_when_damaged(small_artefact):
+    """The IDAS functions and fwd1_ode come from a library compiled from the artefact's own C
+    units on first use (store.deferred_library), with a note; later uses find it by its stamp,
+    and a damaged copy (here truncated) is compiled again, never loaded."""
+    a = small_artefact
+    notes = []
+    so = store.deferred_library(a, note=notes.append)
+    assert so.name == a.manifest.deferred.library and so.is_file()
+    assert len(notes) == 1 and "compiling" in notes[0]
+    assert store.deferred_library(a, note=notes.append) == so and len(notes) == 1   # found
+    good = so.read_bytes()
+    damaged = so.with_name("damaged.so")
+    damaged.write_bytes(good[:1000])
+    damaged.replace(so)           # a new file: a process keeps its mapping of the old one
+    assert store.deferred_library(a, note=notes.append) == so and len(notes) == 2
+    assert so.read_bytes() == good and so.with_name(so.name + ".json").is_file()
+    f = ca.external("fwd1_ode", str(so))                 # and it holds what it says
+    assert f.name() == "fwd1_ode"

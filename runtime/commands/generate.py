@@ -86,6 +86,11 @@ def run(args) -> int:
         patches = ", ".join(f"{p.name}{'' if p.applied else ' (NOT applied)'}" for p in lib.patches)
         print(f"  compiled library   {lib.library or 'none: ' + (lib.error or '?')}"
               + (f"; C patches: {patches}" if patches else ""))
+    later = m.deferred
+    if later is not None and later.library:
+        built = (path / later.library).is_file()
+        print(f"  on first use       {later.library} (IDAS, CVODES's fwd1_ode): "
+              + ("compiled" if built else "not compiled yet"))
     if args.bench:
         p = model.parameters(x_front0=lay.rail_length / 2 + lay.train_span / 2)
         x = np.full(model.n_x, 1e-5)

@@ -267,7 +267,7 @@ def harmonic_run(model: Model, op: linear.OperatingPoint, b: np.ndarray, amplitu
     generated ode with its exact Jacobian; (t, outputs) every dt_out seconds."""
     x = ca.MX.sym("x", model.n_x)
     t = ca.MX.sym("t")
-    rhs = model.fast("ode")(t, x, op.p) + ca.DM(b) * (amplitude * ca.sin(2 * np.pi * f_hz * t))
+    rhs = model.fast("ode", derivatives=True)(t, x, op.p) + ca.DM(b) * (amplitude * ca.sin(2 * np.pi * f_hz * t))
     grid = np.arange(1, int(round(duration / dt_out)) + 1) * dt_out
     F = ca.integrator("harmonic", "cvodes", {"x": x, "t": t, "ode": rhs}, 0.0, grid,
                       {**integrate.CVODES_DEFAULTS, "reltol": rtol, "abstol": atol,

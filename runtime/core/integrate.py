@@ -169,7 +169,7 @@ def sundials_integrator(model: Model, p: np.ndarray, opt: Options, n_out: int):
     common = {"reltol": opt.rtol, "abstol": opt.atol, "max_num_steps": opt.max_num_steps,
               **opt.solver_options}
     if opt.method == "cvodes":
-        dae = {"x": x, "t": tau, "p": ca.vertcat(P, t_c), "ode": model.fast("ode")(t_c + tau, x, P)}
+        dae = {"x": x, "t": tau, "p": ca.vertcat(P, t_c), "ode": model.fast("ode", derivatives=True)(t_c + tau, x, P)}
         return ca.integrator("cvodes_chunk", "cvodes", dae, 0.0, grid, {**CVODES_DEFAULTS, **common})
     oracle = model.idas_oracle()
     if oracle is not None:

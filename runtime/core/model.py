@@ -179,26 +179,41 @@ class Model:
         cols = np.arange(self.n_x) if columns is None else columns
         return self.state_columns("ode", t, x, p, cols)["xdot"]
 
-    def fast(self, name: str) -> ca.Function:
+    def fast(self, name: str, derivatives: bool = False) -> ca.Function:
         """The compiled version of `name` ("ode" or "outputs") if the artefact has a usable one,
-        else the interpreted function (with a warning saying why)."""
-        if name not in self._fast:
-            self._fast[name] = self._load_compiled(name)
-        return self._fast[name]
+        else the interpreted function (with a warning saying why). derivatives=True takes it from
+        the library that also holds its forward derivative fwd1_<name> (for CVODES and whatever
+        else differentiates it through CasADi; compiled on first use, library_of).
+
+        >>> xdot = model.fast("ode")(0.0, x, p)        # doctest: +SKIP
+        """
+        key = (name, derivatives)
+        if key not in self._fast:
+            try:                             # with derivatives: from the library with fwd1_
+                self._fast[key] = _external(name, self.library_of(f"fwd1_{name}" if derivatives
+                                                                  else name))
+            except LookupError as exc:
+                warnings.warn(f"using the interpreted {name} function ({exc}); it is several "
+                              f"times slower", stacklevel=2)
+                self._fast[key] = self[name]
+        return self._fast[key]
 
     def idas_oracle(self) -> ca.Function | None:
         """The compiled IDAS oracle dae_idas(t, x, z, [p; t_chunk], u) whose Jacobian is the sparse
-        Newton-matrix approximation jac_dae_idas (generator/newton.py); None without one.
+        Newton-matrix approximation jac_dae_idas (generator/newton.py); None without one (with a
+        warning saying why when the artefact should have one).
 
         CasADi is told to take all its derivatives from that Jacobian (enable_forward False):
         it then builds the Newton matrix with one call instead of colouring through forward
         AD. The Jacobian is approximate, so this function is for the integrator only."""
-        lib = self.manifest.library
-        if lib is None or not lib.has("jac_dae_idas") or lib.cpu != store.cpu_id():
-            return None
         if "dae_idas" not in self._fast:
-            self._fast["dae_idas"] = ca.external("dae_idas", str(self.library_path),
-                                                 {"enable_forward": False, "max_num_dir": 4096})
+            try:
+                self._fast["dae_idas"] = _external("dae_idas", self.library_of("dae_idas"),
+                                                   {"enable_forward": False, "max_num_dir": 4096})
+            except LookupError as exc:
+                if self.compiled_functions():        # a library was built: this one failed
+                    warnings.warn(f"IDAS without its compiled oracle ({exc})", stacklevel=2)
+                self._fast["dae_idas"] = None
         return self._fast["dae_idas"]
 
     def idas_jacobian(self) -> ca.Function | None:
@@ -207,11 +222,26 @@ class Model:
         oracle = self.idas_oracle()
         return None if oracle is None else oracle.jacobian()
 
-    @property
-    def library_path(self) -> Path | None:
-        """The compiled library of this artefact (None without one)."""
-        lib = self.manifest.library
-        return self.artefact.path / lib.library if lib is not None and lib.library else None
+    def library_of(self, name: str) -> Path:
+        """The compiled library that holds the function `name`: compiled.so, built with the
+        model, or the deferred library of the IDAS functions and the forward derivative fwd1_ode
+        (CVODES), compiled on first use (generated/store.py deferred_library: about 10 s on the
+        default model, once), which links compiled.so (so the ode is found through it too).
+        LookupError saying why there is none.
+
+        >>> model.library_of("dae_idas").name       # doctest: +SKIP
+        'derivatives.so'
+        """
+        lib, later = self.manifest.library, self.manifest.deferred
+        if lib is not None and lib.has(name) and lib.cpu == store.cpu_id():
+            return self.artefact.path / lib.library
+        if later is not None and name in later.functions:
+            return store.deferred_library(self.artefact)
+        if lib is not None and lib.cpu != store.cpu_id() and lib.has(name):
+            raise LookupError(f"no compiled {name}: compiled for another CPU ({lib.cpu}, this is "
+                              f"{store.cpu_id()})")
+        why = (lib.error if lib is not None else None) or "not in the compiled libraries of this artefact"
+        raise LookupError(f"no compiled {name}: {why}")
 
     def dof_scale(self, p: np.ndarray) -> np.ndarray:
         """Metres per unit of each displacement coordinate: c_r = sqrt(2 / (m_r l_r)) for the
@@ -226,38 +256,23 @@ class Model:
         return {}
 
     def compiled_functions(self) -> list[str]:
-        """Names of the functions in the artefact's compiled library ([] without one); the
-        library also holds fwd1_ode, the ode's forward derivative, and <name>_jvp, the ode's
-        and the outputs' directional derivatives along the states and scalar parameters."""
-        lib = self.manifest.library
-        return list(lib.functions) if lib is not None and lib.library is not None else []
+        """Names of the functions compiled with the model and of those compiled on first use
+        (library_of), fwd1_ode among them; [] without a compiled library. <name>_jvp are the
+        ode's and the outputs' directional derivatives along the states and scalar parameters."""
+        lib, later = self.manifest.library, self.manifest.deferred
+        if lib is None or lib.library is None:
+            return []
+        return sorted({*lib.functions, *(later.functions if later is not None else ())})
 
     def compiled(self, name: str) -> ca.Function:
-        """The function `name` (one of compiled_functions(), or fwd1_ of one) from the compiled
-        library, never the interpreted fallback; LookupError saying why it is unavailable.
-        For checks of the compiled code against the interpreted functions; the integrators
-        use fast(), which falls back."""
-        lib = self.manifest.library
-        base = name[len("fwd1_"):] if name.startswith("fwd1_") else name
-        if base not in self.compiled_functions():
-            why = (lib.error if lib is not None else None) or "not in the compiled library of this artefact"
-            raise LookupError(f"no compiled {name}: {why}")
-        if lib.cpu != store.cpu_id():
-            raise LookupError(f"no compiled {name}: compiled for another CPU ({lib.cpu}, this is "
-                              f"{store.cpu_id()})")
-        try:
-            return ca.external(name, str(self.library_path))
-        except RuntimeError as exc:
-            raise LookupError(f"cannot load {name} from {lib.library}: "
-                              f"{str(exc).splitlines()[-1][:200]}") from None
+        """The function `name` (one of compiled_functions()) from its compiled
+        library (library_of), never the interpreted fallback; LookupError saying why it is
+        unavailable. For checks of the compiled code against the interpreted functions; the
+        integrators use fast(), which falls back.
 
-    def _load_compiled(self, name: str) -> ca.Function:
-        try:
-            return self.compiled(name)
-        except LookupError as exc:
-            warnings.warn(f"using the interpreted {name} function ({exc}); it is several times slower",
-                          stacklevel=3)
-        return self[name]
+        >>> model.compiled("zhai_steps")         # doctest: +SKIP
+        """
+        return _external(name, self.library_of(name))
 
     @cached_property
     def dof_slices(self) -> dict[str, slice]:
@@ -317,6 +332,15 @@ class Model:
         out.update({k + "_dot": v[s] for k, s in self.dof_slices.items()})
         return out
 
+
+
+def _external(name: str, path: Path, options: dict | None = None) -> ca.Function:
+    """The function `name` of the compiled library `path`; LookupError if it cannot be loaded."""
+    try:
+        return ca.external(name, str(path), options or {})
+    except RuntimeError as exc:
+        raise LookupError(f"cannot load {name} from {path.name}: "
+                          f"{str(exc).splitlines()[-1][:200]}") from None
 
 
 def _interpreted_jvp(f: ca.Function) -> ca.Function:

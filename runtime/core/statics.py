@@ -79,11 +79,17 @@ def stiffness(model: Model, t: float, x: np.ndarray, p: np.ndarray,
 
 def force_columns(model: Model, t: float, p: np.ndarray) -> np.ndarray:
     """B = da/dz (n_dof × n_wheels, 1/kg in the cars' coordinates): the accelerations per
-    newton of each contact force at time t (s), in the DAE form (its contact forces are inputs). They
-    are linear in z and B depends on the wheels' positions only, so each column is the difference
-    of the DAE's accelerations at rest with that wheel's force at the static wheel load and with
-    none (exact to round-off)."""
+    newton of each contact force at time t (s), in the DAE form (its contact forces are inputs).
+
+    The accelerations are linear in z and B depends on the wheels' positions only, so each
+    column is the difference of the DAE's accelerations at rest with that wheel's force at the
+    static wheel load and with none (exact to round-off).
+
+    >>> B = force_columns(model, 0.0, p)        # doctest: +SKIP
+    """
     n, x = model.n_dof, np.zeros(model.n_x)
+    if not model.n_z:
+        return np.zeros((n, 0))
     s = model.static_wheel_load()
 
     def acc(zz):

@@ -215,10 +215,11 @@ class DynamicEvaluator:
         self._phi = self._objective_function()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            self._ode = m.fast("ode")
+            # CVODES differentiates the ode through CasADi: the library with fwd1_ode
+            self._ode = m.fast("ode", derivatives=prob.method == "cvodes")
             self._out = m.fast("outputs")
         self.compiled = isinstance(self._ode, ca.Function) and self._ode.is_a("External")
-        self._ode_fwd = self._forward(self._ode, "ode")
+        self._ode_fwd = self._forward(self._ode, "ode") if prob.method == "cvodes" else None
         self._integ: dict[bool, ca.Function] = {}
         self._zhai: dict = {}
         self._cache: dict[bytes, DynamicEval] = {}
@@ -231,7 +232,7 @@ class DynamicEvaluator:
         fwd1_<name>, loaded so that CasADi can build (never evaluate) the Jacobian objects an
         integrator creates at init."""
         if fn.is_a("External"):
-            lib = str(self.model.library_path)
+            lib = str(self.model.library_of(f"fwd1_{name}"))
             return ca.external(f"fwd1_{name}", lib, {"enable_fd": True})
         return fn.forward(1)
 
@@ -413,10 +414,10 @@ class DynamicEvaluator:
         m = self.model
         nd, nx = m.n_dof, m.n_x
         Jz = m.ode_jacobian(0.0, x0, p, np.arange(nd))[nd:]
-        f0 = self._ode(0.0, x0, p)
+        jvp = m.jvp("ode")
         S0 = np.zeros((nx, len(self.names)))
         for j in range(len(self.names)):
-            ap = np.array(self._ode_fwd(0.0, x0, p, f0, 0, np.zeros(nx), self.E[:, j])).ravel()[nd:]
+            ap = np.array(jvp(0.0, x0, p, np.zeros(nx), self.E[:, j])[1]).ravel()[nd:]
             S0[:nd, j] = -np.linalg.solve(Jz, ap)
         return S0
 
