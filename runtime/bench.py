@@ -69,8 +69,20 @@ def _run(m, p, x0, opt, duration, repeats):
     return statistics.median(walls), res
 
 
+def compile_deferred(m: Model) -> float | None:
+    """Compile the model's deferred library (the IDAS functions, fwd1_ode) if it is not yet,
+    so that no timed run pays it; its wall time (s), None without one."""
+    t0 = time.perf_counter()
+    try:
+        m.library_of("fwd1_ode")
+    except LookupError:
+        return None
+    return time.perf_counter() - t0
+
+
 def case_setup(spec: ModelSpec, case: str = "case4"):
     m = Model.load(spec)
+    compile_deferred(m)
     cfg = case_config.CaseConfig(case=case, spec=spec)
     p = case_run.parameters(m, cfg)[0]
     t0 = time.perf_counter()
@@ -169,7 +181,9 @@ def bench_generation(n_modes: int | None = None) -> dict:
         return {"rail_modes": m.layout.n_rail_modes, "wall_s": wall,
                 "symbolic_s": m.manifest.generation_seconds,
                 "compile_s": lib.compile_seconds if lib is not None else None,
-                "artefact_MB": size / 1e6, "load_average_1min_before": load0}
+                "artefact_MB": size / 1e6, "load_average_1min_before": load0,
+                # what the first IDAS or CVODES run on the model adds, once
+                "first_use_compile_s": compile_deferred(m)}
 
 
 #: Each timed section runs in a new process: a process that has already run other models keeps
@@ -659,13 +673,16 @@ def _header(report: dict, source: str) -> list[str]:
 def _generation_section(gen: dict) -> list[str]:
     rows = [[str(g["rail_modes"]), _fmt(g.get("wall_s"), ".1f", "s"), _fmt(g.get("symbolic_s"), ".1f", "s"),
              _fmt(g.get("compile_s"), ".1f", "s"), _fmt(g.get("artefact_MB"), ".1f", "MB"),
+             _fmt(g.get("first_use_compile_s"), ".1f", "s"),
              _fmt(g.get("load_average_1min_before"), ".1f")] for g in gen.values()]
     return (["## Generating a model from a cold store", "",
              "Wall time of the first load of the model into an empty store, in a new process; "
-             "of which the symbolic build, and the C compilation (two units side by side while "
-             "the functions are written); the artefact folder's size.", ""]
+             "of which the symbolic build, and the C compilation (units side by side while "
+             "the functions are written); the artefact folder's size as generated; and what the "
+             "first IDAS or CVODES run on the model adds once, compiling the library of their "
+             "functions (derivatives.so, docs/integrators.md).", ""]
             + _md_table(["rail modes", "wall", "symbolic build", "compilation", "artefact",
-                         "load average before"], rows) + [""])
+                         "first IDAS/CVODES run compiles", "load average before"], rows) + [""])
 
 
 def _footer(report: dict) -> list[str]:
