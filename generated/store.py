@@ -210,9 +210,10 @@ def deferred_library(art: Artefact, note: Callable[[str], None] | None = None) -
     LookupError saying why if it cannot be had (none recorded, another CPU, no compiler, gcc's
     error).
 
-    The library is written beside a stamp <library>.json (its SHA-256 and CPU), each
-    atomically: a library without a matching stamp (interrupted, damaged, another CPU's) is
-    compiled again. Processes that compile it at the same time write the same file.
+    The library links the model's compiled.so by its absolute path, and is written beside a
+    stamp <library>.json (its SHA-256, the CPU and that path), each atomically: a library
+    without a matching stamp (interrupted, damaged, another CPU's, a moved folder's) is compiled
+    again. Processes that compile it at the same time write the same file.
 
     >>> deferred_library(model.artefact)      # doctest: +SKIP
     PosixPath('.../model-e4cff7c10c35ea6d/derivatives.so')
@@ -221,7 +222,9 @@ def deferred_library(art: Artefact, note: Callable[[str], None] | None = None) -
     if rec is None or not rec.library:
         raise LookupError("the artefact has no deferred library")
     so, stamp = art.path / rec.library, art.path / f"{rec.library}.json"
-    if _stamp_ok(so, stamp):
+    core = art.manifest.library
+    links = str((art.path / core.library).resolve()) if core is not None and core.library else ""
+    if _stamp_ok(so, stamp, links):
         return so
     if rec.cpu != cpu_id():
         raise LookupError(f"its C was generated for another CPU ({rec.cpu}, this is {cpu_id()})")
@@ -234,8 +237,7 @@ def deferred_library(art: Artefact, note: Callable[[str], None] | None = None) -
         units = [gzip.decompress((art.path / s).read_bytes()).decode() for s in rec.sources]
         tmp = atomic.make_temporary(so)
         try:
-            core = art.manifest.library
-            if core is None or not core.library:
+            if not links:
                 raise LookupError(f"it links the model's compiled library, and there is none "
                                   f"({core.error if core is not None else 'not built'})")
             failed = compile_sources(units, tmp, Path(rec.library).stem, art.path / core.library)
@@ -245,16 +247,17 @@ def deferred_library(art: Artefact, note: Callable[[str], None] | None = None) -
         finally:
             atomic.remove(tmp)
         atomic.write_file(stamp, json.dumps({"sha256": _sha256_file(so), "cpu": cpu_id(),
+                                             "links": links,
                                              "compile_seconds": round(time.perf_counter() - t0, 2)}))
     except OSError as exc:
         raise LookupError(f"cannot build {so}: {exc}") from None
     return so
 
 
-def _stamp_ok(so: Path, stamp: Path) -> bool:
+def _stamp_ok(so: Path, stamp: Path, links: str) -> bool:
     try:
         s = json.loads(stamp.read_text())
-        return s["cpu"] == cpu_id() and _sha256_file(so) == s["sha256"]
+        return s["cpu"] == cpu_id() and s["links"] == links and _sha256_file(so) == s["sha256"]
     except (OSError, ValueError, KeyError, TypeError):
         return False
 

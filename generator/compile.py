@@ -381,15 +381,15 @@ def library_sources(functions: dict[str, ca.Function], name: str,
 
 def compile_sources(units: list[str], folder: Path, name: str, link_with: Path) -> str | None:
     """Compile the C units of library_sources side by side in `folder` and link <name>.so there
-    against the library `link_with`, found beside it when loaded (rpath $ORIGIN: the artefact
-    folder may move); None, or why not (no compiler, gcc's error)."""
+    against the library `link_with`, by its absolute path; None, or why not (no compiler, gcc's
+    error). By path, not by name: the dynamic loader takes a library already loaded under the
+    same name for it, and every model's library has the same file name."""
     gcc = _compiler()
     if gcc is None:
         return NO_COMPILER
     flags = [f for f in CFLAGS if f != "-shared"]
     # --no-as-needed: no symbol of it is used here, but dlsym looks up the functions through it
-    link = (f"-L{link_with.parent}", "-Wl,--no-as-needed", f"-l:{link_with.name}",
-            "-Wl,-rpath,$ORIGIN")
+    link = ("-Wl,--no-as-needed", str(Path(link_with).resolve()))
     return _start_compiling(((u, flags) for u in units), folder, name, gcc, link)()
 
 

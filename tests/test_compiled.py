@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
-from conftest import one_car_spec
+from conftest import load_spec, one_car_spec
 
 from fstdyn.runtime.case import config as case_config
 from fstdyn.runtime.case import run as case_run
@@ -220,3 +220,17 @@ def test_state_columns_without_a_compiled_library_use_the_interpreted_functions(
         got = bare.state_columns("outputs", 0.0, x, p, cols)["P_w"]
     ref = m.state_columns("outputs", 0.0, x, p, cols)["P_w"]
     assert np.max(np.abs(got - ref)) <= 1e-10 * np.max(np.abs(ref))
+
+
+def test_each_models_deferred_library_finds_its_own_ode(one_car_model):
+    """Every model's libraries have the same file names; the deferred one links its model's
+    compiled.so by path, so that with two models loaded in one process each finds its own ode
+    (linked by name, the second found the first's, of another size)."""
+    other = Model.load(load_spec(24, n_slabs=2, n_bending=1))
+    for m in (one_car_model, other):
+        f = m.fast("ode", derivatives=True)
+        assert f.is_a("External") and f.size1_in(1) == m.n_x
+        p = m.parameters(**({} if m.n_z else {"P_load": 1e4, "x_load0": 3.0}))
+        x = np.full(m.n_x, 1e-6)
+        ref = np.array(m.compiled("ode")(0.0, x, p)).ravel()
+        assert np.array_equal(np.array(f(0.0, x, p)).ravel(), ref)
