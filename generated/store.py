@@ -206,7 +206,7 @@ def _write_deferred(art: Artefact, tmp: Path, files: dict) -> CompiledLibrary | 
 
 def deferred_library(art: Artefact, note: Callable[[str], None] | None = None) -> Path:
     """The path of the artefact's deferred library (the IDAS and CVODES functions), compiled
-    from its stored C units on first use, in about 10 s on the default model (a note says so);
+    from its stored C units on first use, in about 7 s on the default model (a note says so);
     LookupError saying why if it cannot be had (none recorded, another CPU, no compiler, gcc's
     error).
 
@@ -228,6 +228,9 @@ def deferred_library(art: Artefact, note: Callable[[str], None] | None = None) -
         return so
     if rec.cpu != cpu_id():
         raise LookupError(f"its C was generated for another CPU ({rec.cpu}, this is {cpu_id()})")
+    if not links:
+        raise LookupError(f"it links the model's compiled library, and there is none "
+                          f"({core.error if core is not None else 'not built'})")
     from fstdyn.generator.compile import compile_sources   # the store's door into the generator
     (note or note_stderr)(f"compiling {rec.library} of {art.path.name} on first use (the IDAS "
                           f"and CVODES functions) ...")
@@ -237,9 +240,6 @@ def deferred_library(art: Artefact, note: Callable[[str], None] | None = None) -
         units = [gzip.decompress((art.path / s).read_bytes()).decode() for s in rec.sources]
         tmp = atomic.make_temporary(so)
         try:
-            if not links:
-                raise LookupError(f"it links the model's compiled library, and there is none "
-                                  f"({core.error if core is not None else 'not built'})")
             failed = compile_sources(units, tmp, Path(rec.library).stem, art.path / core.library)
             if failed is not None:
                 raise LookupError(failed)

@@ -55,11 +55,11 @@ def wheel_dofs(model: Model) -> np.ndarray:
 
 
 def stiffness(model: Model, t: float, x: np.ndarray, p: np.ndarray,
-              z: np.ndarray | None = None) -> np.ndarray:
+              z: np.ndarray | None = None, B: np.ndarray | None = None) -> np.ndarray:
     """da/dd (1/s^2 in mass-normalised rail modes, else of the coordinates' units): the
     accelerations' exact derivatives with respect to the displacements at the state x (n_dof ×
     n_dof). Those of the ode, or with the contact forces z (N) given, those of the DAE form,
-    which holds the contact forces at z.
+    which holds the contact forces at z (B: force_columns at t, p, if the caller has them).
 
     From the directional derivatives (Model.ode_jacobian, Model.state_columns): for the DAE
     form the ode's minus the contact forces' share B dP/dd (B = da/dz, force_columns; dP/dd
@@ -74,7 +74,7 @@ def stiffness(model: Model, t: float, x: np.ndarray, p: np.ndarray,
     on = np.concatenate([np.arange(n)[model.dof_slices["q"]], wheel_dofs(model)])
     dP = np.zeros((z.size, n))
     dP[:, on] = model.state_columns("outputs", t, x, p, on)["P_w"]
-    return J - force_columns(model, t, p) @ dP
+    return J - (force_columns(model, t, p) if B is None else B) @ dP
 
 
 def force_columns(model: Model, t: float, p: np.ndarray) -> np.ndarray:
@@ -120,9 +120,11 @@ def _initial_guess(model: Model, p: np.ndarray, t0: float, P0: float) -> np.ndar
         d[free] = df
         return np.array(model["dae"](t0, _full(model, d), z, p)[0]).ravel()[n:][free]
 
+    B = force_columns(model, t0, p)                 # the same at every iterate
+
     def jac(df):
         d[free] = df
-        return stiffness(model, t0, _full(model, d), p, z)[np.ix_(free, free)]
+        return stiffness(model, t0, _full(model, d), p, z, B)[np.ix_(free, free)]
     for _ in range(2):          # second pass: bodies and bogies consistent with the placed wheels
         d[free] = _newton(res, jac, d[free])[0]
         dz = _output(model, "dz", t0, _full(model, d), p)
