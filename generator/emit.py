@@ -134,13 +134,14 @@ def build_model(spec_dict: dict) -> Artefact:
 
     def compile_hook(folder):
         """The library compiled.so: the fast ode and outputs, their directional derivatives
-        <name>_jvp and Zhai's step loop (generator/zhai.py); started, and finished by the
+        <name>_jvp and Zhai's step loops (generator/zhai.py); started, and finished by the
         returned function (the store writes the other files meanwhile)."""
         f = compiled_functions()
         n_p = sum(b.size for b in info.parameters)
         return start_library(f, folder, plain={f"{n}_jvp": jvp(f[n]) for n in COMPILED},
                              patches=(DENSE_KERNEL,), forward=(),
-                             exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p)})
+                             exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p),
+                                    zhai.SENS_NAME: zhai.sens_c_source(graph.lay.n_dof, n_p)})
 
     def deferred_hook():
         """The C units of the library compiled on first use (DEFERRED): the fast ode and outputs

@@ -1,4 +1,4 @@
-"""Zhai's explicit two-step method as a compiled loop: many steps per call from Python.
+"""Zhai's explicit two-step method as compiled loops: many steps per call from Python.
 
 The runtime's NumPy loop (runtime/core/integrate.py, `zhai_chunk`) costs about 21 µs per step
 around the compiled right-hand side; this C function runs the same steps with the same
@@ -16,16 +16,30 @@ a run (Euler-like start); a = the accelerations at the current state, a_old the 
     a_old <- a;  a <- acc(t0 + (k + 1) dt, X, V)
 
 written as NumPy evaluates it (left to right, ((0.5 + psi) * a) * dt * dt).
+
+zhai_sens_steps runs the same steps on the dynamic design's sensitivity-augmented system
+(runtime/optimize/dynamic.py): displacements [X; S_X,1..k], velocities [V; S_V,1..k] and
+accelerations [a; S_a,1..k], with S_a,j = da/dx [S_X,j; S_V,j] + da/dp E_j from the library's
+ode_jvp, one call per direction j (the first also gives a), as the NumPy loop around the same
+function computes them.
 """
 from __future__ import annotations
 
+from string import Template
+
 NAME = "zhai_steps"
+SENS_NAME = "zhai_sens_steps"
 SAMPLES = 50            # output states per call: 25 ms at the default 2 kHz output
+#: directions of zhai_sens_steps at most: the dynamic design's free variables (Kv, alpha, L,
+#: l_hat)
+SENS_DIRECTIONS = 4
 INPUTS = ("x", "a", "a_old", "p", "t0", "k0", "dt", "every", "n_samples", "first")
+SENS_INPUTS = ("x", "a", "a_old", "p", "fwd_p", "n_dir", "t0", "k0", "dt", "every", "n_samples",
+               "first")
 OUTPUTS = ("X", "a_end", "a_old_end")
 
-_C = r"""
-/* fstdyn: Zhai's explicit method, {samples} output states per call (generator/zhai.py) */
+_PRELUDE = r"""
+/* fstdyn: Zhai's explicit method, ${samples} output states per call (generator/zhai.py) */
 #ifndef casadi_real
 #define casadi_real double
 #endif
@@ -35,54 +49,45 @@ _C = r"""
 #ifndef CASADI_SYMBOL_EXPORT
 #define CASADI_SYMBOL_EXPORT
 #endif
-#define ZS_ND {nd}
-#define ZS_NX {nx}
-#define ZS_NP {np_}
-#define ZS_S {samples}
+#define ZS_ND ${nd}
+#define ZS_NX ${nx}
+#define ZS_NP ${np_}
+#define ZS_S ${samples}
+"""
 
+_INTERFACE = r"""
+${sparsities}
+CASADI_SYMBOL_EXPORT casadi_int ${name}_n_in(void) { return ${n_in}; }
+CASADI_SYMBOL_EXPORT casadi_int ${name}_n_out(void) { return ${n_out}; }
+
+CASADI_SYMBOL_EXPORT const char* ${name}_name_in(casadi_int i) {
+  static const char* names[${n_in}] = {${names_in}};
+  return i >= 0 && i < ${n_in} ? names[i] : 0;
+}
+
+CASADI_SYMBOL_EXPORT const char* ${name}_name_out(casadi_int i) {
+  static const char* names[${n_out}] = {${names_out}};
+  return i >= 0 && i < ${n_out} ? names[i] : 0;
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* ${name}_sparsity_in(casadi_int i) {
+  static const casadi_int* sp[${n_in}] = {${sp_in}};
+  return i >= 0 && i < ${n_in} ? sp[i] : 0;
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* ${name}_sparsity_out(casadi_int i) {
+  static const casadi_int* sp[${n_out}] = {${sp_out}};
+  return i >= 0 && i < ${n_out} ? sp[i] : 0;
+}
+"""
+
+_STEPS = r"""
 int ode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int ode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 
-static const casadi_int zs_sp_nx[4] = {{ZS_NX, 1, 0, ZS_NX}};
-static const casadi_int zs_sp_nd[4] = {{ZS_ND, 1, 0, ZS_ND}};
-static const casadi_int zs_sp_np[4] = {{ZS_NP, 1, 0, ZS_NP}};
-static const casadi_int zs_sp_1[4] = {{1, 1, 0, 1}};
-static const casadi_int zs_sp_X[3 + ZS_S] = {{ZS_NX, ZS_S, 0{colind}}};
-
-CASADI_SYMBOL_EXPORT casadi_int {name}_n_in(void) {{ return 10; }}
-CASADI_SYMBOL_EXPORT casadi_int {name}_n_out(void) {{ return 3; }}
-
-CASADI_SYMBOL_EXPORT const char* {name}_name_in(casadi_int i) {{
-  static const char* names[10] = {{{names_in}}};
-  return i >= 0 && i < 10 ? names[i] : 0;
-}}
-
-CASADI_SYMBOL_EXPORT const char* {name}_name_out(casadi_int i) {{
-  static const char* names[3] = {{{names_out}}};
-  return i >= 0 && i < 3 ? names[i] : 0;
-}}
-
-CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_in(casadi_int i) {{
-  switch (i) {{
-    case 0: return zs_sp_nx;
-    case 1: case 2: return zs_sp_nd;
-    case 3: return zs_sp_np;
-    case 4: case 5: case 6: case 7: case 8: case 9: return zs_sp_1;
-    default: return 0;
-  }}
-}}
-
-CASADI_SYMBOL_EXPORT const casadi_int* {name}_sparsity_out(casadi_int i) {{
-  switch (i) {{
-    case 0: return zs_sp_X;
-    case 1: case 2: return zs_sp_nd;
-    default: return 0;
-  }}
-}}
-
 /* work: ode's, then the state [X; V], its derivative and the two accelerations */
-CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
-                                     casadi_int *sz_w) {{
+CASADI_SYMBOL_EXPORT int ${name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
+                                     casadi_int *sz_w) {
   casadi_int a = 0, r = 0, iw = 0, w = 0;
   if (ode_work(&a, &r, &iw, &w)) return 1;
   if (sz_arg) *sz_arg = 10 + (a > 3 ? a : 3);
@@ -90,10 +95,10 @@ CASADI_SYMBOL_EXPORT int {name}_work(casadi_int *sz_arg, casadi_int* sz_res, cas
   if (sz_iw) *sz_iw = iw;
   if (sz_w) *sz_w = w + 2 * ZS_NX + 2 * ZS_ND;
   return 0;
-}}
+}
 
-CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw,
-                                casadi_real* w, int mem) {{
+CASADI_SYMBOL_EXPORT int ${name}(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+                                casadi_real* w, int mem) {
   casadi_int a_sz = 0, r_sz = 0, iw_sz = 0, w_sz = 0, i, k, s, j, every, n_samples, k0;
   casadi_real *x, *xdot, *a, *a_old, t0, dt, psi, phi;
   const casadi_real **oarg = arg + 10;
@@ -116,29 +121,142 @@ CASADI_SYMBOL_EXPORT int {name}(const casadi_real** arg, casadi_real** res, casa
   oarg[1] = x;
   oarg[2] = arg[3];
   ores[0] = xdot;
-  for (s = 0; s < n_samples; ++s) {{
-    for (j = 0; j < every; ++j) {{
+  for (s = 0; s < n_samples; ++s) {
+    for (j = 0; j < every; ++j) {
       casadi_real t;
       casadi_real *X = x, *V = x + ZS_ND;
       k = k0 + s * every + j;
       psi = phi = (arg[9] && arg[9][0] != 0 && k == 0) ? 0.0 : 0.5;
-      for (i = 0; i < ZS_ND; ++i) {{
+      for (i = 0; i < ZS_ND; ++i) {
         X[i] = X[i] + V[i] * dt + (0.5 + psi) * a[i] * dt * dt - psi * a_old[i] * dt * dt;
         V[i] = V[i] + (1 + phi) * a[i] * dt - phi * a_old[i] * dt;
         a_old[i] = a[i];
-      }}
+      }
       t = t0 + (casadi_real)(k + 1) * dt;
       oarg[0] = &t;
       if (ode(oarg, ores, iw, w, 0)) return 1;
       for (i = 0; i < ZS_ND; ++i) a[i] = xdot[ZS_ND + i];
-    }}
+    }
     if (res[0]) for (i = 0; i < ZS_NX; ++i) res[0][s * ZS_NX + i] = x[i];
-  }}
+  }
   if (res[1]) for (i = 0; i < ZS_ND; ++i) res[1][i] = a[i];
   if (res[2]) for (i = 0; i < ZS_ND; ++i) res[2][i] = a_old[i];
   return 0;
-}}
+}
 """
+
+_SENS_STEPS = r"""
+#define ZS_K ${directions}
+#define ZS_NA (ZS_ND * (1 + ZS_K))       /* displacements of the augmented system, at most */
+int ode_jvp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int ode_jvp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+
+/* work: ode_jvp's, then the augmented state, the two augmented accelerations, and ode_jvp's
+   state, seed and two results */
+CASADI_SYMBOL_EXPORT int ${name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
+                                     casadi_int *sz_w) {
+  casadi_int a = 0, r = 0, iw = 0, w = 0;
+  if (ode_jvp_work(&a, &r, &iw, &w)) return 1;
+  if (sz_arg) *sz_arg = 12 + (a > 5 ? a : 5);
+  if (sz_res) *sz_res = 3 + (r > 2 ? r : 2);
+  if (sz_iw) *sz_iw = iw;
+  if (sz_w) *sz_w = w + 4 * ZS_NA + 4 * ZS_NX;
+  return 0;
+}
+
+/* the augmented accelerations [a; S_a,1..nk] of the state (X, V) at t, as the NumPy loop's
+   DynamicEvaluator takes them: ode_jvp along [S_X,q; S_V,q] and the q-th parameter seed */
+static int zss_accelerations(casadi_real t, const casadi_real *X, const casadi_real *V,
+                             casadi_int nk, const casadi_real **oarg, casadi_real **ores,
+                             const casadi_real *fwd_p, casadi_real *xin, casadi_real *seed,
+                             casadi_real *a, casadi_int* iw, casadi_real* w) {
+  casadi_int i, q;
+  for (i = 0; i < ZS_ND; ++i) { xin[i] = X[i]; xin[ZS_ND + i] = V[i]; }
+  oarg[0] = &t;
+  oarg[1] = xin;
+  oarg[3] = seed;
+  for (q = 0; q < nk; ++q) {
+    for (i = 0; i < ZS_ND; ++i) {
+      seed[i] = X[ZS_ND * (1 + q) + i];
+      seed[ZS_ND + i] = V[ZS_ND * (1 + q) + i];
+    }
+    oarg[4] = fwd_p ? fwd_p + q * ZS_NP : 0;
+    if (ode_jvp(oarg, ores, iw, w, 0)) return 1;
+    for (i = 0; i < ZS_ND; ++i) a[ZS_ND * (1 + q) + i] = ores[1][ZS_ND + i];
+  }
+  for (i = 0; i < ZS_ND; ++i) a[i] = ores[0][ZS_ND + i];
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int ${name}(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+                                casadi_real* w, int mem) {
+  casadi_int a_sz = 0, r_sz = 0, iw_sz = 0, w_sz = 0, i, k, s, j, every, n_samples, k0, nk, na;
+  casadi_real *x, *a, *a_old, *xin, *seed, t0, dt, psi, phi;
+  const casadi_real **oarg = arg + 12;
+  casadi_real **ores = res + 3;
+  if (ode_jvp_work(&a_sz, &r_sz, &iw_sz, &w_sz)) return 1;
+  nk = (casadi_int)(arg[5] ? arg[5][0] : 0);
+  if (nk < 1 || nk > ZS_K) return 1;
+  na = ZS_ND * (1 + nk);
+  x = w + w_sz;
+  a = x + 2 * ZS_NA;
+  a_old = a + ZS_NA;
+  xin = a_old + ZS_NA;
+  seed = xin + ZS_NX;
+  ores[0] = seed + ZS_NX;
+  ores[1] = ores[0] + ZS_NX;
+  for (i = 0; i < 2 * na; ++i) x[i] = arg[0] ? arg[0][i] : 0;
+  for (i = 0; i < na; ++i) a[i] = arg[1] ? arg[1][i] : 0;
+  for (i = 0; i < na; ++i) a_old[i] = arg[2] ? arg[2][i] : 0;
+  t0 = arg[6] ? arg[6][0] : 0;
+  k0 = (casadi_int)(arg[7] ? arg[7][0] : 0);
+  dt = arg[8] ? arg[8][0] : 0;
+  every = (casadi_int)(arg[9] ? arg[9][0] : 1);
+  n_samples = (casadi_int)(arg[10] ? arg[10][0] : 0);
+  if (n_samples > ZS_S || n_samples < 0 || every < 1) return 1;
+  oarg[2] = arg[3];
+  for (s = 0; s < n_samples; ++s) {
+    for (j = 0; j < every; ++j) {
+      casadi_real *X = x, *V = x + na;
+      k = k0 + s * every + j;
+      psi = phi = (arg[11] && arg[11][0] != 0 && k == 0) ? 0.0 : 0.5;
+      for (i = 0; i < na; ++i) {
+        X[i] = X[i] + V[i] * dt + (0.5 + psi) * a[i] * dt * dt - psi * a_old[i] * dt * dt;
+        V[i] = V[i] + (1 + phi) * a[i] * dt - phi * a_old[i] * dt;
+        a_old[i] = a[i];
+      }
+      if (zss_accelerations(t0 + (casadi_real)(k + 1) * dt, X, V, nk, oarg, ores, arg[4], xin,
+                            seed, a, iw, w)) return 1;
+    }
+    if (res[0]) for (i = 0; i < 2 * na; ++i) res[0][s * 2 * ZS_NA + i] = x[i];
+  }
+  if (res[1]) for (i = 0; i < na; ++i) res[1][i] = a[i];
+  if (res[2]) for (i = 0; i < na; ++i) res[2][i] = a_old[i];
+  return 0;
+}
+"""
+
+
+def _dense(rows: int, cols: int) -> str:
+    """A dense rows × cols pattern in CasADi's compressed column form (column offsets only)."""
+    return "{" + ", ".join(str(v) for v in (rows, cols, *(j * rows for j in range(cols + 1)))) + "}"
+
+
+def _interface(name: str, inputs: dict[str, tuple[int, int]],
+               outputs: dict[str, tuple[int, int]]) -> str:
+    """The CasADi external-function interface of `name`: its inputs' and outputs' names and
+    dense shapes (rows, columns)."""
+    sps = {}                                     # one static array per distinct shape
+    for shape in (*inputs.values(), *outputs.values()):
+        sps.setdefault(shape, f"zs_sp_{len(sps)}")
+    decl = "\n".join(f"static const casadi_int {v}[{3 + c}] = {_dense(r, c)};"
+                     for (r, c), v in sps.items())
+    quoted = lambda names: ", ".join(f'"{n}"' for n in names)  # noqa: E731
+    return Template(_INTERFACE).substitute(
+        name=name, sparsities=decl, n_in=len(inputs), n_out=len(outputs),
+        names_in=quoted(inputs), names_out=quoted(outputs),
+        sp_in=", ".join(sps[s] for s in inputs.values()),
+        sp_out=", ".join(sps[s] for s in outputs.values()))
 
 
 def c_source(n_dof: int, n_p: int, samples: int = SAMPLES) -> str:
@@ -147,7 +265,27 @@ def c_source(n_dof: int, n_p: int, samples: int = SAMPLES) -> str:
     index in the chunk), dt (s), every (steps per output state), n_samples (<= samples),
     first (1 on a run's first chunk); outputs X (n_x × samples, the states after every
     `every` steps; columns past n_samples untouched), a_end and a_old_end."""
-    colind = "".join(f", {(j + 1) * 2 * n_dof}" for j in range(samples))
-    return _C.format(name=NAME, nd=n_dof, nx=2 * n_dof, np_=n_p, samples=samples, colind=colind,
-                     names_in=", ".join(f'"{n}"' for n in INPUTS),
-                     names_out=", ".join(f'"{n}"' for n in OUTPUTS))
+    nx = 2 * n_dof
+    shapes = dict(zip(INPUTS, [(nx, 1), (n_dof, 1), (n_dof, 1), (n_p, 1), *[(1, 1)] * 6]))
+    outs = dict(zip(OUTPUTS, [(nx, samples), (n_dof, 1), (n_dof, 1)]))
+    sub = dict(name=NAME, nd=n_dof, nx=nx, np_=n_p, samples=samples)
+    return (Template(_PRELUDE).substitute(sub) + _interface(NAME, shapes, outs)
+            + Template(_STEPS).substitute(sub))
+
+
+def sens_c_source(n_dof: int, n_p: int, samples: int = SAMPLES,
+                  directions: int = SENS_DIRECTIONS) -> str:
+    """The C unit of zhai_sens_steps: zhai_steps' inputs and outputs for the augmented system of
+    k = n_dir <= `directions` sensitivity directions, with the parameter seeds fwd_p (n_p ×
+    directions, column j the derivative of p along design variable j). The state x holds
+    [X; S_X,1..k; V; S_V,1..k] (2 n_dof (1 + k) entries, the rest of its
+    2 n_dof (1 + directions) ignored); a and a_old [a; S_a,1..k]; each column of X the same
+    layout."""
+    na = n_dof * (1 + directions)
+    shapes = dict(zip(SENS_INPUTS, [(2 * na, 1), (na, 1), (na, 1), (n_p, 1), (n_p, directions),
+                                    *[(1, 1)] * 7]))
+    outs = dict(zip(OUTPUTS, [(2 * na, samples), (na, 1), (na, 1)]))
+    sub = dict(name=SENS_NAME, nd=n_dof, nx=2 * n_dof, np_=n_p, samples=samples,
+               directions=directions)
+    return (Template(_PRELUDE).substitute(sub) + _interface(SENS_NAME, shapes, outs)
+            + Template(_SENS_STEPS).substitute(sub))

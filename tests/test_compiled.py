@@ -110,7 +110,7 @@ def test_the_library_holds_the_expected_functions(one_car_model):
     names = one_car_model.compiled_functions()
     assert names, one_car_model.manifest.get("build")
     assert set(names) == ({n for n in names if n in one_car_model.artefact.functions} | set(IDAS)
-                          | {"zhai_steps", "ode_jvp", "outputs_jvp", "fwd1_ode"})
+                          | {"zhai_steps", "zhai_sens_steps", "ode_jvp", "outputs_jvp", "fwd1_ode"})
     assert set(one_car_model.manifest.deferred.functions) == {*IDAS, "fwd1_ode"}
 
 
@@ -197,6 +197,36 @@ def test_compiled_zhai_loop_is_the_numpy_loop(one_car_model, points):
     for u, v in zip(a_prev["numpy"], a_prev["compiled"]):
         assert u.shape == v.shape and np.array_equal(u, v)
     assert np.abs(a_prev["numpy"][3] - x[:, None]).max() > 0      # the states moved
+
+
+def test_compiled_sensitivity_loop_is_the_numpy_loop(one_car_model, points):
+    """The dynamic design's compiled loop on the sensitivity-augmented system (zhai_sens_steps)
+    gives the NumPy loop's states and accelerations bit for bit, for one and for two parameter
+    directions (Kv, alpha), across calls and continuing from a chunk's accelerations; and the
+    sensitivities are not zero."""
+    from fstdyn.runtime.core import integrate
+    m = one_car_model
+    t, x, _, p = points[0]
+    nd, blocks = m.n_dof, m.parameter_blocks
+    E = np.zeros((m.n_p, 2))
+    E[blocks["Kv"].start, 0], E[blocks["alpha"].start, 1] = 1e7, 1.0
+    rng = np.random.default_rng(3)
+    for k in (1, 2):
+        S = rng.normal(size=(m.n_x, k)) * 1e-4
+        xa = np.concatenate([x[:nd], S[:nd].T.ravel(), x[nd:], S[nd:].T.ravel()])
+        acc = integrate.zhai_sensitivity_accelerations(m, p, E[:, :k])
+        loop = integrate.ZhaiLoop.sensitivities(m, p, E[:, :k])
+        assert loop is not None and loop.samples < 120
+        got = {}
+        for name, run in (("numpy", integrate.zhai_chunk), ("compiled", loop)):
+            x1, a1, a_old1, X1 = run(acc, xa, None, t, 240, 1e-4, 2, True)
+            got[name] = (x1, a1, a_old1, X1, *run(acc, x1, (a1, a_old1), t + 0.024, 30, 1e-4, 3, False))
+        for u, v in zip(got["numpy"], got["compiled"]):
+            assert u.shape == v.shape and np.array_equal(u, v)
+        X = got["compiled"][3]
+        assert X.shape == (2 * nd * (1 + k), 120)
+        assert np.abs(X[nd:nd * (1 + k)] - xa[nd:nd * (1 + k), None]).max() > 0
+    assert integrate.ZhaiLoop.sensitivities(m, p, np.zeros((m.n_p, 5))) is None   # > 4 directions
 
 
 def test_state_columns_without_a_compiled_library_use_the_interpreted_functions(one_car_model):

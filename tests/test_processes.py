@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import time
 
 import pytest
 
@@ -29,3 +30,28 @@ def test_forked_map_keeps_the_order_and_uses_other_processes():
 def test_forked_map_raises_a_jobs_exception():
     with pytest.raises(ValueError, match="bad 3"):
         processes.forked_map([(_pid_and_square, (1,), {}), (_fail, (3,), {})], workers=2)
+
+
+def _sleep(seconds):
+    time.sleep(seconds)
+    return seconds
+
+
+def test_background_jobs_run_beside_the_caller_and_keep_their_order():
+    with processes.Background([(_pid_and_square, (i,), {}) for i in range(3)], workers=1) as bg:
+        here = _pid_and_square(5)                       # the caller goes on meanwhile
+        out = bg.results()
+    assert [sq for _, sq in out] == [0, 1, 4] and here[1] == 25
+    if processes.can_fork():
+        assert {pid for pid, _ in out} != {os.getpid()} and len({pid for pid, _ in out}) == 1
+
+
+def test_background_raises_a_jobs_exception_and_stops_on_leaving_early():
+    with pytest.raises(ValueError, match="bad 3"):
+        with processes.Background([(_fail, (3,), {})]) as bg:
+            bg.results()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        with processes.Background([(_sleep, (30,), {})]):
+            raise KeyboardInterrupt                      # e.g. Ctrl-C during the optimisation
+    assert time.perf_counter() - t0 < 10                 # the worker did not sleep its 30 s

@@ -13,6 +13,7 @@ Studies run on a local Dask cluster of `workers` processes by default, on an exi
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import sys
@@ -305,13 +306,14 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
         text = report_optimize.static_report(res)
     else:
         ev = optimize_dynamic.DynamicEvaluator(prob, log=_err)
-        res = optimize_dynamic.solve_dynamic(prob, progress=iterations, log=_err, evaluator=ev)
-        if extras.get("full_model", True) and full_check:
-            _err("full-model check: simulating the optimum and "
-                 + ", ".join(extras["cases"]) + " with the default model ...")
-            optimize_dynamic.full_model_check(
-                res, extras["cases"], log=_err,
-                integrator=integrate.Options(method=extras["method"], progress=False))
+        check = optimize_dynamic.FullModelCheck(
+            prob, extras["cases"], log=_err,
+            integrator=integrate.Options(method=extras["method"], progress=False)) \
+            if extras.get("full_model", True) and full_check else None
+        with check or contextlib.nullcontext():
+            res = optimize_dynamic.solve_dynamic(prob, progress=iterations, log=_err, evaluator=ev)
+            if check is not None:
+                check.finish(res)
         text = report_optimize.dynamic_report(res)
     paths = optimize_results.write_result(folder, res, config, text)
     if plots:

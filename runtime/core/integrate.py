@@ -296,8 +296,8 @@ class ZhaiLoop:
     >>> loop = ZhaiLoop.of(model, p)       # None without a compiled zhai_steps
     """
 
-    def __init__(self, f: ca.Function, p: np.ndarray):
-        self.call = BufferCall(f, {"p": np.array(p, float)})
+    def __init__(self, f: ca.Function, p: np.ndarray, fixed: dict | None = None):
+        self.call = BufferCall(f, {"p": np.array(p, float), **(fixed or {})})
         self.samples = f.size2_out(0)
         self.n_x = f.size1_out(0)
 
@@ -308,25 +308,42 @@ class ZhaiLoop:
         except LookupError:
             return None
 
+    @classmethod
+    def sensitivities(cls, model: Model, p: np.ndarray, E: np.ndarray) -> "ZhaiLoop | None":
+        """The loop of zhai_sens_steps on the system augmented by the sensitivities along the
+        parameter directions E (n_p × k; runtime/optimize/dynamic.py); None without it or for
+        more directions than it takes."""
+        try:
+            f = model.compiled("zhai_sens_steps")
+        except LookupError:
+            return None
+        k_max = f.size2_in(f.index_in("fwd_p"))
+        if not 1 <= E.shape[1] <= k_max:
+            return None
+        fwd_p = np.zeros((model.n_p, k_max))
+        fwd_p[:, :E.shape[1]] = E
+        return cls(f, p, {"fwd_p": fwd_p.ravel(order="F"), "n_dir": np.array([float(E.shape[1])])})
+
     def __call__(self, acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float,
                  every: int, first: bool):
         """As zhai_chunk (same arguments and results); n_steps a multiple of every."""
         arg, res = self.call.args, self.call.res
-        arg["x"][:] = x
-        arg["a"][:], arg["a_old"][:] = _chunk_accelerations(acc, x, t0, a_prev)
+        n, nd = len(x), len(x) // 2
+        arg["x"][:n] = x
+        arg["a"][:nd], arg["a_old"][:nd] = _chunk_accelerations(acc, x, t0, a_prev)
         arg["t0"][0], arg["dt"][0], arg["every"][0] = t0, dt, every
         arg["first"][0] = 1.0 if first else 0.0
         n_out = n_steps // every
-        out = np.empty((self.n_x, n_out))
+        out = np.empty((n, n_out))
         X = res[0].reshape(self.n_x, self.samples, order="F")
         for s0 in range(0, n_out, self.samples):
-            n = min(self.samples, n_out - s0)
-            arg["k0"][0], arg["n_samples"][0] = s0 * every, n
+            k = min(self.samples, n_out - s0)
+            arg["k0"][0], arg["n_samples"][0] = s0 * every, k
             self.call()
-            out[:, s0:s0 + n] = X[:, :n]
-            arg["x"][:] = X[:, n - 1]
+            out[:, s0:s0 + k] = X[:n, :k]
+            arg["x"][:n] = X[:n, k - 1]
             arg["a"][:], arg["a_old"][:] = res[1], res[2]
-        return out[:, -1].copy(), res[1].copy(), res[2].copy(), out
+        return out[:, -1].copy(), res[1][:nd].copy(), res[2][:nd].copy(), out
 
 
 #: Zhai's dt stays within this fraction of the stability limit of the model linearised at its
@@ -409,6 +426,35 @@ def zhai_accelerations(model: Model, p: np.ndarray):
         call()
         return aout.copy()
     acc.keep = call                # keep the function and buffer alive
+    return acc
+
+
+def zhai_sensitivity_accelerations(model: Model, p: np.ndarray, E: np.ndarray):
+    """acc(t, X, V) of the system augmented by the sensitivities along the parameter
+    directions E (n_p × k): displacements [X; S_X,1..k], velocities [V; S_V,1..k], accelerations
+    [a; S_a,1..k] with S_a,j = da/dx [S_X,j; S_V,j] + da/dp E_j, one compiled ode_jvp call per
+    direction (the first also gives a). Zhai's steps on it give the exact derivatives of Zhai's
+    solution (the dynamic design's gradients); what zhai_sens_steps computes in the library.
+
+    >>> acc = zhai_sensitivity_accelerations(model, p, E)   # doctest: +SKIP
+    """
+    nd, k, f = model.n_dof, E.shape[1], model.jvp("ode")
+    tin, xin, pin = np.zeros(1), np.zeros(2 * nd), np.array(p, float)
+    calls = [BufferCall(f, {"t": tin, "x": xin, "p": pin, "fwd_p": np.array(E[:, j], float)})
+             for j in range(k)]
+
+    def acc(t_: float, X: np.ndarray, V: np.ndarray) -> np.ndarray:
+        tin[0] = t_
+        xin[:nd], xin[nd:] = X[:nd], V[:nd]
+        a = np.empty(nd * (1 + k))
+        for j, c in enumerate(calls, 1):
+            seed = c.args["fwd_x"]
+            seed[:nd], seed[nd:] = X[nd * j:nd * (j + 1)], V[nd * j:nd * (j + 1)]
+            c()
+            a[nd * j:nd * (j + 1)] = c.res[1][nd:]
+        a[:nd] = calls[0].res[0][nd:]
+        return a
+    acc.keep = calls               # keep the functions and buffers alive
     return acc
 
 

@@ -2,7 +2,8 @@
 
 `compare` simulates its cases this way (they share the model the parent loaded) and draws its
 figures this way (Matplotlib draws on one core: seven figures one after the other were most of
-a comparison's time after the runs).
+a comparison's time after the runs). The dynamic design's full-model check runs its reference
+cases in the background (:class:`Background`) while the optimisation uses the other core.
 """
 from __future__ import annotations
 
@@ -58,3 +59,50 @@ def forked_map(jobs: Sequence[Job], workers: int | None = None) -> list:
     with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("fork")) as pool:
         futures = [pool.submit(fn, *a, **k) for fn, a, k in jobs]
         return [f.result() for f in futures]
+
+
+class Background:
+    """fn(*args, **kwargs) of each (fn, args, kwargs) in `jobs`, started now in up to `workers`
+    forked processes while the caller goes on; :meth:`results` waits for them. Without fork,
+    :meth:`results` runs them then, one after the other. fn must be a module-level function,
+    its arguments and result picklable, and it must not start processes of its own (the
+    workers are daemons: they end with the caller). Use it as a context manager: leaving the
+    block early (an error, Ctrl-C) stops the workers.
+
+    >>> with Background([(pow, (2, 10), {})]) as bg:
+    ...     bg.results()
+    [1024]
+    """
+
+    def __init__(self, jobs: Sequence[Job], workers: int = 1):
+        self.jobs = list(jobs)
+        self._pool = self._pending = None
+        if self.jobs and can_fork():
+            n = max(1, min(len(self.jobs), workers))
+            self._pool = multiprocessing.get_context("fork").Pool(n)
+            self._pending = [self._pool.apply_async(fn, a, k) for fn, a, k in self.jobs]
+
+    def results(self) -> list:
+        """The jobs' results, in order (waiting for those still running); an exception in a
+        job is raised here."""
+        if self._pool is None:
+            return [fn(*a, **k) for fn, a, k in self.jobs]
+        out = [r.get() for r in self._pending]
+        self._pool.close()
+        self._pool.join()
+        self._pool = None
+        self.jobs = []
+        return out
+
+    def stop(self) -> None:
+        """Stop the jobs that have not finished."""
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> "Background":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

@@ -178,7 +178,9 @@ class DynamicEvaluator:
     (displacements [X; S_X,j], velocities [V; S_V,j], accelerations [a; S_a,j]) give the exact
     derivatives of Zhai's solution itself: the gradient is that of the objective Ipopt sees,
     to round-off. The accelerations' derivatives come from the model's compiled ode_jvp (the
-    ode and its derivative along the states and the isolator parameters in one call). CVODES
+    ode and its derivative along the states and the isolator parameters in one call), and the
+    steps run in the library's compiled loop zhai_sens_steps (integrate.ZhaiLoop.sensitivities;
+    the NumPy loop without it, to the same bits). CVODES
     runs BDF with functional iteration on the same augmented ODE (no Jacobian formed, the
     error test on x and S alike), its right-hand side the compiled ode and fwd1_ode.
     Outputs and their sensitivities on the window from the outputs function and its forward
@@ -348,32 +350,6 @@ class DynamicEvaluator:
                      + '; [integrator] rtol and atol apply to method = "cvodes" only')
         return self._zhai["dt"]
 
-    def _sensitivity_accelerations(self, p: np.ndarray):
-        """acc(t, X, V) of the sensitivity-augmented second-order system (displacements
-        [X; S_X,1..k], velocities [V; S_V,1..k]): [a; S_a,1..k] with S_a,j = da/dx [S_X,j; S_V,j]
-        + da/dp E_j, one ode_jvp call per design variable (the first also gives a)."""
-        if "acc" not in self._zhai:
-            nd, k, f = self.model.n_dof, len(self.names), self.model.jvp("ode")
-            tin, xin, pin = np.zeros(1), np.zeros(2 * nd), np.zeros(self.model.n_p)
-            calls = [BufferCall(f, {"t": tin, "x": xin, "p": pin, "fwd_p": self.E[:, j].copy()})
-                     for j in range(k)]
-
-            def accel(t_: float, X: np.ndarray, V: np.ndarray) -> np.ndarray:
-                tin[0] = t_
-                xin[:nd], xin[nd:] = X[:nd], V[:nd]
-                a = np.empty(nd * (1 + k))
-                for j, c in enumerate(calls, 1):
-                    seed = c.args["fwd_x"]
-                    seed[:nd], seed[nd:] = X[nd * j:nd * (j + 1)], V[nd * j:nd * (j + 1)]
-                    c()
-                    a[nd * j:nd * (j + 1)] = c.res[1][nd:]
-                a[:nd] = calls[0].res[0][nd:]
-                return a
-            self._zhai["acc"] = (accel, pin)
-        accel, pin = self._zhai["acc"]
-        pin[:] = p
-        return accel
-
     def _zhai_states(self, x0: np.ndarray, p: np.ndarray, S0: np.ndarray | None = None):
         """(states at the output times self.t[1:] as columns, laid out as the CVODES
         integrator's [x; S_1; ...; S_k] if S0 (dx0/dw, n_x × k) is given; Zhai steps)."""
@@ -387,8 +363,9 @@ class DynamicEvaluator:
         else:
             k = S0.shape[1]
             xa = np.concatenate([x0[:nd], S0[:nd].T.ravel(), x0[nd:], S0[nd:].T.ravel()])
-            Xa = integrate.zhai_chunk(self._sensitivity_accelerations(p), xa, None, 0.0, n_steps,
-                                      dt, every, True)[3]
+            loop = integrate.ZhaiLoop.sensitivities(m, p, self.E) or integrate.zhai_chunk
+            acc = integrate.zhai_sensitivity_accelerations(m, p, self.E)
+            Xa = loop(acc, xa, None, 0.0, n_steps, dt, every, True)[3]
             # rows [X; S_X,1..k; V; S_V,1..k] -> [X; V; S_X,1; S_V,1; ...]
             X = Xa.reshape(2, 1 + k, nd, -1).transpose(1, 0, 2, 3).reshape(2 * nd * (1 + k), -1)
         if not np.all(np.isfinite(X)):
@@ -792,34 +769,107 @@ def _full_model_run(pr: DynamicProblem, spec: ModelSpec, opt, name: str, vals: d
             "integration_s": s.get("timing_s", {}).get("integration")}
 
 
+class FullModelCheck:
+    """The full-model check of a dynamic design: the optimum and the reference `cases`
+    re-simulated with the full default model (case_run.run_case) on the problem's irregularity
+    sample; safety checks, VAL per band and the combined level of the objective bands (from the
+    reported band levels), beside each case.
+
+    The cases do not depend on the optimum: used as a context manager around the
+    optimisation, the check starts them at once in a forked worker (when there is a core
+    besides the optimisation's, and `log` can reach a forked process), and :meth:`finish`
+    then simulates the optimum and collects them. Leaving the block early stops the worker.
+    Runs that :meth:`finish` starts go side by side, one per usable core, in forked processes
+    that share the loaded model.
+
+    >>> with FullModelCheck(prob, ("case1", "case4"), log=print) as check:  # doctest: +SKIP
+    ...     res = solve_dynamic(prob)
+    ...     check.finish(res)
+    """
+
+    def __init__(self, prob: DynamicProblem, cases=("case1", "case4"),
+                 spec: ModelSpec | None = None, log: Callable[[str], None] | None = None,
+                 integrator=None):
+        from fstdyn.runtime.core import integrate
+        self.prob, self.cases, self.log = prob, tuple(cases), log
+        self.spec = spec or ModelSpec()
+        self.opt = integrator or integrate.Options(progress=False)
+        try:
+            pickle.dumps(log)
+            self.workers = processes.usable_cores()
+        except Exception:                                      # e.g. a lambda
+            self.workers = 1
+        self._background: processes.Background | None = None
+
+    def _job(self, name: str, vals: dict):
+        return (_full_model_run, (self.prob, self.spec, self.opt, name, vals,
+                                  case_run.CaseLog(name, self.log) if self.log else None), {})
+
+    def _load(self) -> None:
+        """The default model, and the deferred library its integrator needs, loaded once here
+        for every run (the forked runs share them)."""
+        model, _ = case_run.load_model(self.spec, self.log)
+        if self.opt.method != "zhai":
+            try:
+                model.library_of("fwd1_ode")
+            except LookupError:
+                pass                                           # the runs fall back, and say so
+
+    def start(self) -> "FullModelCheck":
+        """Load the default model and start the cases in the background (if there is a core
+        for them)."""
+        self._load()
+        if self.cases and self.workers >= 2 and processes.can_fork():
+            if self.log:
+                self.log(f"full-model check: simulating {', '.join(self.cases)} with the "
+                         "default model beside the optimisation ...")
+            self._background = processes.Background(
+                [self._job(c, group_values(c)) for c in self.cases], self.workers - 1)
+        return self
+
+    def finish(self, res: DynamicResult) -> dict:
+        """Simulate the optimum (and the cases, if not started), collect the cases: the
+        check's record, also set as res.full_model."""
+        if self.log:
+            todo = ["the optimum", *(() if self._background else self.cases)]
+            self.log(f"full-model check: simulating {', '.join(todo)} with the default model ...")
+        if self._background is None:
+            self._load()
+            designs = [("optimum", res.optimum["values"])] + [(c, group_values(c)) for c in self.cases]
+            runs = processes.forked_map([self._job(n, v) for n, v in designs], self.workers)
+        else:
+            fn, args, _ = self._job("optimum", res.optimum["values"])
+            runs = [fn(*args), *self._background.results()]
+            self._background = None
+        out = {"spec": "default" if self.spec == ModelSpec() else self.spec.structural(),
+               "runs": dict(zip(("optimum", *self.cases), runs))}
+        o = out["runs"]["optimum"]
+        o["safe"] = bool(o["complete"] and all(c["ok"] for c in o["safety"]))
+        for c in self.cases:
+            o[f"VAL_combined_below_{c}"] = bool(o["VAL_combined_dB"] < out["runs"][c]["VAL_combined_dB"])
+            o[f"VAL_combined_change_vs_{c}_dB"] = o["VAL_combined_dB"] - out["runs"][c]["VAL_combined_dB"]
+        res.full_model = metrics.jsonable(out)
+        return res.full_model
+
+    def stop(self) -> None:
+        """Stop the background runs (the optimisation failed or was interrupted)."""
+        if self._background is not None:
+            self._background.stop()
+            self._background = None
+
+    def __enter__(self) -> "FullModelCheck":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
 def full_model_check(res: DynamicResult, cases=("case1", "case4"), spec: ModelSpec | None = None,
                      log: Callable[[str], None] | None = None, integrator=None) -> dict:
-    """Re-simulate the optimum and `cases` with the full default model (case_run.run_case) on
-    the problem's irregularity sample: safety checks, VAL per band and the combined level of the
-    objective bands (from the reported band levels), beside each case. The runs go side by
-    side, one per usable core, in forked processes that share the loaded model (one after the
-    other when `log` cannot reach a forked worker)."""
-    from fstdyn.runtime.core import integrate
-    pr = res.problem
-    spec = spec or ModelSpec()
-    case_run.load_model(spec, log)                             # once, for every run below
-    opt = integrator or integrate.Options(progress=False)
-    out = {"spec": "default" if spec == ModelSpec() else spec.structural(), "runs": {}}
-    designs = [("optimum", res.optimum["values"])] + [(c, group_values(c)) for c in cases]
-    try:
-        pickle.dumps(log)
-        workers = None                                         # one per usable core
-    except Exception:                                          # e.g. a lambda
-        workers = 1
-    jobs = [(_full_model_run, (pr, spec, opt, name, vals,
-                               case_run.CaseLog(name, log) if log else None), {})
-            for name, vals in designs]
-    for (name, _), run in zip(designs, processes.forked_map(jobs, workers)):
-        out["runs"][name] = run
-    o = out["runs"]["optimum"]
-    o["safe"] = bool(o["complete"] and all(c["ok"] for c in o["safety"]))
-    for c in cases:
-        o[f"VAL_combined_below_{c}"] = bool(o["VAL_combined_dB"] < out["runs"][c]["VAL_combined_dB"])
-        o[f"VAL_combined_change_vs_{c}_dB"] = o["VAL_combined_dB"] - out["runs"][c]["VAL_combined_dB"]
-    res.full_model = metrics.jsonable(out)
-    return res.full_model
+    """FullModelCheck(res.problem, ...) after the optimisation: the optimum and `cases`
+    re-simulated with the full default model, side by side, one per usable core; the record,
+    also set as res.full_model.
+
+    >>> full_model_check(res, ("case1", "case4"))      # doctest: +SKIP
+    """
+    return FullModelCheck(res.problem, cases, spec, log, integrator).finish(res)
