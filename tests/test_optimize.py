@@ -200,6 +200,41 @@ def test_smoothed_values_bound_the_true_ones(tiny_evaluator):
     assert e.f == pytest.approx(10 * np.log10(np.sum(rms ** 2) / 1e-12), abs=1e-9)
 
 
+def _fake_full_model_run(pr, spec, opt, name, vals, log):
+    """Stands in for a full-model run: where it ran, and a level from the design's Kv."""
+    import os
+    return {"pid": os.getpid(), "name": name, "complete": True, "safety": [{"ok": True}],
+            "VAL_combined_dB": 100.0 + vals["Kv"] / 1e6}
+
+
+@pytest.mark.parametrize("cores", [1, 2])
+def test_full_model_check_runs_the_cases_beside_the_optimisation(monkeypatch, cores):
+    """With a core to spare the reference cases start in one forked worker when the check is
+    entered, and the optimum runs here when it finishes; with one core everything runs when it
+    finishes. The record is the same either way."""
+    import os
+    from types import SimpleNamespace
+    from fstdyn.runtime.core import processes
+    monkeypatch.setattr(optimize_dynamic, "_full_model_run", _fake_full_model_run)
+    monkeypatch.setattr(optimize_dynamic.FullModelCheck, "_load", lambda self: None)
+    monkeypatch.setattr(processes, "usable_cores", lambda: cores)
+    res = SimpleNamespace(optimum={"values": {"Kv": 30e6}}, full_model=None)
+    with optimize_dynamic.FullModelCheck(None, ("case1", "case4")) as check:
+        started = check._background is not None
+        rec = check.finish(res)
+    assert started == (cores == 2 and processes.can_fork())
+    runs = rec["runs"]
+    assert list(runs) == ["optimum", "case1", "case4"] and res.full_model == rec
+    assert runs["optimum"]["pid"] == os.getpid()
+    if started:
+        assert runs["case1"]["pid"] == runs["case4"]["pid"] != os.getpid()
+    v1, v4 = (100.0 + optimize_design.group_values(c)["Kv"] / 1e6 for c in ("case1", "case4"))
+    assert runs["case4"]["VAL_combined_dB"] == v4
+    o = runs["optimum"]
+    assert o["safe"] and o["VAL_combined_change_vs_case1_dB"] == pytest.approx(130.0 - v1)
+    assert o["VAL_combined_below_case4"] == (130.0 < v4)
+
+
 # ------------------------------------------------------------------------------ command
 @pytest.fixture
 def fstdyn():

@@ -800,6 +800,7 @@ class FullModelCheck:
         except Exception:                                      # e.g. a lambda
             self.workers = 1
         self._background: processes.Background | None = None
+        self._loaded = False
 
     def _job(self, name: str, vals: dict):
         return (_full_model_run, (self.prob, self.spec, self.opt, name, vals,
@@ -808,6 +809,9 @@ class FullModelCheck:
     def _load(self) -> None:
         """The default model, and the deferred library its integrator needs, loaded once here
         for every run (the forked runs share them)."""
+        if self._loaded:
+            return
+        self._loaded = True
         model, _ = case_run.load_model(self.spec, self.log)
         if self.opt.method != "zhai":
             try:
