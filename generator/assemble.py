@@ -408,11 +408,14 @@ class ModelGraph:
         f = _elementwise(law(), [contact.dz, const])
         return f(self.compression(), self.P["contact"])
 
-    def isolator_force(self) -> ca.MX:
-        """Eq. 14 at every isolator (N, upward on the slab)."""
+    def isolator_force(self, slab: int | None = None) -> ca.MX:
+        """Eq. 14 at every isolator (N, upward on the slab), or at those of one slab."""
         f = _elementwise(qzs.isolator_force(), [qzs.x, qzs.xdot, qzs.Kv, qzs.alpha, qzs.L, qzs.l_hat, qzs.Cv])
-        z = self.times("Sg", self.T)
-        zd = self.times("Sg", self.Td)
+        if slab is None:
+            z, zd = self.times("Sg", self.T), self.times("Sg", self.Td)
+        else:
+            sel, Sg = self.slab_modes(slab), ca.DM(self.mats.Sg_slab)
+            z, zd = ca.mtimes(Sg, self.T[sel]), ca.mtimes(Sg, self.Td[sel])
         P = self.P
         return f(z, zd, P["Kv"], P["alpha"], P["L"], P["l_hat"], P["Cv"])
 
@@ -459,6 +462,24 @@ class ModelGraph:
             rhs = ca.repmat(f_g, 1, lay.Nc) - ca.mtimes(B, Pw) - ca.mtimes(C, Ud) - ca.mtimes(K, U)
             parts.append(ca.vec(rhs / ca.repmat(M_d, 1, lay.Nc)))
         return ca.vertcat(*parts)
+
+    def slab_modes(self, slab: int) -> slice:
+        """The modal coordinates of slab `slab` within the slab modes T."""
+        return slice(slab * self.lay.Ms, (slab + 1) * self.lay.Ms)
+
+    def slab_accelerations(self, slab: int) -> ca.MX:
+        """The modal accelerations of one slab (its rows of `accelerations`), from that slab's
+        columns of A = Phi^T S_f and its own blocks of H and Sg: the slab's accelerations do not
+        depend on the wheels, and the rest of the track is not needed for them."""
+        P, mats = self.P, self.mats
+        sel = self.slab_modes(slab)
+        T, Td = self.T[sel], self.Td[sel]
+        rail_mix = P["K_f"] * self.q + P["C_f"] * self.qd
+        slab_mix = P["K_f"] * T + P["C_f"] * Td
+        from_rail = self.c_r * _mv_t(ca.DM(np.ascontiguousarray(mats.A[:, sel])), rail_mix)
+        return (from_rail - ca.mtimes(ca.DM(mats.H_slab), slab_mix)
+                - self.K_n[sel] * T - 2 * P["zeta_s"] * self.sqrt_KM_s[sel] * Td
+                - ca.mtimes(ca.DM(mats.Sg_slab).T, self.isolator_force(slab))) / self.M_s
 
     def _slab_from_isolators(self, F_iso: ca.MX) -> ca.MX:
         """Sg^T F_iso (nT): the isolator forces on the slab modes."""
@@ -508,16 +529,13 @@ class ModelGraph:
         o, sl = spec.observed_slab, spec.slab
         pts = np.asarray(spec.output.slab_points)
         Phi_o = beams.slab_shapes(sl.n_bending, sl.length, pts)
-        sel = slice(o * lay.Ms, (o + 1) * lay.Ms)
-        acc = self.accelerations(self.contact_force())
-        Tdd = acc[lay.N:lay.N + lay.nT]
+        sel = self.slab_modes(o)
         x_pts = o * sl.length + pts
         Y_pts = ca.DM(beams.rail_sines(lay.N, spec.rail_length, x_pts))
-        n_iso = len(sl.isolator_positions)
-        F_iso = self.isolator_force()[o * n_iso:(o + 1) * n_iso]
+        F_iso = self.isolator_force(o)
         return {"Z_r": self.c_r * ca.mtimes(Y_pts, self.q),
                 "Z_s": ca.mtimes(ca.DM(Phi_o), self.T[sel]),
-                "A_s": ca.mtimes(ca.DM(Phi_o), Tdd[sel]),
+                "A_s": ca.mtimes(ca.DM(Phi_o), self.slab_accelerations(o)),
                 "P_w": self.contact_force(),
                 "dz": self.compression(),
                 "F_iso": F_iso,

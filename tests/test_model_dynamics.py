@@ -114,3 +114,32 @@ def test_dae_derivatives_match_central_differences_and_ode(one_car_model):
         acc_z = lambda w: np.array(m["dae"](t, x, w, p)[0]).ravel()[n:]
         err = _rel_err(statics.force_columns(m, t, p), _fd_jacobian(acc_z, zz, np.full(z.size, 1e-2)))
         assert err < 1e-6, err
+
+
+@pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
+@pytest.mark.parametrize("layout", ["uniform", "table3"])
+def test_slab_acceleration_output_is_the_odes_slab_accelerations(one_car_model, layout):
+    """The outputs' A_s (from the observed slab's own columns of A, generator/assemble.py
+    slab_accelerations) is the slab mode shapes at the output points times the observed slab's
+    rows of the ode's accelerations (the whole track's products), compiled and interpreted,
+    on both shipped fastener layouts."""
+    from dataclasses import replace
+    from conftest import one_car_spec
+    from fstdyn.generated.spec import FASTENER_LAYOUTS
+    from fstdyn.generator import beams
+    spec = one_car_spec()
+    if layout != "uniform":
+        spec = replace(spec, slab=replace(spec.slab, fastener_positions=FASTENER_LAYOUTS[layout]))
+    m = one_car_model if layout == "uniform" else Model.load(spec)
+    p, near, lifted, _ = _states_to_check(m, np.random.default_rng(4))
+    lay = m.layout
+    Phi_o = beams.slab_shapes(spec.slab.n_bending, spec.slab.length, np.asarray(lay.slab_points))
+    T0 = m.dof_slices["T"].start + lay.observed_slab * lay.modes_per_slab
+    rows = m.n_dof + T0 + np.arange(lay.modes_per_slab)
+    names = m["outputs"].name_out()
+    for x in (near, lifted):
+        want = Phi_o @ np.array(m["ode"](0.01, x, p)).ravel()[rows]
+        assert np.abs(want).max() > 0
+        for f in (m["outputs"], m.fast("outputs")):
+            got = np.array(f(0.01, x, p)[names.index("A_s")]).ravel()
+            assert np.abs(got - want).max() <= 1e-10 * np.abs(want).max()
