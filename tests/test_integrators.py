@@ -86,6 +86,10 @@ def test_restarted_chunks_agree_with_one(runs, method):
     for name, rel in (("Z_r", 1e-3), ("Z_s", 1e-3), ("P_w", 2e-3)):
         scale = _max(one, name)
         assert np.max(np.abs(r.outputs[name] - one.outputs[name])) < rel * scale, name
+    # the run's statistics count each chunk once: CasADi's own counters (function calls and
+    # their timers) run over the integrator's life, SUNDIALS' over one call
+    for s in (r.stats, one.stats):
+        assert s["n_call_daeF"] == s["nfevals"] > 0 and 0 < s["t_wall_daeF"] < r.wall + one.wall
 
 
 def _oscillator_growth(W: float, zeta: float, steps: int = 4000) -> float:

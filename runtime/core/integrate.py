@@ -228,6 +228,11 @@ class IdasLayout:
         return np.concatenate([Xr[:self.h0], vH, Xr[self.h0:]], axis=0)
 
 
+#: CasADi's statistics that count over the integrator's life (its function calls and their
+#: timers), not over the last call as SUNDIALS' step counts do.
+CUMULATIVE_STATS = ("n_call_", "t_wall_", "t_proc_")
+
+
 class Buffered:
     """An integrator called through zero-copy buffers: converting its output DM (n_x × n_out,
     17.8 M numbers on the default run) to NumPy would take about 1.5 s."""
@@ -235,6 +240,7 @@ class Buffered:
     def __init__(self, F: ca.Function):
         self.F = F
         self.call = BufferCall(F)
+        self._counted: dict[str, float] = {}
 
     def __call__(self, args: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, dict]:
         """xf and zf as (n, n_out), and the statistics; raises RuntimeError on failure. xf and zf
@@ -248,7 +254,16 @@ class Buffered:
         xf = self.call.out("xf").reshape(self.F.size1_out("xf"), -1, order="F")
         zf = self.call.out("zf")
         zf = zf.reshape(self.F.size1_out("zf"), -1, order="F") if zf.size else np.zeros((0, xf.shape[1]))
-        return xf, zf, self.call.stats()
+        return xf, zf, self._this_call(self.call.stats())
+
+    def _this_call(self, stats: dict) -> dict:
+        """The statistics of this call: the cumulative ones less what earlier calls counted."""
+        out = dict(stats)
+        for k, v in stats.items():
+            if k.startswith(CUMULATIVE_STATS) and isinstance(v, (int, float)):
+                out[k] = v - self._counted.get(k, 0)
+                self._counted[k] = v
+        return out
 
 
 def _add_stats(total: dict, s: dict) -> None:
