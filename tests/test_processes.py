@@ -55,3 +55,25 @@ def test_background_raises_a_jobs_exception_and_stops_on_leaving_early():
         with processes.Background([(_sleep, (30,), {})]):
             raise KeyboardInterrupt                      # e.g. Ctrl-C during the optimisation
     assert time.perf_counter() - t0 < 10                 # the worker did not sleep its 30 s
+
+
+def _exit_hard(code):
+    os._exit(code)
+
+
+def _sigint_handler():
+    import signal
+    return signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+@pytest.mark.skipif(not processes.can_fork(), reason="needs fork")
+def test_background_reports_a_dead_worker_and_its_workers_ignore_ctrl_c():
+    """A worker that dies before its results is an error, not a wait for ever; the workers
+    leave Ctrl-C to the caller (it reaches the whole process group)."""
+    with pytest.raises(RuntimeError, match="exit code 3"):
+        with processes.Background([(_exit_hard, (3,), {})]) as bg:
+            bg.results()
+    with processes.Background([(_sigint_handler, (), {}), (_pid_and_square, (2,), {})],
+                              workers=2) as bg:
+        ignored, (pid, sq) = bg.results()
+    assert ignored and sq == 4 and pid != os.getpid()

@@ -295,8 +295,12 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
     >>> from fstdyn.studies import optimize
     >>> res = optimize("runtime/data/optimize_static.toml", plots=False)  # doctest: +SKIP
     >>> res.optimum.values_user                                           # doctest: +SKIP
+    >>> dyn = optimize("runtime/data/optimize_dynamic_tiny.toml", plots=False)  # doctest: +SKIP
+    >>> dyn.optimum["values_user"]        # a dynamic result's optimum is a dict  # doctest: +SKIP
     """
     kind, name, prob, extras = _load(path, max_iter)
+    if not full_check:                       # the check's switch is part of the result's key
+        extras = {**extras, "full_model": False}
     iterations = _err if progress else None
     config = optimize_results.configuration(kind, name, prob, extras)
     folder = study_folder(out, name, {k: v for k, v in config.items() if k != "file"})
@@ -309,7 +313,7 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
         check = optimize_dynamic.FullModelCheck(
             prob, extras["cases"], log=_err,
             integrator=integrate.Options(method=extras["method"], progress=False)) \
-            if extras.get("full_model", True) and full_check else None
+            if extras.get("full_model", True) else None
         with check or contextlib.nullcontext():
             res = optimize_dynamic.solve_dynamic(prob, progress=iterations, log=_err, evaluator=ev)
             if check is not None:

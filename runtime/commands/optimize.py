@@ -37,7 +37,7 @@ def register(sub) -> None:
     p.add_argument("--no-full-check", action="store_true", dest="no_full_check",
                    help="dynamic: skip the re-simulation with the full default model")
     commands_options.add_output_flags(
-        p, out_help="results folder (default: results); written to DIR/<name>/",
+        p, out_help="results folder (default: results); written to DIR/<name>/<key>/",
         quiet_help="no per-iteration lines")
     p.set_defaults(func=run)
 

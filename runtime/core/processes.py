@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Sequence
 
@@ -63,11 +64,15 @@ def forked_map(jobs: Sequence[Job], workers: int | None = None) -> list:
 
 class Background:
     """fn(*args, **kwargs) of each (fn, args, kwargs) in `jobs`, started now in up to `workers`
-    forked processes while the caller goes on; :meth:`results` waits for them. Without fork,
-    :meth:`results` runs them then, one after the other. fn must be a module-level function,
-    its arguments and result picklable, and it must not start processes of its own (the
-    workers are daemons: they end with the caller). Use it as a context manager: leaving the
-    block early (an error, Ctrl-C) stops the workers.
+    forked processes while the caller goes on (job i in worker i mod workers, in order);
+    :meth:`results` waits for them. Without fork, :meth:`results` runs them then, one after
+    the other. fn must be a module-level function, its arguments and result picklable, and it
+    must not start processes of its own (the workers are daemons: they end with the caller).
+
+    The workers ignore Ctrl-C (SIGINT goes to the whole process group): the caller decides.
+    Use it as a context manager: leaving the block early (an error, Ctrl-C) stops them. A
+    worker that dies before sending its results (killed, out of memory) is reported, never
+    waited for.
 
     >>> with Background([(pow, (2, 10), {})]) as bg:
     ...     bg.results()
@@ -76,33 +81,71 @@ class Background:
 
     def __init__(self, jobs: Sequence[Job], workers: int = 1):
         self.jobs = list(jobs)
-        self._pool = self._pending = None
-        if self.jobs and can_fork():
-            n = max(1, min(len(self.jobs), workers))
-            self._pool = multiprocessing.get_context("fork").Pool(n)
-            self._pending = [self._pool.apply_async(fn, a, k) for fn, a, k in self.jobs]
+        self._workers: list[tuple[Any, Any, list[int]]] = []     # (process, pipe end, job indices)
+        if not self.jobs or not can_fork():
+            return
+        ctx = multiprocessing.get_context("fork")
+        n = max(1, min(len(self.jobs), workers))
+        for g in range(n):
+            mine = list(range(g, len(self.jobs), n))
+            reader, writer = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_run_jobs, args=(writer, [(i, self.jobs[i]) for i in mine]),
+                               daemon=True)
+            proc.start()
+            writer.close()
+            self._workers.append((proc, reader, mine))
 
     def results(self) -> list:
         """The jobs' results, in order (waiting for those still running); an exception in a
-        job is raised here."""
-        if self._pool is None:
+        job is raised here, and so is a RuntimeError if a worker died before its results."""
+        if not self._workers:
             return [fn(*a, **k) for fn, a, k in self.jobs]
-        out = [r.get() for r in self._pending]
-        self._pool.close()
-        self._pool.join()
-        self._pool = None
-        self.jobs = []
-        return out
+        got: dict[int, Any] = {}
+        try:
+            for proc, reader, mine in self._workers:
+                while not all(i in got for i in mine):
+                    try:
+                        i, ok, value = reader.recv()
+                    except EOFError:
+                        proc.join()
+                        raise RuntimeError(f"a background worker ended (exit code "
+                                           f"{proc.exitcode}) before the results of its jobs") from None
+                    if not ok:
+                        raise value
+                    got[i] = value
+        finally:
+            self.stop()
+        return [got[i] for i in range(len(self.jobs))]
 
     def stop(self) -> None:
         """Stop the jobs that have not finished."""
-        if self._pool is not None:
-            self._pool.terminate()
-            self._pool.join()
-            self._pool = None
+        for proc, reader, _ in self._workers:
+            if proc.is_alive():
+                proc.terminate()
+            proc.join()
+            reader.close()
+        self._workers = []
 
     def __enter__(self) -> "Background":
         return self
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def _run_jobs(conn, items: list) -> None:
+    """A Background worker: each (index, (fn, args, kwargs)) in turn, its (index, ok, result or
+    exception) sent back."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        for i, (fn, a, k) in items:
+            try:
+                msg = (i, True, fn(*a, **k))
+            except Exception as exc:                       # the caller raises it
+                msg = (i, False, exc)
+            try:
+                conn.send(msg)
+            except Exception as exc:                       # an unpicklable result or exception
+                conn.send((i, False, RuntimeError(f"background job {i}: {exc!r}")))
+    finally:
+        conn.close()

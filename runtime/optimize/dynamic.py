@@ -227,6 +227,8 @@ class DynamicEvaluator:
         self._cache: dict[bytes, DynamicEval] = {}
         self.n_sim = {"nominal": 0, "sensitivity": 0}
         self.sim_wall = {"nominal": 0.0, "sensitivity": 0.0}
+        self.interrupted = False                # a Ctrl-C during solve_dynamic's Ipopt run
+        self.ctrl_c = None                      # its case_run.interrupts_noted, while it runs
 
     # --- set-up --------------------------------------------------------------------------
     def _forward(self, fn: ca.Function, name: str) -> ca.Function:
@@ -513,6 +515,13 @@ def sensitivity_check(ev: DynamicEvaluator, w=None, h: float = 1e-4) -> dict:
 
 
 # ------------------------------------------------------------------------------ dynamic NLP
+def _interrupted(ev: DynamicEvaluator) -> bool:
+    """Whether a Ctrl-C came during the solve: the callbacks then return NaN at once and the
+    iteration hook stops Ipopt (a KeyboardInterrupt inside a CasADi callback would only fail
+    that evaluation, and Ipopt would go on)."""
+    return ev.interrupted or bool(getattr(ev.ctrl_c, "seen", False))
+
+
 class _SimCallback(ca.Callback):
     """[J, g_slab, g_rail, g_wheel](w) from the evaluator; NaN where it cannot evaluate."""
 
@@ -538,11 +547,14 @@ class _SimCallback(ca.Callback):
     def eval(self, arg):
         w = np.array(arg[0]).ravel()
         try:
-            e = self.ev.evaluate(w)
-            return [np.concatenate([[e.f], e.g])]
+            if not _interrupted(self.ev):
+                e = self.ev.evaluate(w)
+                return [np.concatenate([[e.f], e.g])]
         except EvaluationError as exc:
             self.failures.append({"w": w.tolist(), "error": str(exc)})
-            return [np.full(4, np.nan)]
+        except KeyboardInterrupt:
+            self.ev.interrupted = True
+        return [np.full(4, np.nan)]
 
     def has_jacobian(self):
         return True
@@ -574,11 +586,14 @@ class _SimJacobian(ca.Callback):
     def eval(self, arg):
         w = np.array(arg[0]).ravel()
         try:
-            e = self.ev.evaluate(w, sens=True)
-            return [np.vstack([e.df[None, :], e.dg])]
+            if not _interrupted(self.ev):
+                e = self.ev.evaluate(w, sens=True)
+                return [np.vstack([e.df[None, :], e.dg])]
         except EvaluationError as exc:
             self.failures.append({"w": w.tolist(), "error": str(exc), "sensitivity": True})
-            return [np.full((4, self.nd), np.nan)]
+        except KeyboardInterrupt:
+            self.ev.interrupted = True
+        return [np.full((4, self.nd), np.nan)]
 
 
 @dataclass
@@ -692,7 +707,8 @@ def solve_dynamic(prob: DynamicProblem, progress: Callable[[str], None] | None =
                      f"rail {gv[1] * prob.rail_limit / MM:6.3f} mm  wlr "
                      f"{gv[2] * prob.wlr_limit:5.3f}  viol {viol:8.2e}  {d}  "
                      f"[{rec['elapsed_s']:.0f} s, {ev.n_sim['nominal']}+{ev.n_sim['sensitivity']} sims]")
-    cb = IterationPrinter("dynamic_iter", nd, ng, 0, report)
+    ev.interrupted, ev.ctrl_c = False, case_run.interrupts_noted()
+    cb = IterationPrinter("dynamic_iter", nd, ng, 0, report, stop=lambda: _interrupted(ev))
     extra = {"hessian_approximation": "limited-memory", "acceptable_tol": prob.acceptable_tol,
              "acceptable_iter": 3, "mu_strategy": "adaptive", **prob.ipopt_options}
     solver = ca.nlpsol("dynamic_design", "ipopt", {"x": w, "f": out[0], "g": g},
@@ -708,7 +724,10 @@ def solve_dynamic(prob: DynamicProblem, progress: Callable[[str], None] | None =
                             f"evaluated: {exc}") from None
     start = describe_evaluation(ev, e0)
     t0 = time.perf_counter()
-    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    with ev.ctrl_c:
+        sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    if _interrupted(ev):
+        raise KeyboardInterrupt
     wall = time.perf_counter() - t0
     st = solver.stats()
     x = np.array(sol["x"]).ravel()

@@ -11,12 +11,14 @@ import numpy as np
 
 # ============================================================================== Ipopt plumbing
 class IterationPrinter(ca.Callback):
-    """Ipopt's per-iteration hook (CasADi `iteration_callback`): calls report(k, x, f, g)."""
+    """Ipopt's per-iteration hook (CasADi `iteration_callback`): calls report(k, x, f, g), and
+    stops the solve (Ipopt: User_Requested_Stop) once stop() is true, e.g. after a Ctrl-C."""
 
-    def __init__(self, name: str, nx: int, ng: int, np_: int, report):
+    def __init__(self, name: str, nx: int, ng: int, np_: int, report, stop=None):
         ca.Callback.__init__(self)
         self.nx, self.ng, self.np_ = nx, ng, np_
         self.report = report
+        self.stop = stop or (lambda: False)
         self.k = 0
         self.construct(name, {})
 
@@ -50,7 +52,7 @@ class IterationPrinter(ca.Callback):
         except Exception as exc:                      # never let printing stop the solver
             print(f"(iteration report failed: {exc})", file=sys.stderr)
         self.k += 1
-        return [0]
+        return [1 if self.stop() else 0]
 
 
 def ipopt_options(max_iter: int, tol: float, extra: dict | None = None,
