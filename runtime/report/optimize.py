@@ -101,7 +101,8 @@ def dynamic_report(res: optimize_dynamic.DynamicResult) -> str:
     lines.append(f"objective recomputed with metrics.band_rms: {o['objective_check_dB']:.6f} dB")
     fm = res.full_model
     if fm:
-        lines += ["", "Full default model re-simulation (same seed):",
+        lines += ["", "Full default model re-simulation (same seed): maxima over the observed "
+                  "slab, the slab VAL at its mid-point per band and combined, dB re 1e-6 m/s^2",
                   f"{'':12s}{'slab mm':>9s}{'rail mm':>9s}{'WLR':>7s}"
                   + "".join(f"{b:>8g}Hz" for b in pr.bands) + f"{'comb dB':>9s}{'safe':>6s}"]
         for n, r in fm["runs"].items():
