@@ -327,6 +327,7 @@ def test_optimize_command_dynamic_records_model_run_and_integrator(fstdyn, tmp_p
     ('kind = "dynamic"\n[objective]\nbands_hz = [9.0]\n', "bands_hz"),
     ('kind = "dynamic"\n[integrator]\nmethod = "idas"\n', "[integrator] method"),
     ('kind = "dynamic"\n[integrator]\nmethod = "cvodes"\ndt = 1e-4\n', "[integrator] dt"),
+    ('kind = "dynamic"\n[run]\nduration_s = 0.5\n', "[run] duration_s = 0.5"),
     ('kind = "static"\n[design\n', "malformed"),
 ])
 def test_optimize_command_bad_input(fstdyn, tmp_path, capsys, text, word):

@@ -380,8 +380,13 @@ def load(path) -> tuple[str, str, object, dict]:
     extras["method"] = case_files.method("[check] method", chk.get("method", "cvodes"), where)
     extras["cases"] = _cases(d, where, ("case1", "case4"))
     prob = optimize_dynamic.DynamicProblem(**kw)
-    if prob.window is None:
-        case_run.check_run(prob.spec, prob.run)
-    else:
-        model_spec.validate_run(prob.spec, prob.run)
+    try:
+        if prob.window is None:
+            case_run.check_run(prob.spec, prob.run)
+        else:
+            model_spec.validate_run(prob.spec, prob.run)
+    except InputError as exc:                 # name the file's key, not the run's field
+        if exc.parameter == "duration" and exc.where is None:
+            raise InputError("[run] duration_s", exc.value, exc.allowed, where) from None
+        raise
     return kind, case_files.safe_name(name), prob, extras
