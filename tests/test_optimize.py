@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 
 import numpy as np
 import pytest
@@ -250,6 +251,7 @@ def test_optimize_command_static(fstdyn, tmp_path, capsys):
     assert fstdyn(["optimize", str(spec), "--out", str(tmp_path)]) == 0
     out, err = capsys.readouterr()
     assert "K(x_op)" in err and "iter" in err                   # one line per Ipopt iteration
+    assert re.search(r"iter +0 .* Kv [0-9.]+ kN/mm", err) and "report failed" not in err
     assert "9.3333" in out
     r = json.loads((tmp_path / "lin" / "latest" / "result.json").read_text())
     assert r["success"] and r["optimum"]["values"]["Kv"] == pytest.approx(28e3 / LIMIT)

@@ -53,6 +53,13 @@ def stop_note(ipopt: dict, max_iter: int | None = None) -> str:
             f"not an optimum")
 
 
+def fmt_free(names, values: dict) -> str:
+    """The free variables of an iterate with their units: 'Kv 18.501 kN/mm, alpha 1.0306'
+    (SI values in, user units out)."""
+    return ", ".join(f"{n} {user_value(n, values[n]):.5g}" + ("" if USER[n][2] == "-" else f" {USER[n][2]}")
+                     for n in names)
+
+
 def fmt_design(values: dict) -> str:
     """'Kv 15 kN/mm, alpha 0.8, L 10 mm, l_hat 0.6' (linear springs: 'steel spring 10 kN/mm')."""
     if values.get("alpha", 0.0) == 0.0:

@@ -32,6 +32,7 @@ from fstdyn.runtime.optimize.design import (
     Design,
     OptimizeError,
     fmt_design,
+    fmt_free,
     group_values,
     user_value,
 )
@@ -702,7 +703,7 @@ def solve_dynamic(prob: DynamicProblem, progress: Callable[[str], None] | None =
                "simulations": dict(ev.n_sim)}
         history.append(rec)
         if progress:
-            d = ", ".join(f"{USER[n][0]} {user_value(n, vv[n]):.5g}" for n in dsn.names)
+            d = fmt_free(dsn.names, vv)
             progress(f"iter {k:3d}  J {f:9.4f} dB  slab {gv[0] * prob.slab_limit / MM:6.3f} mm  "
                      f"rail {gv[1] * prob.rail_limit / MM:6.3f} mm  wlr "
                      f"{gv[2] * prob.wlr_limit:5.3f}  viol {viol:8.2e}  {d}  "

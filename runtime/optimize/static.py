@@ -43,6 +43,7 @@ from fstdyn.runtime.optimize.design import (
     VARIABLES,
     Design,
     default_design,
+    fmt_free,
     group_values,
     point_name,
     user_value,
@@ -337,7 +338,7 @@ def solve_static(prob: StaticProblem, progress: Callable[[str], None] | None = N
                            "violation": viol,
                            "design": {USER[n][0]: user_value(n, vv[n]) for n in names}})
                 if progress:
-                    d = ", ".join(f"{USER[n][0]} {user_value(n, vv[n]):.5g}" for n in names)
+                    d = fmt_free(names, vv)
                     progress(f"[{_label}] iter {k:3d}  K(x_op) {f:10.6f} kN/mm  x_op "
                              f"{x[-1]:8.5f} mm  viol {viol:8.2e}  {d}")
             cb = IterationPrinter("static_iter", len(lbx), len(lbg), 0, report)
