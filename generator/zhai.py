@@ -81,21 +81,24 @@ CASADI_SYMBOL_EXPORT const casadi_int* ${name}_sparsity_out(casadi_int i) {
 }
 """
 
-_STEPS = r"""
-int ode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+_WORK = r"""
+int ${callee}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int ${callee}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 
-/* work: ode's, then the state [X; V], its derivative and the two accelerations */
+/* work: ${callee}'s, then ${own} */
 CASADI_SYMBOL_EXPORT int ${name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
                                      casadi_int *sz_w) {
   casadi_int a = 0, r = 0, iw = 0, w = 0;
-  if (ode_work(&a, &r, &iw, &w)) return 1;
-  if (sz_arg) *sz_arg = 10 + (a > 3 ? a : 3);
-  if (sz_res) *sz_res = 3 + (r > 1 ? r : 1);
+  if (${callee}_work(&a, &r, &iw, &w)) return 1;
+  if (sz_arg) *sz_arg = ${n_in} + (a > ${callee_in} ? a : ${callee_in});
+  if (sz_res) *sz_res = ${n_out} + (r > ${callee_out} ? r : ${callee_out});
   if (sz_iw) *sz_iw = iw;
-  if (sz_w) *sz_w = w + 2 * ZS_NX + 2 * ZS_ND;
+  if (sz_w) *sz_w = w + ${own_w};
   return 0;
 }
+"""
+
+_STEPS = r"""
 
 CASADI_SYMBOL_EXPORT int ${name}(const casadi_real** arg, casadi_real** res, casadi_int* iw,
                                 casadi_real* w, int mem) {
@@ -145,25 +148,12 @@ CASADI_SYMBOL_EXPORT int ${name}(const casadi_real** arg, casadi_real** res, cas
 }
 """
 
-_SENS_STEPS = r"""
+_SENS_SIZES = r"""
 #define ZS_K ${directions}
 #define ZS_NA (ZS_ND * (1 + ZS_K))       /* displacements of the augmented system, at most */
-int ode_jvp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ode_jvp_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+"""
 
-/* work: ode_jvp's, then the augmented state, the two augmented accelerations, and ode_jvp's
-   state, seed and two results */
-CASADI_SYMBOL_EXPORT int ${name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
-                                     casadi_int *sz_w) {
-  casadi_int a = 0, r = 0, iw = 0, w = 0;
-  if (ode_jvp_work(&a, &r, &iw, &w)) return 1;
-  if (sz_arg) *sz_arg = 12 + (a > 5 ? a : 5);
-  if (sz_res) *sz_res = 3 + (r > 2 ? r : 2);
-  if (sz_iw) *sz_iw = iw;
-  if (sz_w) *sz_w = w + 4 * ZS_NA + 4 * ZS_NX;
-  return 0;
-}
-
+_SENS_STEPS = r"""
 /* the augmented accelerations [a; S_a,1..nk] of the state (X, V) at t, as the NumPy loop's
    DynamicEvaluator takes them: ode_jvp along [S_X,q; S_V,q] and the q-th parameter seed */
 static int zss_accelerations(casadi_real t, const casadi_real *X, const casadi_real *V,
@@ -259,6 +249,15 @@ def _interface(name: str, inputs: dict[str, tuple[int, int]],
         sp_out=", ".join(sps[s] for s in outputs.values()))
 
 
+def _work(name: str, callee: str, n_in: int, n_out: int, callee_in: int, callee_out: int,
+          own: str, own_w: str) -> str:
+    """`name`_work: the callee's work sizes (the loop calls it with the argument and result
+    arrays past its own), then `own_w` doubles of the loop's own (`own` says what they are)."""
+    return Template(_WORK).substitute(name=name, callee=callee, n_in=n_in, n_out=n_out,
+                                      callee_in=callee_in, callee_out=callee_out, own=own,
+                                      own_w=own_w)
+
+
 def c_source(n_dof: int, n_p: int, samples: int = SAMPLES) -> str:
     """The C unit of zhai_steps for a model of n_dof displacements and n_p parameters:
     inputs x (the state [X; V]), a, a_old, p, t0 (s, the chunk start), k0 (the first step's
@@ -270,6 +269,9 @@ def c_source(n_dof: int, n_p: int, samples: int = SAMPLES) -> str:
     outs = dict(zip(OUTPUTS, [(nx, samples), (n_dof, 1), (n_dof, 1)]))
     sub = dict(name=NAME, nd=n_dof, nx=nx, np_=n_p, samples=samples)
     return (Template(_PRELUDE).substitute(sub) + _interface(NAME, shapes, outs)
+            + _work(NAME, "ode", len(INPUTS), len(OUTPUTS), 3, 1,
+                    "the state [X; V], its derivative and the two accelerations",
+                    "2 * ZS_NX + 2 * ZS_ND")
             + Template(_STEPS).substitute(sub))
 
 
@@ -287,5 +289,9 @@ def sens_c_source(n_dof: int, n_p: int, samples: int = SAMPLES,
     outs = dict(zip(OUTPUTS, [(2 * na, samples), (na, 1), (na, 1)]))
     sub = dict(name=SENS_NAME, nd=n_dof, nx=2 * n_dof, np_=n_p, samples=samples,
                directions=directions)
-    return (Template(_PRELUDE).substitute(sub) + _interface(SENS_NAME, shapes, outs)
+    return (Template(_PRELUDE).substitute(sub) + Template(_SENS_SIZES).substitute(sub)
+            + _interface(SENS_NAME, shapes, outs)
+            + _work(SENS_NAME, "ode_jvp", len(SENS_INPUTS), len(OUTPUTS), 5, 2,
+                    "the augmented state, the two augmented accelerations, and ode_jvp's state, "
+                    "seed and two results", "4 * ZS_NA + 4 * ZS_NX")
             + Template(_SENS_STEPS).substitute(sub))

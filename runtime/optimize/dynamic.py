@@ -140,11 +140,10 @@ class SampleCall:
         self.forward = forward
         self.names = list(names or f.name_out())
         self.tin, self.x, self.p = np.zeros(1), np.zeros(nx), np.zeros(npar)
-        self.sx, self.sp, self.st = np.zeros(nx), np.zeros(npar), np.zeros(1)
+        self.sx, self.sp = np.zeros(nx), np.zeros(npar)
         ins = {"t": self.tin, "x": self.x, "p": self.p}
         if forward:
-            ins.update({"fwd_t": self.st, "fwd_x": self.sx, "fwd_p": self.sp})
-        # the other inputs (nominal outputs of a forward derivative) have no nonzeros
+            ins.update({"fwd_x": self.sx, "fwd_p": self.sp})
         self.call = BufferCall(f, ins)
         self.res = self.call.res
 
@@ -810,7 +809,6 @@ class FullModelCheck:
     def __init__(self, prob: DynamicProblem, cases=("case1", "case4"),
                  spec: ModelSpec | None = None, log: Callable[[str], None] | None = None,
                  integrator=None):
-        from fstdyn.runtime.core import integrate
         self.prob, self.cases, self.log = prob, tuple(cases), log
         self.spec = spec or ModelSpec()
         self.opt = integrator or integrate.Options(progress=False)
