@@ -126,3 +126,51 @@ def test_zhai_default_step_is_stable_and_the_limit_is_real(runs):
     over = integrate.simulate(m, p, x0, 0.0, 0.05, integrate.Options(
         method="zhai", dt=1.3 * limit, dt_out=1.3 * limit, progress=False))
     assert over.failure is not None or np.max(np.abs(over.outputs["P_w"])) > 1e7
+
+
+def test_zhai_limit_falls_with_damping_so_its_floor_bounds_every_mode():
+    """eigenvalue_limit skips the bisection of modes whose floor ZHAI_LIMIT_MIN / omega is above
+    the limit already found: that needs zhai_limit to fall with zeta on [0, 1]."""
+    zeta = np.linspace(0.0, 1.0, 401)
+    lim = integrate.zhai_limit(zeta)
+    assert np.all(np.diff(lim) <= 0)
+    assert integrate.ZHAI_LIMIT_MIN == lim[-1] == pytest.approx(0.4721, abs=1e-4)
+
+
+def test_eigenvalue_limit_is_the_minimum_over_every_mode():
+    """The pruned minimum equals the plain one over every eigenvalue (both of each conjugate
+    pair, the real ones, one mode of negative damping), here on random spectra."""
+    rng = np.random.default_rng(3)
+    for trial in range(5):
+        omega = 10 ** rng.uniform(2, 4, 300)
+        zeta = rng.uniform(0, 1, 300)
+        lam = omega * (-zeta + 1j * np.sqrt(1 - zeta ** 2))
+        lam = np.concatenate([lam, lam.conj(), -rng.uniform(10, 5000, 20) + 0j])
+        if trial == 4:
+            lam = np.append(lam, [0.01 * 500 + 500j, 0.01 * 500 - 500j])      # growing mode
+        om = np.abs(lam)
+        z = np.where(np.abs(lam.imag) > 0, -lam.real / om, 1.0)
+        assert integrate.eigenvalue_limit(lam) == float(np.min(integrate.zhai_limit(z) / om))
+
+
+def test_zhai_predicted_step_is_checked_and_a_wrong_one_restarts(runs, monkeypatch):
+    """The run starts with the step diagonal_limit predicts while zhai_dt's eigenvalues are found
+    beside it. On the reduced model the prediction is zhai_dt's step. With a prediction twice
+    too long (or too short) the run starts again with zhai_dt's step: the same outputs, bit
+    for bit, as the run that predicted right."""
+    spec, run = reduced_run()
+    m = Model.load(spec)
+    p = case_run.parameters(m, case_config.CaseConfig(case="case4", spec=spec, run=run))[0]
+    x0 = statics.solve(m, p).x
+    one = runs["zhai"]
+    assert integrate.ZhaiStep(m, p, x0).guess == one.stats["dt"] == integrate.zhai_dt(m, p, x0)
+    assert "restarts" not in one.stats
+    true_limit = integrate.diagonal_limit
+    for factor in (2.0, 0.5):
+        monkeypatch.setattr(integrate, "diagonal_limit", lambda J, f=factor: f * true_limit(J))
+        r = integrate.simulate(m, p, x0, 0.0, DURATION,
+                               integrate.Options(method="zhai", progress=False, chunk=DURATION))
+        assert r.failure is None and r.stats["restarts"] == 1
+        assert r.stats["dt"] == one.stats["dt"] and r.stats["nsteps"] == one.stats["nsteps"]
+        for name in one.outputs:
+            assert np.array_equal(r.outputs[name], one.outputs[name]), name

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -340,8 +341,9 @@ class ZhaiLoop:
         return cls(f, p, {"fwd_p": fwd_p.ravel(order="F"), "n_dir": np.array([float(E.shape[1])])})
 
     def __call__(self, acc, x: np.ndarray, a_prev, t0: float, n_steps: int, dt: float,
-                 every: int, first: bool):
-        """As zhai_chunk (same arguments and results); n_steps a multiple of every."""
+                 every: int, first: bool, stop=None):
+        """As zhai_chunk (same arguments and results); n_steps a multiple of every. None if
+        stop() (asked between calls of the library's loop) turned true."""
         arg, res = self.call.args, self.call.res
         n, nd = len(x), len(x) // 2
         arg["x"][:n] = x
@@ -358,6 +360,8 @@ class ZhaiLoop:
             out[:, s0:s0 + k] = X[:n, :k]
             arg["x"][:n] = X[:n, k - 1]
             arg["a"][:], arg["a_old"][:] = res[1], res[2]
+            if stop is not None and stop():
+                return None
         return out[:, -1].copy(), res[1][:nd].copy(), res[2][:nd].copy(), out
 
 
@@ -392,25 +396,63 @@ def _zhai_radius(W: np.ndarray, zeta: np.ndarray) -> np.ndarray:
     return np.max(np.abs(np.linalg.eigvals(G)), axis=-1)
 
 
+#: zhai_limit's smallest value on 0 <= zeta <= 1 (it falls with zeta; tests/test_integrators.py):
+#: no mode of frequency omega has a limit below ZHAI_LIMIT_MIN / omega.
+ZHAI_LIMIT_MIN = float(zhai_limit(1.0)[0])
+
+
+def zhai_block(model: Model, p: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """The exact Jacobian of the right-hand side at x0 restricted to the rail modes and the
+    wheel coordinates (their states and velocities): the modes that set Zhai's stable step."""
+    s, nd = model.dof_slices, model.n_dof
+    dofs = np.concatenate([np.arange(s["q"].start, s["q"].stop), linear.car_dofs(model, "wheel")])
+    keep = np.concatenate([dofs, dofs + nd])
+    return model.ode_jacobian(0.0, x0, p, keep)[keep]
+
+
+def eigenvalue_limit(lam: np.ndarray) -> float:
+    """min over the eigenvalues lambda of zhai_limit(zeta) / omega (s), each taken as a mode of
+    omega = |lambda|, zeta = -Re(lambda) / |lambda| (1 if real). A conjugate pair is one mode,
+    and zhai_limit is evaluated only where ZHAI_LIMIT_MIN / omega does not already exceed the
+    limit of the highest modes (or the mode grows, zeta < 0): the same minimum, in a fraction of
+    the bisections."""
+    lam = np.asarray(lam)
+    lam = lam[(lam.imag >= 0) & (np.abs(lam) > 0)]
+    omega = np.abs(lam)
+    zeta = np.where(np.abs(lam.imag) > 0, -lam.real / omega, 1.0)
+    top = np.argsort(-omega)[:16]
+    best = float(np.min(zhai_limit(zeta[top]) / omega[top]))
+    rest = np.setdiff1d(np.flatnonzero((ZHAI_LIMIT_MIN / omega < best) | (zeta < 0)), top)
+    if rest.size:
+        best = min(best, float(np.min(zhai_limit(zeta[rest]) / omega[rest])))
+    return best
+
+
+def diagonal_limit(J: np.ndarray) -> float:
+    """eigenvalue_limit of the block's diagonal: each rail mode and wheel on its own springs and
+    dampers (s). A prediction of zhai_stability_limit, exact when the coupling moves no mode
+    that sets it."""
+    n = J.shape[0] // 2
+    k, c = -np.diag(J[n:, :n]), -np.diag(J[n:, n:])       # x'' + c x' + k x = 0 per coordinate
+    root = np.sqrt((c * c - 4 * k).astype(complex))
+    return eigenvalue_limit(np.concatenate([(-c + root) / 2, (-c - root) / 2]))
+
+
 def zhai_stability_limit(model: Model, p: np.ndarray, x0: np.ndarray) -> float:
     """The largest stable step of Zhai's method (s) on the model linearised at x0: min over its
     modes of zhai_limit(zeta) / omega.
 
     The limit is set by the highest rail modes on their fasteners and the wheels on their
-    Hertz springs, so the modes are those of the rail and wheels (the exact Jacobian's rows and
-    columns of rail modes and wheel coordinates, states and velocities), each eigenvalue
-    lambda taken as a mode of omega = |lambda|, zeta = -Re(lambda) / |lambda| (1 if real).
+    Hertz springs, so the modes are the eigenvalues of zhai_block (eigenvalue_limit).
 
     >>> zhai_stability_limit(model, p, x0)        # 1.24e-4 s on the default model
     """
-    s, nd = model.dof_slices, model.n_dof
-    dofs = np.concatenate([np.arange(s["q"].start, s["q"].stop), linear.car_dofs(model, "wheel")])
-    keep = np.concatenate([dofs, dofs + nd])
-    lam = np.linalg.eigvals(model.ode_jacobian(0.0, x0, p, keep)[keep])
-    omega = np.abs(lam)
-    lam, omega = lam[omega > 0], omega[omega > 0]
-    zeta = np.where(np.abs(lam.imag) > 0, -lam.real / omega, 1.0)
-    return float(np.min(zhai_limit(zeta) / omega))
+    return eigenvalue_limit(np.linalg.eigvals(zhai_block(model, p, x0)))
+
+
+def zhai_step_for(limit: float, dt_out: float = 5e-4, safety: float = ZHAI_SAFETY) -> float:
+    """The largest dt_out / k (k = 1, 2, ...) within `safety` of a stability limit (s)."""
+    return dt_out / int(np.ceil(dt_out / (safety * limit) * (1 - 1e-12)))
 
 
 def zhai_dt(model: Model, p: np.ndarray, x0: np.ndarray, dt_out: float = 5e-4,
@@ -420,8 +462,45 @@ def zhai_dt(model: Model, p: np.ndarray, x0: np.ndarray, dt_out: float = 5e-4,
 
     >>> dt = zhai_dt(model, p, x0)          # 1e-4 s on the default model
     """
-    limit = safety * zhai_stability_limit(model, p, x0)
-    return dt_out / int(np.ceil(dt_out / limit * (1 - 1e-12)))
+    return zhai_step_for(zhai_stability_limit(model, p, x0), dt_out, safety)
+
+
+class ZhaiStep:
+    """zhai_dt's step, found beside the run's first steps.
+
+    The eigenvalues behind zhai_dt take about 0.35 s on the default model, as long as 0.9 s of
+    the run. They are computed in a thread (NumPy's eigenvalue routine releases the GIL) while
+    the run starts with the step diagonal_limit predicts; once they are known the run goes on
+    if the step is the same, and starts again from t0 with zhai_dt's step if not. Either way
+    the results are those of zhai_dt's step, bit for bit.
+
+    >>> step = ZhaiStep(model, p, x0)      # step.guess: 1e-4 s on the default model
+    >>> step.result()                      # zhai_dt's step (s), waiting for it
+    """
+
+    def __init__(self, model: Model, p: np.ndarray, x0: np.ndarray, dt_out: float = 5e-4):
+        J = zhai_block(model, p, x0)
+        self.guess = zhai_step_for(diagonal_limit(J), dt_out)
+        self._dt: float | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._settle, args=(J, dt_out), daemon=True)
+        self._thread.start()
+
+    def _settle(self, J: np.ndarray, dt_out: float) -> None:
+        try:
+            self._dt = zhai_step_for(eigenvalue_limit(np.linalg.eigvals(J)), dt_out)
+        except BaseException as exc:      # re-raised in the caller's thread by result()
+            self._error = exc
+
+    def ready(self) -> bool:
+        return not self._thread.is_alive()
+
+    def result(self) -> float:
+        """zhai_dt's step (s), once its eigenvalues are known (waits for them)."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._dt
 
 
 def zhai_accelerations(model: Model, p: np.ndarray):
@@ -479,31 +558,49 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
     opt = (opt or Options()).check()
     n_total = int(round(duration / opt.dt_out))
     n_chunk = max(1, int(round(opt.chunk / opt.dt_out)))
-    T = [np.array([t0])]
     evaluate = Outputs(model, p)
-    outs = [evaluate(np.array([t0]), x0.reshape(-1, 1))]
+    T, outs = [np.array([t0])], [evaluate(np.array([t0]), x0.reshape(-1, 1))]
     stats: dict = {}
     wall0 = time.perf_counter()
     failure = None
     x, done = x0.copy(), 0
     F_cache: dict[int, ca.Function] = {}
     a_state = None                   # Zhai: (a, a_old) at the end of the last chunk
+    step = None                      # Zhai: zhai_dt's step while it is being found (ZhaiStep)
+    if opt.method == "zhai":
+        F_cache["acc"] = zhai_accelerations(model, p)
+        F_cache["zhai"] = ZhaiLoop.of(model, p) or zhai_chunk
+        if opt.dt:
+            stats["dt"] = opt.dt
+        else:
+            step = ZhaiStep(model, p, x0, opt.dt_out)
+            stats["dt"] = step.guess
+
+    def wrong_step() -> bool:        # the run's step is known now, and is not the one it took
+        return step is not None and step.ready() and step.result() != stats["dt"]
+    stop = {"stop": wrong_step} if isinstance(F_cache.get("zhai"), ZhaiLoop) else {}
     # the compiled IDAS oracle has its own state layout (first-order rail modes' velocities in z)
     lay = IdasLayout(model) if opt.method == "idas" and model.idas_oracle() is not None else None
-    while done < n_total:
+    while True:
+        if step is not None and (step.ready() or done >= n_total or failure is not None):
+            dt, step = step.result(), None
+            if dt != stats["dt"]:    # the prediction was wrong: start again with zhai_dt's step
+                stats = {"dt": dt, "restarts": 1}
+                T, outs, x, done, a_state, failure = T[:1], outs[:1], x0.copy(), 0, None, None
+        if done >= n_total or failure is not None:
+            break
         n = min(n_chunk, n_total - done)
         tc = t0 + done * opt.dt_out
         vH = None
         try:
             if opt.method == "zhai":
-                if "acc" not in F_cache:
-                    F_cache["acc"] = zhai_accelerations(model, p)
-                    F_cache["zhai"] = ZhaiLoop.of(model, p) or zhai_chunk
-                    stats["dt"] = opt.dt or zhai_dt(model, p, x0, opt.dt_out)
                 dt = stats["dt"]
                 every = int(round(opt.dt_out / dt))
-                x_new, a, a_old, Xc = F_cache["zhai"](F_cache["acc"], x, a_state, tc, n * every,
-                                                      dt, every, first=(done == 0))
+                chunk = F_cache["zhai"](F_cache["acc"], x, a_state, tc, n * every, dt, every,
+                                        first=(done == 0), **stop)
+                if chunk is None:    # stopped by wrong_step
+                    continue
+                x_new, a, a_old, Xc = chunk
                 if not np.all(np.isfinite(x_new)):
                     raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt, or leave it "
                                            "unset for the model's stable step",
@@ -531,7 +628,7 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
             words = exc.flag if isinstance(exc, IntegrationError) else _flag_words(str(exc))
             failure = (f"{opt.method} failed in the chunk starting at t = {tc:.4f} s: {words}; "
                        f"results up to t = {tc:.4f} s are kept")
-            break
+            continue
         tg = tc + np.arange(1, n + 1) * opt.dt_out
         T.append(tg)
         outs.append(evaluate(tg, Xc, lay, vH))
