@@ -191,8 +191,8 @@ class TrackMatrices:
         """The constant matrices the model's functions take (stored once, in npz)."""
         names = ["H", "Sg"]
         if self.factored:
-            names += ["SgT", "F2", "F2T", "QA", "QAT"]
-            names += ["G0"] if self.G0_sparse else ["QP", "QPT"]
+            names += ["SgT", "F2", "F2T", "QA_grid"]
+            names += ["G0"] if self.G0_sparse else ["QP_grid"]
         else:
             names += ["G0", "A", "AT"]
         if not self.G0_sparse:
@@ -210,9 +210,18 @@ class TrackMatrices:
 
     def _matrices(self) -> dict[str, np.ndarray]:
         table = {"SgT": lambda: np.ascontiguousarray(self.Sg.T), "F2": lambda: self.fA.F2, "F2T": lambda: self.fA.F2T,
-                 "QA": lambda: self.fA.Q, "QAT": lambda: self.fA.QT,
-                 "QP": lambda: self.fPhi.Q, "QPT": lambda: self.fPhi.QT}
+                 "QA_grid": lambda: self.grid_A.W, "QP_grid": lambda: self.grid_Phi.W}
         return {n: table[n]() if n in table else getattr(self, n) for n in self.constant_names()}
+
+    @cached_property
+    def grid_A(self) -> fasteners.ResidueGroups:
+        """fA's spread by residue (fasteners.spread)."""
+        return self.fA.groups()
+
+    @cached_property
+    def grid_Phi(self) -> fasteners.ResidueGroups:
+        """fPhi's spread by residue (uneven layouts only)."""
+        return self.fPhi.groups()
 
     @cached_property
     def row_wise(self) -> dict[str, rowwise.RowWise]:
@@ -221,7 +230,7 @@ class TrackMatrices:
         if not self.factored:
             return {}
         return {n: rowwise.RowWise.of(a) for n, a in self._matrices().items()
-                if n not in self.slab_blocks and rowwise.worth_it(a)}
+                if n not in self.slab_blocks and not n.endswith("_grid") and rowwise.worth_it(a)}
 
     def input_name(self, name: str) -> str:
         """The emitted functions' input for the matrix `name`: `<name>_slab` (its one slab's
@@ -492,13 +501,13 @@ class ModelGraph:
         """A v = Phi^T S_f v (N) for slab-mode values v (nT)."""
         if not self.mats.factored:
             return _mv_t(self.C.AT, v)
-        return self.times("QA", fasteners.slab_transform(self.C.F2, v, self.lay.S, self.lay.Ms))
+        return fasteners.apply(self.C.F2, self.C.QA_grid, self.mats.grid_A, v)
 
     def _slab_from_rail(self, w: ca.MX) -> ca.MX:
         """A^T w = S_f^T Phi w (nT) for rail-mode values w (N)."""
         if not self.mats.factored:
             return _mv_t(self.C.A, w)
-        return fasteners.slab_transform_adjoint(self.C.F2T, self.times("QAT", w), self.lay.S, self.lay.Ms)
+        return fasteners.apply_transpose(self.C.F2T, self.C.QA_grid, self.mats.grid_A, w)
 
     def _rail_from_rail(self, w: ca.MX, coupled: bool = True) -> ca.MX:
         """G0 w = Phi^T Phi w (N); its strong entries G0n only for coupled=False (the
@@ -509,9 +518,8 @@ class ModelGraph:
             return self.times("G0n", w)
         if not self.mats.factored:
             return ca.mtimes(self.C.G0, w)
-        n_f, S = self.mats.fPhi.c, self.lay.S
-        at_fasteners = fasteners.slab_transform_adjoint(self.C.F2T, self.times("QPT", w), S, n_f)
-        return self.times("QP", fasteners.slab_transform(self.C.F2, at_fasteners, S, n_f))
+        g, W = self.mats.grid_Phi, self.C.QP_grid
+        return fasteners.apply(self.C.F2, W, g, fasteners.apply_transpose(self.C.F2T, W, g, w))
 
     # --- model functions ---------------------------------------------------------------
     def ode(self) -> ca.MX:

@@ -22,6 +22,12 @@ at the odd S0: 2 (S0 + 1) S c multiply-adds, plus 2 N c for the spread, instead 
 Exact (identities of the sines), for any local positions x_j, so for uneven layouts too;
 the products keep exact derivatives (they are linear CasADi graphs).
 
+The spread is applied residue by residue (ResidueGroups): the modes of one residue read the
+same 2c transform entries, so with the modes of residue r as the r-th row of an (S + 1) × n_g
+grid, Q u is 2c elementwise products of the grid with a column of u repeated, and Q^T w 2c row
+sums; then one gather puts the N modes in order (for Q^T: the grid is filled from w). Before,
+Q was multiplied row by row (rowwise.py): a gather of 2c entries per mode, twice the work.
+
 Used by generator/assemble.py for A = Phi^T S_f (c = modes per slab) and, when Phi^T Phi is not
 diagonal (an uneven layout), for Phi itself (B = I).
 """
@@ -49,9 +55,9 @@ class SlabPeriodic:
         n = self.F2.shape[1] // 2
         return np.hstack([self.F2[:, :n].T, self.F2[:, n:].T])
 
-    @property
-    def QT(self) -> np.ndarray:
-        return np.ascontiguousarray(self.Q.T)
+    def groups(self) -> "ResidueGroups":
+        """Q by residue, for spread and spread_adjoint."""
+        return ResidueGroups.of(self.Q, self.S, self.c)
 
     def dense(self) -> np.ndarray:
         """The N × S c matrix this represents (for checks)."""
@@ -61,6 +67,73 @@ class SlabPeriodic:
         for m in range(c):
             out[:, m::c] = self.Q[:, m * 2 * R:(m + 1) * 2 * R] @ F2        # N × S
         return out
+
+
+@dataclass(frozen=True)
+class ResidueGroups:
+    """Q (N × (2S + 2) c) by the residue its rows fold onto: the modes of residue r, in order, are
+    row r of an R × n_g grid (R = S + 1, n_g the largest group; the grid is read column-major).
+    Q's row k has 2c nonzeros, at the entries (m, r_k) of the sine rows and of the cosine rows
+    of the transform (column m = 0..c-1). Block j of W (its columns j n_g .. (j + 1) n_g - 1)
+    holds them on the grid: the sine entry of column m for j = m, the cosine one for j = c + m;
+    0 where the grid is padding."""
+    W: np.ndarray         # R × 2c n_g
+    pos: np.ndarray       # N: mode k's place on the grid, i R + r_k (its i-th of residue r_k)
+    fill: np.ndarray      # R n_g: the mode at each place of the grid, N for the padding
+    S: int
+    c: int
+
+    @property
+    def n_g(self) -> int:
+        return self.W.shape[1] // (2 * self.c)
+
+    @classmethod
+    def of(cls, Q: np.ndarray, S: int, c: int) -> "ResidueGroups":
+        N, R = Q.shape[0], S + 1
+        rows = Q.reshape(N, c, 2, R)                       # [k, m, sine / cosine, r]
+        r = np.argmax(np.abs(rows).sum(axis=(1, 2)), axis=1)
+        r[~np.any(rows != 0, axis=(1, 2, 3))] = 0          # a row of zeros: any residue
+        counts = np.bincount(r, minlength=R)
+        n_g = int(counts.max())
+        i = np.zeros(N, dtype=int)
+        seen = np.zeros(R, dtype=int)
+        for k in range(N):
+            i[k], seen[r[k]] = seen[r[k]], seen[r[k]] + 1
+        pos = i * R + r
+        fill = np.full(R * n_g, N)
+        fill[pos] = np.arange(N)
+        W = np.zeros((R, 2 * c * n_g))
+        for half in range(2):
+            for m in range(c):
+                j = half * c + m
+                W[r, j * n_g + i] = rows[np.arange(N), m, half, r]
+        if not np.array_equal(np.count_nonzero(Q), np.count_nonzero(W)):
+            raise AssertionError("Q has entries off its residue")   # fold() guarantees one
+        return cls(W=W, pos=pos, fill=fill, S=S, c=c)
+
+    def blocks(self, W: ca.MX) -> list[ca.MX]:
+        """The 2c blocks of W (an MX with W's shape), each R × n_g."""
+        n = self.n_g
+        return [W[:, j * n:(j + 1) * n] for j in range(2 * self.c)]
+
+
+def spread(g: ResidueGroups, blocks: list[ca.MX], u: ca.MX) -> ca.MX:
+    """Q u (N entries) for u = slab_transform(...) ((2S + 2) c entries); blocks = g.blocks(W)."""
+    R, c, n = g.S + 1, g.c, g.n_g
+    U = ca.reshape(u, 2 * R, c)
+    Z = 0
+    for j, B in enumerate(blocks):
+        half, m = divmod(j, c)
+        Z = Z + B * ca.repmat(U[half * R:(half + 1) * R, m], 1, n)
+    return ca.vec(Z)[g.pos.tolist()]
+
+
+def spread_adjoint(g: ResidueGroups, blocks: list[ca.MX], w: ca.MX) -> ca.MX:
+    """Q^T w ((2S + 2) c entries, as slab_transform_adjoint takes them) for w of N entries."""
+    R, c, n = g.S + 1, g.c, g.n_g
+    grid = ca.reshape(ca.vertcat(w, ca.MX.zeros(1, 1))[g.fill.tolist()], R, n)
+    sums = [ca.sum2(B * grid) for B in blocks]
+    return ca.vec(ca.horzcat(*[ca.vertcat(sums[m], sums[c + m]) for m in range(c)]))
 
 
 #: The slab transform halves only a length of at least this many slabs. Below it the dense
@@ -228,11 +301,12 @@ def slab_transform_adjoint(F2T: ca.MX, u: ca.MX, S: int, c: int) -> ca.MX:
     return ca.vec(transform_transpose(F2T, ca.reshape(u, 2 * (S + 1), c), S).T)
 
 
-def apply(F2: ca.MX, Q: ca.MX, v: ca.MX, S: int, c: int) -> ca.MX:
-    """(Phi^T kron(I_S, B)) v for v ordered slab by slab (index s c + m); N entries."""
-    return ca.mtimes(Q, slab_transform(F2, v, S, c))
+def apply(F2: ca.MX, W: ca.MX, g: ResidueGroups, v: ca.MX) -> ca.MX:
+    """(Phi^T kron(I_S, B)) v for v ordered slab by slab (index s c + m); N entries. W: g.W as
+    an MX (a model input, bound when compiled)."""
+    return spread(g, g.blocks(W), slab_transform(F2, v, g.S, g.c))
 
 
-def apply_transpose(F2T: ca.MX, QT: ca.MX, w: ca.MX, S: int, c: int) -> ca.MX:
+def apply_transpose(F2T: ca.MX, W: ca.MX, g: ResidueGroups, w: ca.MX) -> ca.MX:
     """(Phi^T kron(I_S, B))^T w for w of N entries; S c entries ordered slab by slab."""
-    return slab_transform_adjoint(F2T, ca.mtimes(QT, w), S, c)
+    return slab_transform_adjoint(F2T, spread_adjoint(g, g.blocks(W), w), g.S, g.c)

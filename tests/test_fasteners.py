@@ -52,8 +52,9 @@ def test_factored_products_equal_the_dense_matrices(n_modes, layout):
         f = fasteners.slab_periodic(kpi, S, L_s, x, local)
         c = local.shape[1]
         v, w = ca.MX.sym("v", S * c), ca.MX.sym("w", n_modes)
-        F = ca.Function("F", [v, w], [fasteners.apply(ca.DM(f.F2), ca.DM(f.Q), v, S, c),
-                                      fasteners.apply_transpose(ca.DM(f.F2T), ca.DM(f.QT), w, S, c)])
+        g = f.groups()
+        F = ca.Function("F", [v, w], [fasteners.apply(ca.DM(f.F2), ca.DM(g.W), g, v),
+                                      fasteners.apply_transpose(ca.DM(f.F2T), ca.DM(g.W), g, w)])
         for _ in range(3):
             vv, ww = rng.standard_normal(S * c), rng.standard_normal(n_modes)
             got = [np.array(o).ravel() for o in F(vv, ww)]
@@ -156,11 +157,11 @@ def test_layouts_by_name_and_the_modes_rule():
 
 def test_uneven_layout_has_a_full_rail_block():
     """Phi^T Phi is sparse only for equally spaced fasteners: for an uneven layout the factored
-    path computes it slab by slab too (QP), and the Newton-matrix approximation keeps its strong entries (G0n)."""
+    path computes it slab by slab too (QP_grid), and the Newton-matrix approximation keeps its strong entries (G0n)."""
     m_u = assemble.track_matrices(_spec(60, "uniform"))
     m_t = assemble.track_matrices(_spec(60, "table3"))
-    assert m_u.G0_sparse and "QP" not in m_u.constant_names()
-    assert not m_t.G0_sparse and {"QP", "QPT", "G0n"} <= set(m_t.constant_names())
+    assert m_u.G0_sparse and "QP_grid" not in m_u.constant_names()
+    assert not m_t.G0_sparse and {"QP_grid", "G0n"} <= set(m_t.constant_names())
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
@@ -181,7 +182,7 @@ def test_newton_rail_block_keeps_the_aliases_and_the_first_order_block(layout):
     assert np.all(kept[strong])
     if layout == "uniform":
         assert np.array_equal(Gn, G)                          # sparse already: nothing dropped
-        assert m.G0_sparse and "QP" not in m.constant_names()  # and multiplied as it is
+        assert m.G0_sparse and "QP_grid" not in m.constant_names()  # and multiplied as it is
         k = 10                                                # mode 11 and its aliases 109, 131
         assert abs(G[k, 2 * n_f - k - 2]) == pytest.approx(G[k, k]) == pytest.approx(abs(G[k, 2 * n_f + k]))
         assert np.count_nonzero(G) <= 3 * G.shape[0]
