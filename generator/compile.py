@@ -46,24 +46,31 @@ _UNIT_CFLAGS = [f for f in CFLAGS if f != "-shared"]          # each unit's, bef
 _DENSE_KERNEL = '''typedef double fstdyn_v4 __attribute__((vector_size(32)));
 static inline fstdyn_v4 fstdyn_ld(const double* p) { fstdyn_v4 v; __builtin_memcpy(&v, p, sizeof v); return v; }
 static inline void fstdyn_st(double* p, fstdyn_v4 v) { __builtin_memcpy(p, &v, sizeof v); }
+/* a dot product with four vector accumulators: one accumulator makes the sum a chain of
+   dependent additions, each waiting for the last (the wheels' rail displacements, 16 sums
+   over 2N terms, are such products) */
+static inline casadi_real fstdyn_dot(const casadi_real* a, const casadi_real* b, casadi_int n) {
+  fstdyn_v4 s0 = {0, 0, 0, 0}, s1 = s0, s2 = s0, s3 = s0;
+  casadi_int k = 0;
+  casadi_real acc;
+  for (; k+16<=n; k+=16) {
+    s0 += fstdyn_ld(a+k) * fstdyn_ld(b+k); s1 += fstdyn_ld(a+k+4) * fstdyn_ld(b+k+4);
+    s2 += fstdyn_ld(a+k+8) * fstdyn_ld(b+k+8); s3 += fstdyn_ld(a+k+12) * fstdyn_ld(b+k+12);
+  }
+  s0 = (s0 + s1) + (s2 + s3);
+  acc = (s0[0] + s0[1]) + (s0[2] + s0[3]);
+  for (; k<n; ++k) acc += a[k] * b[k];
+  return acc;
+}
 void casadi_mtimes_dense(const casadi_real* x, casadi_int nrow_x, casadi_int ncol_x,
     const casadi_real* y, casadi_int ncol_y, casadi_real* z, casadi_int tr) {
   /* fstdyn: register accumulators, so that gcc vectorises the products */
   casadi_int i, j, k;
   if (tr) {
-    for (i=0; i<ncol_y; ++i) {
-      for (j=0; j<ncol_x; ++j) {
-        casadi_real acc = 0;
-        for (k=0; k<nrow_x; ++k) acc += x[k + j*nrow_x] * y[k + i*nrow_x];
-        z[j + i*ncol_x] += acc;
-      }
-    }
+    for (i=0; i<ncol_y; ++i)
+      for (j=0; j<ncol_x; ++j) z[j + i*ncol_x] += fstdyn_dot(x + j*nrow_x, y + i*nrow_x, nrow_x);
   } else if (nrow_x == 1) {
-    for (i=0; i<ncol_y; ++i) {
-      casadi_real acc = 0;
-      for (k=0; k<ncol_x; ++k) acc += x[k] * y[k + i*ncol_x];
-      z[i] += acc;
-    }
+    for (i=0; i<ncol_y; ++i) z[i] += fstdyn_dot(x, y + i*ncol_x, ncol_x);
   } else {
     /* blocks of 16 and then 4 rows of z held in vector registers over the whole sum (one
        store per entry, not one per product); each entry sums over k in order, as the plain

@@ -47,17 +47,21 @@ def test_the_library_records_applied_and_missed_patches(tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
-@pytest.mark.parametrize("n,m,k", [(37, 11, 3), (16, 5, 1), (3, 7, 2), (1, 20, 3), (64, 43, 5)])
+@pytest.mark.parametrize("n,m,k", [(37, 11, 3), (16, 5, 1), (3, 7, 2), (1, 20, 3), (1, 61, 4),
+                                   (64, 43, 5)])
 def test_dense_kernel_is_the_matrix_product(tmp_path, n, m, k):
-    """The patched kernel's blocks of 16 and 4 rows and its remainder, and the row-vector case."""
-    A, B = ca.MX.sym("A", n, m), ca.MX.sym("B", m, k)
-    rec = compile_library({"f": ca.Function("f", [A, B], [ca.mtimes(A, B)])}, tmp_path,
-                          patches=(DENSE_KERNEL,))
+    """The patched kernel's blocks of 16 and 4 rows and its remainder, and the row-vector case
+    (dot products in four accumulators of 16 terms, then the rest); a transposed input too."""
+    A, B, C = ca.MX.sym("A", n, m), ca.MX.sym("B", m, k), ca.MX.sym("C", n, k)
+    f = ca.Function("f", [A, B, C], [ca.mtimes(A, B), ca.mtimes(A.T, C)])
+    rec = compile_library({"f": f}, tmp_path, patches=(DENSE_KERNEL,))
     assert rec.patches == (PatchRecord("dense_kernel", True),)
     g = ca.external("f", str(tmp_path / rec.library))
     rng = np.random.default_rng(n * m * k)
-    a, b = rng.standard_normal((n, m)), rng.standard_normal((m, k))
-    assert np.allclose(np.array(g(a, b)), a @ b, rtol=1e-13, atol=1e-13)
+    a, b, c = rng.standard_normal((n, m)), rng.standard_normal((m, k)), rng.standard_normal((n, k))
+    ab, atc = g(a, b, c)
+    assert np.allclose(np.array(ab), a @ b, rtol=1e-13, atol=1e-13)
+    assert np.allclose(np.array(atc), a.T @ c, rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
