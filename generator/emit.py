@@ -15,7 +15,7 @@ from fstdyn.generated.manifest import (
 from fstdyn.generated.spec import from_dict
 from fstdyn.generated.store import Artefact, bind_constants
 
-from . import assemble, equations, newton, qzs, zhai
+from . import assemble, c_loops, equations, newton, qzs, zhai
 from .compile import DENSE_KERNEL, block_sparsity, library_sources, start_library
 
 
@@ -134,14 +134,18 @@ def build_model(spec_dict: dict) -> Artefact:
 
     def compile_hook(folder):
         """The library compiled.so: the fast ode and outputs, their directional derivatives
-        <name>_jvp and Zhai's step loops (generator/zhai.py); started, and finished by the
+        <name>_jvp, Zhai's step loops (generator/zhai.py) and the outputs at many states
+        (generator/c_loops.py); started, and finished by the
         returned function (the store writes the other files meanwhile)."""
         f = compiled_functions()
         n_p = sum(b.size for b in info.parameters)
+        out_sizes = [f["outputs"].numel_out(i) for i in range(f["outputs"].n_out())]
         return start_library(f, folder, plain={f"{n}_jvp": jvp(f[n]) for n in COMPILED},
                              patches=(DENSE_KERNEL,), forward=(),
                              exact={zhai.NAME: zhai.c_source(graph.lay.n_dof, n_p),
-                                    zhai.SENS_NAME: zhai.sens_c_source(graph.lay.n_dof, n_p)})
+                                    zhai.SENS_NAME: zhai.sens_c_source(graph.lay.n_dof, n_p),
+                                    c_loops.COLUMNS_NAME: c_loops.columns_c_source(
+                                        2 * graph.lay.n_dof, n_p, out_sizes)})
 
     def deferred_hook():
         """The C units of the library compiled on first use (DEFERRED): the fast ode and outputs

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from string import Template
 
+from .c_loops import HEADER, interface, work
+
 NAME = "zhai_steps"
 SENS_NAME = "zhai_sens_steps"
 SAMPLES = 50            # output states per call: 25 ms at the default 2 kHz output
@@ -40,62 +42,10 @@ OUTPUTS = ("X", "a_end", "a_old_end")
 
 _PRELUDE = r"""
 /* fstdyn: Zhai's explicit method, ${samples} output states per call (generator/zhai.py) */
-#ifndef casadi_real
-#define casadi_real double
-#endif
-#ifndef casadi_int
-#define casadi_int long long int
-#endif
-#ifndef CASADI_SYMBOL_EXPORT
-#define CASADI_SYMBOL_EXPORT
-#endif
-#define ZS_ND ${nd}
+""" + HEADER + r"""#define ZS_ND ${nd}
 #define ZS_NX ${nx}
 #define ZS_NP ${np_}
 #define ZS_S ${samples}
-"""
-
-_INTERFACE = r"""
-${sparsities}
-CASADI_SYMBOL_EXPORT casadi_int ${name}_n_in(void) { return ${n_in}; }
-CASADI_SYMBOL_EXPORT casadi_int ${name}_n_out(void) { return ${n_out}; }
-
-CASADI_SYMBOL_EXPORT const char* ${name}_name_in(casadi_int i) {
-  static const char* names[${n_in}] = {${names_in}};
-  return i >= 0 && i < ${n_in} ? names[i] : 0;
-}
-
-CASADI_SYMBOL_EXPORT const char* ${name}_name_out(casadi_int i) {
-  static const char* names[${n_out}] = {${names_out}};
-  return i >= 0 && i < ${n_out} ? names[i] : 0;
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* ${name}_sparsity_in(casadi_int i) {
-  static const casadi_int* sp[${n_in}] = {${sp_in}};
-  return i >= 0 && i < ${n_in} ? sp[i] : 0;
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* ${name}_sparsity_out(casadi_int i) {
-  static const casadi_int* sp[${n_out}] = {${sp_out}};
-  return i >= 0 && i < ${n_out} ? sp[i] : 0;
-}
-"""
-
-_WORK = r"""
-int ${callee}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int ${callee}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-
-/* work: ${callee}'s, then ${own} */
-CASADI_SYMBOL_EXPORT int ${name}_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
-                                     casadi_int *sz_w) {
-  casadi_int a = 0, r = 0, iw = 0, w = 0;
-  if (${callee}_work(&a, &r, &iw, &w)) return 1;
-  if (sz_arg) *sz_arg = ${n_in} + (a > ${callee_in} ? a : ${callee_in});
-  if (sz_res) *sz_res = ${n_out} + (r > ${callee_out} ? r : ${callee_out});
-  if (sz_iw) *sz_iw = iw;
-  if (sz_w) *sz_w = w + ${own_w};
-  return 0;
-}
 """
 
 _STEPS = r"""
@@ -227,37 +177,6 @@ CASADI_SYMBOL_EXPORT int ${name}(const casadi_real** arg, casadi_real** res, cas
 """
 
 
-def _dense(rows: int, cols: int) -> str:
-    """A dense rows × cols pattern in CasADi's compressed column form (column offsets only)."""
-    return "{" + ", ".join(str(v) for v in (rows, cols, *(j * rows for j in range(cols + 1)))) + "}"
-
-
-def _interface(name: str, inputs: dict[str, tuple[int, int]],
-               outputs: dict[str, tuple[int, int]]) -> str:
-    """The CasADi external-function interface of `name`: its inputs' and outputs' names and
-    dense shapes (rows, columns)."""
-    sps = {}                                     # one static array per distinct shape
-    for shape in (*inputs.values(), *outputs.values()):
-        sps.setdefault(shape, f"zs_sp_{len(sps)}")
-    decl = "\n".join(f"static const casadi_int {v}[{3 + c}] = {_dense(r, c)};"
-                     for (r, c), v in sps.items())
-    quoted = lambda names: ", ".join(f'"{n}"' for n in names)  # noqa: E731
-    return Template(_INTERFACE).substitute(
-        name=name, sparsities=decl, n_in=len(inputs), n_out=len(outputs),
-        names_in=quoted(inputs), names_out=quoted(outputs),
-        sp_in=", ".join(sps[s] for s in inputs.values()),
-        sp_out=", ".join(sps[s] for s in outputs.values()))
-
-
-def _work(name: str, callee: str, n_in: int, n_out: int, callee_in: int, callee_out: int,
-          own: str, own_w: str) -> str:
-    """`name`_work: the callee's work sizes (the loop calls it with the argument and result
-    arrays past its own), then `own_w` doubles of the loop's own (`own` says what they are)."""
-    return Template(_WORK).substitute(name=name, callee=callee, n_in=n_in, n_out=n_out,
-                                      callee_in=callee_in, callee_out=callee_out, own=own,
-                                      own_w=own_w)
-
-
 def c_source(n_dof: int, n_p: int, samples: int = SAMPLES) -> str:
     """The C unit of zhai_steps for a model of n_dof displacements and n_p parameters:
     inputs x (the state [X; V]), a, a_old, p, t0 (s, the chunk start), k0 (the first step's
@@ -268,8 +187,8 @@ def c_source(n_dof: int, n_p: int, samples: int = SAMPLES) -> str:
     shapes = dict(zip(INPUTS, [(nx, 1), (n_dof, 1), (n_dof, 1), (n_p, 1), *[(1, 1)] * 6]))
     outs = dict(zip(OUTPUTS, [(nx, samples), (n_dof, 1), (n_dof, 1)]))
     sub = dict(name=NAME, nd=n_dof, nx=nx, np_=n_p, samples=samples)
-    return (Template(_PRELUDE).substitute(sub) + _interface(NAME, shapes, outs)
-            + _work(NAME, "ode", len(INPUTS), len(OUTPUTS), 3, 1,
+    return (Template(_PRELUDE).substitute(sub) + interface(NAME, shapes, outs)
+            + work(NAME, "ode", len(INPUTS), len(OUTPUTS), 3, 1,
                     "the state [X; V], its derivative and the two accelerations",
                     "2 * ZS_NX + 2 * ZS_ND")
             + Template(_STEPS).substitute(sub))
@@ -290,8 +209,8 @@ def sens_c_source(n_dof: int, n_p: int, samples: int = SAMPLES,
     sub = dict(name=SENS_NAME, nd=n_dof, nx=2 * n_dof, np_=n_p, samples=samples,
                directions=directions)
     return (Template(_PRELUDE).substitute(sub) + Template(_SENS_SIZES).substitute(sub)
-            + _interface(SENS_NAME, shapes, outs)
-            + _work(SENS_NAME, "ode_jvp", len(SENS_INPUTS), len(OUTPUTS), 5, 2,
+            + interface(SENS_NAME, shapes, outs)
+            + work(SENS_NAME, "ode_jvp", len(SENS_INPUTS), len(OUTPUTS), 5, 2,
                     "the augmented state, the two augmented accelerations, and ode_jvp's state, "
                     "seed and two results", "4 * ZS_NA + 4 * ZS_NX")
             + Template(_SENS_STEPS).substitute(sub))

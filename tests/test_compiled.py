@@ -106,11 +106,12 @@ def points(one_car_model):
 def test_the_library_holds_the_expected_functions(one_car_model):
     """Each function of the libraries has a check below: the artefact's own (with the ode's
     forward derivative, in the deferred library), the IDAS oracle's, rebuilt by the generator,
-    or Zhai's step loop."""
+    Zhai's step loops, or the outputs at many states."""
     names = one_car_model.compiled_functions()
     assert names, one_car_model.manifest.get("build")
     assert set(names) == ({n for n in names if n in one_car_model.artefact.functions} | set(IDAS)
-                          | {"zhai_steps", "zhai_sens_steps", "ode_jvp", "outputs_jvp", "fwd1_ode"})
+                          | {"zhai_steps", "zhai_sens_steps", "outputs_columns", "ode_jvp",
+                             "outputs_jvp", "fwd1_ode"})
     assert set(one_car_model.manifest.deferred.functions) == {*IDAS, "fwd1_ode"}
 
 
@@ -197,6 +198,29 @@ def test_compiled_zhai_loop_is_the_numpy_loop(one_car_model, points):
     for u, v in zip(a_prev["numpy"], a_prev["compiled"]):
         assert u.shape == v.shape and np.array_equal(u, v)
     assert np.abs(a_prev["numpy"][3] - x[:, None]).max() > 0      # the states moved
+
+
+def test_outputs_by_columns_are_the_outputs_state_by_state(one_car_model, points):
+    """integrate.Outputs through the library's outputs_columns (generator/c_loops.py), over
+    more states than one call takes (so across calls, the last one partly filled), gives the
+    outputs of each state by the compiled outputs, bit for bit."""
+    from fstdyn.runtime.core import integrate
+    m = one_car_model
+    t, x, _, p = points[1]
+    by_columns = integrate.Outputs(m, p)
+    assert by_columns.columns is not None
+    n = 2 * by_columns.n_columns + 7
+    rng = np.random.default_rng(5)
+    X = np.asfortranarray(x[:, None] * (1 + 0.01 * rng.standard_normal((len(x), n))))
+    ts = t + 1e-3 * np.arange(n)
+    got = by_columns(ts, X)
+    one = integrate.Outputs(m, p)
+    one.columns = None                                  # one state per call
+    ref = one(ts, X)
+    assert set(got) == set(ref)
+    for name in ref:
+        assert got[name].shape == ref[name].shape and np.array_equal(got[name], ref[name]), name
+    assert np.ptp(ref["P_w"], axis=0).max() > 0           # the states differ
 
 
 def test_compiled_sensitivity_loop_is_the_numpy_loop(one_car_model, points):

@@ -134,13 +134,24 @@ def _flag_words(msg: str) -> str:
 
 
 class Outputs:
-    """The (compiled) outputs function called through a zero-copy buffer, one state at a time
-    (CasADi's map copies the parameter vector for every column: ~10× slower here)."""
+    """The (compiled) outputs function called through zero-copy buffers: many states per call
+    through the library's outputs_columns (generator/c_loops.py) where it has one, else one
+    state at a time (CasADi's map copies the parameter vector for every column: ~10× slower
+    here). Either way each state's outputs come from the same compiled `outputs`."""
 
     def __init__(self, model: Model, p: np.ndarray):
         self.t, self.x, self.p = np.zeros(1), np.zeros(model.n_x), np.array(p, float)
         self.call = BufferCall(model.fast("outputs"), [self.t, self.x, self.p])
         self.names, self.res = self.call.names_out, self.call.res
+        try:
+            f = model.compiled("outputs_columns")
+        except LookupError:                       # no compiled library, or one without it
+            self.columns = None
+        else:
+            self.columns = BufferCall(f, {"p": self.p})
+            self.n_columns = f.size2_in(f.index_in("X"))
+            edges = np.cumsum([0] + [r.size for r in self.res])
+            self.rows = list(zip(edges[:-1], edges[1:]))
 
     def __call__(self, t: np.ndarray, X: np.ndarray, lay: "IdasLayout | None" = None,
                  vH: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -148,6 +159,9 @@ class Outputs:
         oracle's states X and first-order velocities vH, joined one column at a time (joining
         whole chunks first copies n_x × n_out numbers: 6 % of IDAS's time at 860 modes)."""
         out = [np.empty((len(t), r.size)) for r in self.res]
+        if lay is None and self.columns is not None:
+            self._by_columns(t, X, out)
+            return dict(zip(self.names, out))
         for k in range(len(t)):
             self.t[0] = t[k]
             if lay is None:
@@ -158,6 +172,19 @@ class Outputs:
             for o, r in zip(out, self.res):
                 o[k] = r
         return dict(zip(self.names, out))
+
+    def _by_columns(self, t: np.ndarray, X: np.ndarray, out: list[np.ndarray]) -> None:
+        arg, S = self.columns.args, self.n_columns
+        Xin = arg["X"].reshape(-1, S, order="F")
+        Y = self.columns.res[0].reshape(-1, S, order="F")
+        for s0 in range(0, len(t), S):
+            k = min(S, len(t) - s0)
+            arg["t"][:k] = t[s0:s0 + k]
+            Xin[:, :k] = X[:, s0:s0 + k]
+            arg["n"][0] = k
+            self.columns()
+            for o, (a, b) in zip(out, self.rows):
+                o[s0:s0 + k] = Y[a:b, :k].T
 
 
 def sundials_integrator(model: Model, p: np.ndarray, opt: Options, n_out: int):
@@ -351,7 +378,7 @@ class ZhaiLoop:
         arg["t0"][0], arg["dt"][0], arg["every"][0] = t0, dt, every
         arg["first"][0] = 1.0 if first else 0.0
         n_out = n_steps // every
-        out = np.empty((n, n_out))
+        out = np.empty((n, n_out), order="F")           # columns contiguous, as the outputs read them
         X = res[0].reshape(self.n_x, self.samples, order="F")
         for s0 in range(0, n_out, self.samples):
             k = min(self.samples, n_out - s0)
