@@ -234,6 +234,11 @@ class IdasLayout:
         self.h0, self.h1 = nd + kc, nd + N          # v_H is contiguous: rail modes kc..N-1
         self.H = np.arange(self.h0, self.h1)        # positions of v_H in the full state
 
+    @property
+    def identity(self) -> bool:
+        """True if no rail mode is first-order: the oracle's states are the model's."""
+        return self.h0 == self.h1
+
     def split(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Full states (n_x, ...) -> (oracle x, v_H)."""
         return np.concatenate([X[:self.h0], X[self.h1:]], axis=0), X[self.h0:self.h1]
@@ -658,7 +663,7 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
             continue
         tg = tc + np.arange(1, n + 1) * opt.dt_out
         T.append(tg)
-        outs.append(evaluate(tg, Xc, lay, vH))
+        outs.append(evaluate(tg, Xc, None if lay is None or lay.identity else lay, vH))
         x, done = x_new, done + n
         _progress(done * opt.dt_out, n_total * opt.dt_out, wall0, opt.progress)
     outputs = {k: np.vstack([o[k] for o in outs]) for k in outs[0]}
