@@ -137,9 +137,11 @@ def spread_adjoint(g: ResidueGroups, blocks: list[ca.MX], w: ca.MX) -> ca.MX:
 
 
 #: The slab transform halves only a length of at least this many slabs. Below it the dense
-#: transform costs little, and the halved graph's C made gcc 4x slower (8 slabs: 35 s against
-#: 9 s for the whole library, the same model otherwise).
-HALVE_FROM = 16
+#: folded transform (S^2 c multiply-adds, in the vectorised dense kernel) is cheaper than the
+#: halved one's gathers, transposes and twiddles: the right-hand side of 86 slabs and 860 modes
+#: took 44-51 µs dense against 53-55 µs halved (16 until 2026-12-17). The halved graph's C also
+#: made gcc 4x slower on small tracks (8 slabs: 35 s against 9 s for the whole library).
+HALVE_FROM = 100
 
 
 def odd_part(S: int, halve_from: int = HALVE_FROM) -> int:
