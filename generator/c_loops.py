@@ -4,8 +4,8 @@ Each loop is a hand-written C function in the model's library beside the functio
 generated, with CasADi's external-function interface (names, dense shapes, work sizes), so that
 the runtime calls it like any of them (casadi.external). Zhai's step loops are in
 generator/zhai.py; `outputs_columns` here evaluates the outputs at many states per call: the
-outputs of a chunk then cost one Python call per COLUMNS states instead of one per state (about
-8 µs each on the default model, half the cost of the outputs themselves).
+outputs of a chunk then cost one Python call per COLUMNS states instead of one per state,
+whose Python was about as long as the outputs' own arithmetic.
 """
 from __future__ import annotations
 
@@ -103,7 +103,7 @@ def _dense(rows: int, cols: int) -> str:
 
 
 def interface(name: str, inputs: dict[str, tuple[int, int]],
-               outputs: dict[str, tuple[int, int]]) -> str:
+              outputs: dict[str, tuple[int, int]]) -> str:
     """The CasADi external-function interface of `name`: its inputs' and outputs' names and
     dense shapes (rows, columns)."""
     sps = {}                                     # one static array per distinct shape
@@ -120,7 +120,7 @@ def interface(name: str, inputs: dict[str, tuple[int, int]],
 
 
 def work(name: str, callee: str, n_in: int, n_out: int, callee_in: int, callee_out: int,
-          own: str, own_w: str) -> str:
+         own: str, own_w: str) -> str:
     """`name`_work: the callee's work sizes (the loop calls it with the argument and result
     arrays past its own), then `own_w` doubles of the loop's own (`own` says what they are)."""
     return Template(_WORK).substitute(name=name, callee=callee, n_in=n_in, n_out=n_out,
