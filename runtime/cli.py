@@ -13,9 +13,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 from fstdyn.runtime import provenance
-from fstdyn.runtime.errors import EXIT_INPUT, EXIT_INTERRUPTED, FstdynError, describe
+from fstdyn.runtime.errors import (EXIT_INPUT, EXIT_INTERRUPTED, FstdynError, IncompleteRunWarning,
+                                   describe)
 
 SUBCOMMANDS = (
     "fstdyn.runtime.commands.qzs",        # fstdyn qzs
@@ -82,7 +84,9 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "func", None) is None:
             parser.print_help(sys.stderr)
             return EXIT_INPUT
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():      # the commands report an incomplete run themselves
+            warnings.simplefilter("ignore", IncompleteRunWarning)
+            return int(args.func(args) or 0)
     except (Exception, KeyboardInterrupt) as exc:
         known = describe(exc)
         if known is None:

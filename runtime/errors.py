@@ -163,3 +163,11 @@ def describe(exc: BaseException) -> tuple[str, int] | None:
     if isinstance(exc, OSError):
         return os_error_line(exc), EXIT_FAILURE
     return None
+
+
+class IncompleteRunWarning(UserWarning):
+    """A simulation stopped before the end of its analysis window (the integration failed):
+    its result is kept, with ``complete`` False and no safety check passed.
+
+    >>> import warnings; warnings.simplefilter("error", IncompleteRunWarning)   # doctest: +SKIP
+    """

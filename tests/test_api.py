@@ -128,6 +128,25 @@ def test_simulate_returns_a_result_with_units_and_series(result4):
     assert [c["ok"] for c in r.safety] == [c["ok"] for c in r.summary["safety"]]
 
 
+def test_a_run_that_did_not_complete_warns_and_passes_no_safety_check(reduced4):
+    """A Zhai step above the model's stable one is refused before the first step: the result
+    says why, IncompleteRunWarning says so, and none of its safety checks is passed (a design
+    script testing all(ok) must not call it safe)."""
+    with pytest.warns(fstdyn.IncompleteRunWarning, match="did not complete"):
+        r = fstdyn.simulate(reduced4.with_integrator(dt=2.5e-4))
+    assert not r.complete and "above this model's stable step" in r.failure
+    assert len(r.safety) == 3 and not any(c["ok"] for c in r.safety)
+    assert all(c["value"] is None and "not judged" in c["note"] for c in r.safety)
+
+
+def test_integrator_options_out_of_range_name_the_option():
+    from fstdyn.runtime.core import integrate
+    with pytest.raises(InputError, match=r"^dt = 0.01: allowed a whole fraction"):
+        integrate.Options(dt=0.01).check()
+    with pytest.raises(InputError, match=r"^method = 'rk4': allowed one of cvodes, idas, zhai"):
+        integrate.Options(method="rk4").check()
+
+
 def test_plot_returns_axes_in_user_units(result4):
     ax = result4.plot("slab_displacement")
     y = ax.lines[0].get_ydata()

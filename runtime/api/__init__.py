@@ -34,7 +34,7 @@ _EXPORTS = {
     "ensemble": "studies", "sweep": "studies", "optimize": "studies",
     "modes": "dynamics", "modes_vs_load": "dynamics", "frf": "dynamics",
     "design": "design", "tradeoff": "design", "write_design": "design",
-    "write_tradeoff": "design",
+    "write_tradeoff": "design", "IncompleteRunWarning": "running",
 }
 __all__ = ["__version__", "qzs", *_EXPORTS]
 

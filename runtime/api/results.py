@@ -10,6 +10,7 @@ import numpy as np
 
 from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case.config import ARRAY_DESCRIPTIONS, ARRAY_UNITS, UNITS, CaseResult
+from fstdyn.runtime.core import metrics
 from fstdyn.runtime.errors import FileInputError, InputError
 from fstdyn.runtime.provenance import provenance
 
@@ -100,10 +101,26 @@ class Result:
         return self._raw.t
 
     @property
+    def failure(self) -> str | None:
+        """Why the integration stopped early (None if it did not): the run then is not
+        :attr:`complete`, and its safety checks are not passed."""
+        return (self._raw.summary.get("integrator") or {}).get("failure")
+
+    @property
     def safety(self) -> list[dict]:
         """The three safety checks (slab <= 3 mm, rail <= 4 mm, wheel-load reduction < 0.65) on
-        the whole observed slab: each {name, value, limit, unit, ok}."""
-        return list(self._raw.summary.get("safety", []))
+        the whole observed slab: each {quantity, value, limit, unit, ok}. A run that did not
+        cover its analysis window passes none: each check then has value None, ok False and a
+        note saying why.
+
+        >>> all(c["ok"] for c in r.safety)          # doctest: +SKIP
+        """
+        checks = list(self._raw.summary.get("safety", []))
+        if self.complete and checks:
+            return checks
+        why = self.failure or "the run did not cover its analysis window"
+        return [{**c, "value": None, "ok": False, "note": f"not judged: {why}"}
+                for c in metrics.safety_checks(np.nan, np.nan, np.nan)]
 
     def series(self, name: str) -> np.ndarray:
         """A time series by name (SI; one row per :attr:`t`): see :data:`SERIES` for the names,

@@ -8,6 +8,7 @@ import json
 import pickle
 import sys
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterable
@@ -17,7 +18,7 @@ from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.case.run import CaseLog
 from fstdyn.runtime.core import metrics, processes
-from fstdyn.runtime.errors import InputError
+from fstdyn.runtime.errors import IncompleteRunWarning, InputError
 from fstdyn.runtime.provenance import provenance
 from fstdyn.runtime.report import case as case_report
 
@@ -98,7 +99,16 @@ def simulate(case: Case | str, *, method: str | None = None, out: str | Path | N
     result = Result(raw)
     if out is not None:
         result.folder = case_results.save_tagged(raw, Path(out))
+    _warn_incomplete(result)
     return result
+
+
+def _warn_incomplete(result: Result) -> None:
+    """IncompleteRunWarning if the result does not cover its analysis window."""
+    if not result.complete:
+        warnings.warn(f"{result.name}: the run did not complete "
+                      f"({result.failure or 'window cut short'}); result.complete is False and "
+                      "its safety checks are not passed", IncompleteRunWarning, stacklevel=3)
 
 
 def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
@@ -126,12 +136,14 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
     Returns
     -------
     dict
-        The comparison (``rows``, ``band_changes``, ``safety``, ...), with ``results`` (name →
-        :class:`Result`) and ``folder`` (where it was written, or None).
+        The comparison (``rows``: the table's rows, the safety checks last; ``band_changes``,
+        ``cases``, ``baseline``, ...), with ``results`` (name → :class:`Result`, each with its
+        :attr:`Result.safety`) and ``folder`` (where it was written, or None).
 
     Examples
     --------
     >>> c = fstdyn.compare([fstdyn.Case.table4(n).reduced() for n in ("case1", "case4")])  # doctest: +SKIP
+    >>> {n: all(k["ok"] for k in r.safety) for n, r in c["results"].items()}      # doctest: +SKIP
     """
     chosen = [Case.resolve(c) for c in cases]
     base = Case.resolve(baseline) if baseline is not None else None
@@ -171,11 +183,15 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
         if workers > 1:
             found.update(_simulate_side_by_side({n: by_name[n] for n in todo}, out, log, workers))
         else:
-            for name in todo:
-                found[name] = simulate(by_name[name], out=out, force=True, model=model,
-                                       log=CaseLog(name, log) if log else None, progress=progress)
+            with warnings.catch_warnings():          # said once for every case, below
+                warnings.simplefilter("ignore", IncompleteRunWarning)
+                for name in todo:
+                    found[name] = simulate(by_name[name], out=out, force=True, model=model,
+                                           log=CaseLog(name, log) if log else None,
+                                           progress=progress)
     for name in order:
         results[name] = found[name]
+        _warn_incomplete(found[name])
         if on_result is not None:
             on_result(found[name], name not in todo)
     comp = case_report.comparison({n: r.raw for n, r in results.items()}, ref_name)

@@ -520,8 +520,8 @@ def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]
     output_step("dt_out", opt.dt_out)
     try:
         opt.check()
-    except ValueError as exc:
-        raise InputError("integrator", opt.method, str(exc)) from None
+    except InputError as exc:
+        raise InputError(f"[integrator] {exc.parameter}", exc.value, exc.allowed) from None
     if s.profile is not None:                     # a bad profile fails here, before any work
         notes += profile_coverage(s.profile, spec, run)
     usual = {"speed_kmh": run.speed * 3.6}

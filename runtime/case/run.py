@@ -312,8 +312,8 @@ def run_case(cfg: CaseConfig, model: Model | None = None, log=log_stderr) -> Cas
         raise KeyboardInterrupt
     done = float(res.t[-1] - res.t[0]) if res.t.size else 0.0
     steps = res.stats.get("nsteps")
-    log(f"[3/4] integration: {done:g} of {cfg.run.duration:g} s in {res.wall:.1f} s "
-        f"({res.wall / max(done, 1e-12):.2f} s per simulated second"
+    rate = f"{res.wall / done:.2f} s per simulated second" if done > 0 else "nothing simulated"
+    log(f"[3/4] integration: {done:g} of {cfg.run.duration:g} s in {res.wall:.1f} s ({rate}"
         + (f", {steps} steps" if steps else "") + ")")
     if res.failure:
         log(f"      integration FAILED: {res.failure}")
@@ -334,7 +334,7 @@ def run_case(cfg: CaseConfig, model: Model | None = None, log=log_stderr) -> Cas
                                    "failure": res.failure, "simulated_s": done},
                     "timing_s": {"model_load": t_load, "static": t_static,
                                  "integration": res.wall, "post_processing": t_post,
-                                 "per_simulated_second": res.wall / max(done, 1e-12)},
+                                 "per_simulated_second": res.wall / done if done > 0 else None},
                     "model": {"artefact": name, "n_states": model.n_x,
                               "n_rail_modes": lay.n_rail_modes, "n_slabs": lay.n_slabs,
                               "n_cars": lay.n_cars},

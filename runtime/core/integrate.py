@@ -19,6 +19,7 @@ import numpy as np
 from fstdyn.runtime.core import linear
 from fstdyn.runtime.core.buffers import BufferCall
 from fstdyn.runtime.core.model import Model
+from fstdyn.runtime.errors import InputError
 
 METHODS = ("cvodes", "idas", "zhai")
 
@@ -84,19 +85,24 @@ class Options:
     solver_options: dict = field(default_factory=dict)   # passed on to CasADi's integrator
 
     def check(self) -> "Options":
+        """The options themselves, or InputError naming the first one out of range."""
         if self.method not in METHODS:
-            raise ValueError(f"method = {self.method!r}: must be one of {', '.join(METHODS)}")
-        for name in ("rtol", "atol", "atol_v", "dt_out", "chunk", "dt"):
+            raise InputError("method", self.method, f"one of {', '.join(METHODS)}")
+        units = {"rtol": "", "atol": "", "atol_v": " (m/s)", "dt_out": " (s)", "chunk": " (s)",
+                 "dt": " (s)"}
+        for name, unit in units.items():
             v = getattr(self, name)
             if name == "dt" and v is None:
                 continue
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} = {v!r}: must be a positive number")
+                raise InputError(name, v, f"a positive number{unit}")
         if self.max_order not in (1, 2, 3, 4, 5):
-            raise ValueError(f"max_order = {self.max_order!r}: must be 1 to 5 (BDF order)")
+            raise InputError("max_order", self.max_order, "1 to 5 (the BDF order)")
         if (self.method == "zhai" and self.dt is not None
                 and abs(self.dt_out / self.dt - round(self.dt_out / self.dt)) > 1e-9):
-            raise ValueError(f"dt_out = {self.dt_out} s must be a multiple of dt = {self.dt} s")
+            raise InputError("dt", self.dt, f"a whole fraction (s) of the output step dt_out = "
+                             f"{self.dt_out:g} s (dt_out / dt a whole number); leave dt unset "
+                             "for the model's stable step")
         return self
 
 
@@ -504,7 +510,8 @@ class ZhaiStep:
     the run. They are computed in a thread (NumPy's eigenvalue routine releases the GIL) while
     the run starts with the step diagonal_limit predicts; once they are known the run goes on
     if the step is the same, and starts again from t0 with zhai_dt's step if not. Either way
-    the results are those of zhai_dt's step, bit for bit.
+    the results are those of zhai_dt's step, bit for bit. A run with its own dt waits for the
+    limit (`limit`, zhai_stability_limit) and does not start above it.
 
     >>> step = ZhaiStep(model, p, x0)      # step.guess: 1e-4 s on the default model
     >>> step.result()                      # zhai_dt's step (s), waiting for it
@@ -520,7 +527,8 @@ class ZhaiStep:
 
     def _settle(self, J: np.ndarray, dt_out: float) -> None:
         try:
-            self._dt = zhai_step_for(eigenvalue_limit(np.linalg.eigvals(J)), dt_out)
+            self.limit = eigenvalue_limit(np.linalg.eigvals(J))
+            self._dt = zhai_step_for(self.limit, dt_out)
         except BaseException as exc:      # re-raised in the caller's thread by result()
             self._error = exc
 
@@ -598,15 +606,20 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
     x, done = x0.copy(), 0
     F_cache: dict[int, ca.Function] = {}
     a_state = None                   # Zhai: (a, a_old) at the end of the last chunk
-    step = None                      # Zhai: zhai_dt's step while it is being found (ZhaiStep)
+    step = None                      # Zhai: the stability limit while it is being found (ZhaiStep)
     if opt.method == "zhai":
         F_cache["acc"] = zhai_accelerations(model, p)
         F_cache["zhai"] = ZhaiLoop.of(model, p) or zhai_chunk
-        if opt.dt:
-            stats["dt"] = opt.dt
-        else:
-            step = ZhaiStep(model, p, x0, opt.dt_out)
-            stats["dt"] = step.guess
+        step = ZhaiStep(model, p, x0, opt.dt_out)
+        stats["dt"] = opt.dt or step.guess
+        if opt.dt:                   # checked before the first step: above the limit it diverges
+            dt = step.result()
+            if opt.dt > step.limit:
+                failure = (f"zhai: dt = {opt.dt:.4g} s is above this model's stable step "
+                           f"{step.limit:.4g} s (zhai_stability_limit), where Zhai's method "
+                           f"diverges; leave dt unset ({dt:.4g} s here) or set it below "
+                           f"{step.limit:.4g} s. Nothing was integrated")
+            step = None
 
     def wrong_step() -> bool:        # the run's step is known now, and is not the one it took
         return step is not None and step.ready() and step.result() != stats["dt"]

@@ -208,6 +208,9 @@ def case_table(res: CaseResult) -> str:
         fail = s.get("integrator", {}).get("failure")
         head.append(f"INCOMPLETE: {fail or s.get('note', 'the record does not cover the analysis window')}")
     w = s.get("window_s")
+    if w and w[1] <= w[0]:
+        head.append("nothing to evaluate: no samples in the analysis window")
+        return "\n".join(head)
     if w:
         head.append(f"analysis window {w[0]:.3f}–{w[1]:.3f} s; observed slab "
                     f"{s.get('observed', {}).get('slab')} (mid-point "
