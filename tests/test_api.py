@@ -139,6 +139,18 @@ def test_a_run_that_did_not_complete_warns_and_passes_no_safety_check(reduced4):
     assert all(c["value"] is None and "not judged" in c["note"] for c in r.safety)
 
 
+@pytest.mark.parametrize("build, parameter", [
+    (lambda: fstdyn.Case("x", Kv_kN_per_mm=1.8e7), "Kv_kN_per_mm"),          # N/m for kN/mm
+    (lambda: fstdyn.Case.table4("case4").with_isolator(Kv_kN_per_mm=0.001), "Kv_kN_per_mm"),
+    (lambda: fstdyn.Case("x", Kv_kN_per_mm=15, alpha=0.8, L_mm=0.01, l_hat=0.6), "L_mm"),
+    (lambda: fstdyn.Case.table4("case1").with_run(speed_kmh=2000), "speed_kmh")])
+def test_the_api_refuses_what_a_case_file_refuses(build, parameter):
+    """The Python API checks values as a case file's are checked (the law's and the plausible
+    ranges), so a unit mistake is refused before a model is built, not simulated."""
+    with pytest.raises(InputError, match=rf"^{parameter} = .*allowed .*plausible"):
+        build()
+
+
 def test_integrator_options_out_of_range_name_the_option():
     from fstdyn.runtime.core import integrate
     with pytest.raises(InputError, match=r"^dt = 0.01: allowed a whole fraction"):

@@ -59,7 +59,8 @@ class Case:
         if Kv_kN_per_mm is None:
             raise InputError("Kv_kN_per_mm", None, "a stiffness in kN/mm > 0 (or build the case "
                              "with Case.table4, Case.shipped or Case.from_toml)")
-        g = groups.make_group(str(name), Kv_kN_per_mm, alpha, L_mm, l_hat, source="Python API")
+        vals = _isolator_values(Kv_kN_per_mm=Kv_kN_per_mm, alpha=alpha, L_mm=L_mm, l_hat=l_hat)
+        g = groups.make_group(str(name), *vals, source="Python API")
         Kv, a, L, lh = g.params
         self._init(case_files.Settings(name=case_files.safe_name(str(name)), source="Python API",
                                        isolator={"Kv": Kv, "alpha": a, "L": L, "l_hat": lh},
@@ -197,8 +198,7 @@ class Case:
         now = self.isolator
         new = {"Kv_kN_per_mm": Kv_kN_per_mm, "alpha": alpha, "L_mm": L_mm, "l_hat": l_hat}
         vals = {k: (now[k] if v is None else v) for k, v in new.items()}
-        g = groups.make_group(self.name, vals["Kv_kN_per_mm"], vals["alpha"], vals["L_mm"],
-                              vals["l_hat"], source="Python API")
+        g = groups.make_group(self.name, *_isolator_values(**vals), source="Python API")
         Kv, a, L, lh = g.params
         if name is None:
             name = f"{self.name}-custom" if self._settings.group == self.name else self.name
@@ -233,7 +233,8 @@ class Case:
         """
         out = {}
         if speed_kmh is not None:
-            out["speed_kmh"] = case_files.positive("speed_kmh", speed_kmh, unit="km/h")
+            out["speed_kmh"] = case_files.plausible(
+                "speed_kmh", case_files.positive("speed_kmh", speed_kmh, unit="km/h"), "speed_kmh")
         if duration_s is not None:
             out["duration_s"] = case_files.positive("duration_s", duration_s, unit="s")
         return self._with(**out)
@@ -307,3 +308,9 @@ class Case:
         r = REDUCED
         return self.with_model(n_modes=r["n_modes"], n_slabs=r["n_slabs"],
                                n_cars=r["n_cars"]).with_run(duration_s=r["duration_s"])
+
+
+def _isolator_values(**values) -> list:
+    """The isolator parameters (user units, None where left out) checked as a case file's are:
+    the law's range and the plausible one (case_files.isolator_value)."""
+    return [None if v is None else case_files.isolator_value(k, v) for k, v in values.items()]
