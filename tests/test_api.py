@@ -214,6 +214,11 @@ def test_compare_writes_a_key_tagged_comparison(tmp_path, capfd):
     assert {ln.split(":")[0] for ln in stages} == {"case1", "case4"}, stages
     assert (comp["folder"] / "comparison.json").is_file()
     assert comp["folder"].parent == tmp_path / "compare_case1_case4"
+    # what produced it: the version, and the saved case results it was built from
+    record = json.loads((comp["folder"] / "comparison.json").read_text())["provenance"]
+    assert record["fstdyn"] == fstdyn.__version__ and record["configuration"]["baseline"] == "case1"
+    assert {n: c["key"] for n, c in record["configuration"]["cases"].items()} == {
+        n: r.key for n, r in comp["results"].items()}
     with pytest.raises(InputError):
         fstdyn.compare([cases[0], cases[1].with_irregularity(seed=5)])
 

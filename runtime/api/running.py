@@ -201,6 +201,8 @@ def compare(cases: Iterable[Case | str], *, baseline: Case | str | None = None,
         key = comparison_key(results[n].key for n in order)
         folder = case_results.tagged_folder(Path(out), "compare_" + "_".join(order), key)
         written = {k: v for k, v in comp.items() if k not in ("results", "folder")}
+        written["provenance"] = provenance({"baseline": ref_name, "cases": {
+            n: {"key": results[n].key, "folder": str(results[n].folder or "")} for n in order}})
         t0 = time.perf_counter()
         paths = case_report.write_comparison(written, folder)
         if figures:
