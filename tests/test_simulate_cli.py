@@ -342,3 +342,16 @@ def test_paper_values_only_beside_the_papers_run_and_its_mid_point():
     paper = {r[0]: r[3] for r in rows}
     assert paper["max rail displacement, mid-point"] == "3.8"
     assert paper["max rail displacement, observed slab"] == ""
+
+
+def test_reduced_says_what_it_replaces_in_the_file():
+    """--reduced puts the reduced model and run over the file's: a note names each value of
+    the file it replaces (a file without them gets none)."""
+    import argparse
+    s = case_files.Settings(name="m", model={"rail": {"n_modes": 200}}, duration_s=2.5)
+    out = case_files.apply_flags(s, argparse.Namespace(reduced=True))
+    (note,) = out.notes
+    assert "[model.rail] n_modes = 200" in note and "[run] duration_s = 2.5" in note
+    assert out.model["rail"]["n_modes"] == case_files.REDUCED["n_modes"]
+    plain = case_files.apply_flags(case_files.Settings(name="m"), argparse.Namespace(reduced=True))
+    assert plain.notes == ()

@@ -173,6 +173,7 @@ class Settings:
     integrator: dict = field(default_factory=dict)
     parameters: dict = field(default_factory=dict)
     origin: str = ""                        # for messages
+    notes: tuple = ()                       # what the command line changed, to show the user
 
 
 # ------------------------------------------------------------------------------ checks
@@ -457,6 +458,14 @@ def apply_flags(s: Settings, args) -> Settings:
     s = replace(s, model=dict(s.model), integrator=dict(s.integrator),
                 parameters=dict(s.parameters))
     if getattr(args, "reduced", False):
+        replaced = [f"[model.{t}] {k} = {s.model[t][k]!r}" for t, keys in REDUCED_MODEL.items()
+                    for k in keys if k in s.model.get(t, {})]
+        if s.duration_s is not None and s.duration_s != REDUCED["duration_s"]:
+            replaced.append(f"[run] duration_s = {s.duration_s:g}")
+        if replaced:
+            s.notes += (f"--reduced replaces the file's {', '.join(replaced)} (the reduced "
+                        f"model: {REDUCED['n_modes']} rail modes, {REDUCED['n_slabs']} slabs, "
+                        f"{REDUCED['n_cars']} car, {REDUCED['duration_s']:g} s)",)
         s.model = merge_tables(s.model, REDUCED_MODEL)
         s.duration_s = REDUCED["duration_s"]
     if getattr(args, "speed", None) is not None:
@@ -510,6 +519,7 @@ def build_spec(model: dict) -> tuple[model_spec.ModelSpec, list[str]]:
 def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]]:
     """The CaseConfig of validated settings (defaults filled in) and notes to show the user."""
     spec, notes = build_spec(s.model)
+    notes = list(s.notes) + list(notes)
     run = model_spec.RunSpec()
     if s.speed_kmh is not None:
         run = replace(run, speed=s.speed_kmh / 3.6)
