@@ -355,3 +355,10 @@ def test_reduced_says_what_it_replaces_in_the_file():
     assert out.model["rail"]["n_modes"] == case_files.REDUCED["n_modes"]
     plain = case_files.apply_flags(case_files.Settings(name="m"), argparse.Namespace(reduced=True))
     assert plain.notes == ()
+
+
+def test_a_track_class_written_as_a_float_is_told_so():
+    from fstdyn.runtime.errors import InputError
+    with pytest.raises(InputError, match=r"written as an integer \(5, not 5.0\)"):
+        case_files.track_class("[irregularity] class", 5.0)
+    assert case_files.track_class("[irregularity] class", 5) == 5

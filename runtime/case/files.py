@@ -189,7 +189,10 @@ def positive(name: str, value, where: str | None = None, unit: str = "") -> floa
 
 def track_class(name: str, value, where: str | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value not in irregularity.A_V_CM2:
-        raise InputError(name, value, "one of the FRA track classes 1, 2, 3, 4, 5, 6", where)
+        whole = isinstance(value, float) and value.is_integer()      # 5.0: TOML's float
+        raise InputError(name, value, "one of the FRA track classes 1, 2, 3, 4, 5, 6"
+                         + (f", written as an integer ({int(value)}, not {value!r})" if whole else ""),
+                         where)
     return int(value)
 
 
