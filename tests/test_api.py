@@ -129,9 +129,9 @@ def test_simulate_returns_a_result_with_units_and_series(result4):
 
 
 def test_a_run_that_did_not_complete_warns_and_passes_no_safety_check(reduced4):
-    """A Zhai step above the model's stable one is refused before the first step: the result
-    says why, IncompleteRunWarning says so, and none of its safety checks is passed (a design
-    script testing all(ok) must not call it safe)."""
+    """A Zhai step above the model's stable one diverges: the result says why, with the limit,
+    IncompleteRunWarning says so, and none of its safety checks is passed (a design script
+    testing all(ok) must not call it safe)."""
     with pytest.warns(fstdyn.IncompleteRunWarning, match="did not complete"):
         r = fstdyn.simulate(reduced4.with_integrator(dt=2.5e-4))
     assert not r.complete and "above this model's stable step" in r.failure

@@ -220,7 +220,7 @@ def test_snap_through_design_is_one_line_exit_1(work, tmp_path):
 def test_integration_failure_is_kept_and_reported(work, tmp_path):
     rc, out, err = run(["simulate", "case1", *opts(work, tmp_path), "--dt", "5e-4", "--no-plots"])
     assert rc == 1 and "Traceback" not in err
-    assert "incomplete" in err and "above this model's stable step" in err  # refused, with the limit
+    assert "incomplete" in err and "above this model's stable step" in err  # why, with the limit
     (failed,) = (tmp_path / "case1").iterdir()           # beside the key's folder, not in it
     s = json.loads((failed / "summary.json").read_text())
     assert failed.name == s["key"] + ".failed" and f"{failed}" in out

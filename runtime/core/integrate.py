@@ -510,8 +510,7 @@ class ZhaiStep:
     the run. They are computed in a thread (NumPy's eigenvalue routine releases the GIL) while
     the run starts with the step diagonal_limit predicts; once they are known the run goes on
     if the step is the same, and starts again from t0 with zhai_dt's step if not. Either way
-    the results are those of zhai_dt's step, bit for bit. A run with its own dt waits for the
-    limit (`limit`, zhai_stability_limit) and does not start above it.
+    the results are those of zhai_dt's step, bit for bit.
 
     >>> step = ZhaiStep(model, p, x0)      # step.guess: 1e-4 s on the default model
     >>> step.result()                      # zhai_dt's step (s), waiting for it
@@ -592,6 +591,22 @@ def zhai_sensitivity_accelerations(model: Model, p: np.ndarray, E: np.ndarray):
     return acc
 
 
+def _diverged(model: Model, p: np.ndarray, x0: np.ndarray, opt: Options) -> str:
+    """Why Zhai's method diverged, in words: a dt of the user's is measured against the
+    stability limit (computed now, only when a run has diverged)."""
+    if not opt.dt:
+        return "DIVERGED (non-finite state) at the model's own step"
+    limit = zhai_stability_limit(model, p, x0)
+    own = zhai_step_for(limit, opt.dt_out)
+    if opt.dt > limit:
+        return (f"DIVERGED: dt = {opt.dt:.4g} s is above this model's stable step {limit:.4g} s "
+                f"(zhai_stability_limit); leave dt unset ({own:.4g} s here) or set it below "
+                f"{limit:.4g} s")
+    return (f"DIVERGED (non-finite state) although dt = {opt.dt:.4g} s is below the stable step "
+            f"{limit:.4g} s of the model linearised at the start: reduce dt, or leave it unset "
+            f"({own:.4g} s here)")
+
+
 def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: float,
              opt: Options | None = None) -> Result:
     """Integrate from state x0 at t0 over `duration` seconds; outputs every dt_out."""
@@ -606,20 +621,15 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
     x, done = x0.copy(), 0
     F_cache: dict[int, ca.Function] = {}
     a_state = None                   # Zhai: (a, a_old) at the end of the last chunk
-    step = None                      # Zhai: the stability limit while it is being found (ZhaiStep)
+    step = None                      # Zhai: zhai_dt's step while it is being found (ZhaiStep)
     if opt.method == "zhai":
         F_cache["acc"] = zhai_accelerations(model, p)
         F_cache["zhai"] = ZhaiLoop.of(model, p) or zhai_chunk
-        step = ZhaiStep(model, p, x0, opt.dt_out)
-        stats["dt"] = opt.dt or step.guess
-        if opt.dt:                   # checked before the first step: above the limit it diverges
-            dt = step.result()
-            if opt.dt > step.limit:
-                failure = (f"zhai: dt = {opt.dt:.4g} s is above this model's stable step "
-                           f"{step.limit:.4g} s (zhai_stability_limit), where Zhai's method "
-                           f"diverges; leave dt unset ({dt:.4g} s here) or set it below "
-                           f"{step.limit:.4g} s. Nothing was integrated")
-            step = None
+        if opt.dt:
+            stats["dt"] = opt.dt
+        else:
+            step = ZhaiStep(model, p, x0, opt.dt_out)
+            stats["dt"] = step.guess
 
     def wrong_step() -> bool:        # the run's step is known now, and is not the one it took
         return step is not None and step.ready() and step.result() != stats["dt"]
@@ -647,9 +657,8 @@ def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: f
                     continue
                 x_new, a, a_old, Xc = chunk
                 if not np.all(np.isfinite(x_new)):
-                    raise IntegrationError("Zhai's method diverged (non-finite state): reduce dt, or leave it "
-                                           "unset for the model's stable step",
-                                           tc, x, "DIVERGED")
+                    raise IntegrationError("Zhai's method diverged", tc, x,
+                                           _diverged(model, p, x0, opt))
                 a_state = (a, a_old)
                 stats["nsteps"] = stats.get("nsteps", 0) + n * every      # SUNDIALS' names:
                 stats["nfevals"] = stats.get("nfevals", 0) + n * every    # one RHS per step
