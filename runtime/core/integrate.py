@@ -519,6 +519,7 @@ class ZhaiStep:
     def __init__(self, model: Model, p: np.ndarray, x0: np.ndarray, dt_out: float = 5e-4):
         J = zhai_block(model, p, x0)
         self.guess = zhai_step_for(diagonal_limit(J), dt_out)
+        self.limit: float | None = None          # zhai_stability_limit (s), once known
         self._dt: float | None = None
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._settle, args=(J, dt_out), daemon=True)
