@@ -362,3 +362,11 @@ def test_a_track_class_written_as_a_float_is_told_so():
     with pytest.raises(InputError, match=r"written as an integer \(5, not 5.0\)"):
         case_files.track_class("[irregularity] class", 5.0)
     assert case_files.track_class("[irregularity] class", 5) == 5
+
+
+def test_method_names_in_any_case_and_the_baseline_named_as_given(tmp_path):
+    assert case_files.method("--method", "IDAS") == "idas"
+    assert case_files.method("[integrator] method", "Zhai") == "zhai"
+    rc, _, err = run(["compare", "case1", "case4", "--reduced", "--baseline", "case9",
+                      "--out", tmp_path])
+    assert rc == 2 and "--baseline = 'case9': allowed a Table 4 case" in err

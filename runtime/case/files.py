@@ -215,9 +215,11 @@ def band(name: str, value, where: str | None = None) -> tuple[float, float]:
 
 
 def method(name: str, value, where: str | None = None) -> str:
-    if value not in integrate.METHODS:
+    """An integrator's name, in any case (IDAS, Zhai)."""
+    key = value.lower() if isinstance(value, str) else value
+    if key not in integrate.METHODS:
         raise InputError(name, value, f"one of {', '.join(integrate.METHODS)}", where)
-    return value
+    return key
 
 
 def non_negative(name: str, value, where: str | None = None, unit: str = "") -> float:

@@ -24,6 +24,7 @@ from fstdyn.results import Result
 from fstdyn.runtime.case import files as case_files
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.commands import options as commands_options
+from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.report import case as case_report
 
 DATA_FILES = ("summary.json", "timeseries.npz", "bands.csv", "summary.csv", "maxima.csv")
@@ -140,7 +141,12 @@ def run_simulate(args) -> int:
 def run_compare(args) -> int:
     names = list(args.cases)
     cases = [_case(n, args) for n in names]
-    baseline = _case(args.baseline, args) if args.baseline is not None else None
+    try:
+        baseline = _case(args.baseline, args) if args.baseline is not None else None
+    except InputError as exc:
+        if exc.parameter != "CASE":
+            raise
+        raise InputError("--baseline", exc.value, exc.allowed) from None
     notes: list[str] = []
     for c in cases:
         notes += [n for n in c.notes if n not in notes]
