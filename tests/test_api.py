@@ -214,6 +214,11 @@ def test_compare_writes_a_key_tagged_comparison(tmp_path, capfd):
     assert {ln.split(":")[0] for ln in stages} == {"case1", "case4"}, stages
     assert (comp["folder"] / "comparison.json").is_file()
     assert comp["folder"].parent == tmp_path / "compare_case1_case4"
+    # each safety verdict says what it is on: the value, with its unit
+    (slab,) = [r for r in comp["rows"] if r["quantity"].startswith("slab ≤ 3 mm")]
+    for n, res in comp["results"].items():
+        value = next(c["value"] for c in res.safety if c["quantity"] == "max slab displacement")
+        assert slab["values"][n] in ("ok", "EXCEEDED") and slab["notes"][n] == f"{value:.3g} mm"
     # what produced it: the version, and the saved case results it was built from
     record = json.loads((comp["folder"] / "comparison.json").read_text())["provenance"]
     assert record["fstdyn"] == fstdyn.__version__ and record["configuration"]["baseline"] == "case1"

@@ -318,10 +318,21 @@ def comparison(results: dict[str, CaseResult], baseline: str) -> dict:
         row(f"{label}, peak band vs peak band (5–20 Hz)", unit, change(kind, "peak"),
             (lambda n, pc, what=what: _paper_change(pc, "peak", None, what)) if what else None,
             peak_note(kind))
+    def check(r, q):
+        return next((x for x in r.summary.get("safety", []) if x["quantity"] == q), None)
+
+    def verdict(r, q):
+        x = check(r, q)
+        return None if x is None else "ok" if x["ok"] else "EXCEEDED"
+
+    def checked_value(r, q):                     # the value the verdict is on, with its unit
+        x = check(r, q)
+        if x is None or x.get("value") is None:
+            return ""
+        return f"{x['value']:.3g}" + (f" {x['unit']}" if x["unit"] != "-" else "")
     for label, q in _SAFETY_ROWS:
-        row(label, "check", lambda n, r, q=q: next(
-            ("ok" if x["ok"] else "EXCEEDED" for x in r.summary.get("safety", [])
-             if x["quantity"] == q), None))
+        row(label, "check", lambda n, r, q=q: verdict(r, q),
+            notes=lambda n, r, q=q: checked_value(r, q))
     return {"baseline": baseline, "cases": names, "paper_shown": paper_ok,
             "paper_source": paper().get("source"), "rows": rows,
             "band_changes": changes,
