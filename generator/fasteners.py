@@ -91,8 +91,7 @@ class ResidueGroups:
     def of(cls, Q: np.ndarray, S: int, c: int) -> "ResidueGroups":
         N, R = Q.shape[0], S + 1
         rows = Q.reshape(N, c, 2, R)                       # [k, m, sine / cosine, r]
-        r = np.argmax(np.abs(rows).sum(axis=(1, 2)), axis=1)
-        r[~np.any(rows != 0, axis=(1, 2, 3))] = 0          # a row of zeros: any residue
+        r = fold(N, S)[0]
         counts = np.bincount(r, minlength=R)
         n_g = int(counts.max())
         i = np.zeros(N, dtype=int)
@@ -108,7 +107,7 @@ class ResidueGroups:
                 j = half * c + m
                 W[r, j * n_g + i] = rows[np.arange(N), m, half, r]
         if not np.array_equal(np.count_nonzero(Q), np.count_nonzero(W)):
-            raise AssertionError("Q has entries off its residue")   # fold() guarantees one
+            raise AssertionError("Q has entries off its modes' residues (fold)")
         return cls(W=W, pos=pos, fill=fill, S=S, c=c)
 
     def blocks(self, W: ca.MX) -> list[ca.MX]:

@@ -233,8 +233,7 @@ class Case:
         """
         out = {}
         if speed_kmh is not None:
-            out["speed_kmh"] = case_files.plausible(
-                "speed_kmh", case_files.positive("speed_kmh", speed_kmh, unit="km/h"), "speed_kmh")
+            out["speed_kmh"] = case_files.speed_kmh("speed_kmh", speed_kmh)
         if duration_s is not None:
             out["duration_s"] = case_files.positive("duration_s", duration_s, unit="s")
         return self._with(**out)

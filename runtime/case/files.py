@@ -187,6 +187,11 @@ def positive(name: str, value, where: str | None = None, unit: str = "") -> floa
     return v
 
 
+def speed_kmh(name: str, value, where: str | None = None) -> float:
+    """A train speed in km/h: a positive number within the plausible range."""
+    return plausible("speed_kmh", positive(name, value, where, "km/h"), name, where)
+
+
 def track_class(name: str, value, where: str | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value not in irregularity.A_V_CM2:
         whole = isinstance(value, float) and value.is_integer()      # 5.0: TOML's float
@@ -348,8 +353,7 @@ def read_run(table, where: str) -> dict:
     t = check_table("[run]", table, RUN_KEYS, where)
     out = {}
     if "speed_kmh" in t:
-        out["speed_kmh"] = plausible("speed_kmh", positive("[run] speed_kmh", t["speed_kmh"],
-                                                           where, "km/h"), "[run] speed_kmh", where)
+        out["speed_kmh"] = speed_kmh("[run] speed_kmh", t["speed_kmh"], where)
     if "duration_s" in t:
         out["duration_s"] = positive("[run] duration_s", t["duration_s"], where, "s")
     if "margin_m" in t:
@@ -474,8 +478,7 @@ def apply_flags(s: Settings, args) -> Settings:
         s.model = merge_tables(s.model, REDUCED_MODEL)
         s.duration_s = REDUCED["duration_s"]
     if getattr(args, "speed", None) is not None:
-        s.speed_kmh = plausible("speed_kmh", positive("--speed", args.speed, unit="km/h"),
-                                "--speed")
+        s.speed_kmh = speed_kmh("--speed", args.speed)
     if getattr(args, "duration", None) is not None:
         s.duration_s = positive("--duration", args.duration, unit="s")
     cls, sd, prof = getattr(args, "track_class", None), getattr(args, "seed", None), \

@@ -434,6 +434,8 @@ def _zhai_radius(W: np.ndarray, zeta: np.ndarray) -> np.ndarray:
     return np.max(np.abs(np.linalg.eigvals(G)), axis=-1)
 
 
+#: eigenvalue_limit bisects these highest modes first; their limit bounds which others can matter.
+ZHAI_LIMIT_FIRST = 16
 #: zhai_limit's smallest value on 0 <= zeta <= 1 (it falls with zeta; tests/test_integrators.py):
 #: no mode of frequency omega has a limit below ZHAI_LIMIT_MIN / omega.
 ZHAI_LIMIT_MIN = float(zhai_limit(1.0)[0])
@@ -458,7 +460,7 @@ def eigenvalue_limit(lam: np.ndarray) -> float:
     lam = lam[(lam.imag >= 0) & (np.abs(lam) > 0)]
     omega = np.abs(lam)
     zeta = np.where(np.abs(lam.imag) > 0, -lam.real / omega, 1.0)
-    top = np.argsort(-omega)[:16]
+    top = np.argsort(-omega)[:ZHAI_LIMIT_FIRST]
     best = float(np.min(zhai_limit(zeta[top]) / omega[top]))
     rest = np.setdiff1d(np.flatnonzero((ZHAI_LIMIT_MIN / omega < best) | (zeta < 0)), top)
     if rest.size:
