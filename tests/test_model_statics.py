@@ -143,3 +143,29 @@ def test_stiffness_from_compiled_directions_equals_the_interpreted_jacobians(one
     ref = J_ode[:, cols]
     assert np.max(np.abs(m.ode_jacobian(0.0, x, p, cols) - ref).max(axis=0)
                   / np.maximum(np.abs(ref).max(axis=0), 1e-300)) < 1e-10
+
+
+def test_only_the_slab_columns_of_the_dae_stiffness_move_with_the_state(one_car_model):
+    """statics' first Newton stage recomputes only the slab columns of the DAE form's stiffness
+    (the isolators are its only nonlinearity). Between the unloaded track and a displaced,
+    loaded one the other columns must stay to round-off, while the slab columns move (the QZS
+    isolators stiffen away from their rest); and stiffness(columns=...) must be those columns."""
+    m = one_car_model
+    n = m.n_dof
+    p = m.parameters(x_front0=30.0, Kv=10e6, alpha=0.5, L=0.020, l_hat=0.5)   # Table 1, case 1
+    rng = np.random.default_rng(5)
+    z = np.full(m.n_z, m.static_wheel_load())
+    x1 = statics.solve(m, p).x.copy()
+    x1[:n] += rng.normal(size=n) * 1e-4
+    K0 = statics.stiffness(m, 0.0, np.zeros(m.n_x), p, z)
+    K1 = statics.stiffness(m, 0.0, x1, p, z)
+    T = np.zeros(n, bool)
+    T[m.dof_slices["T"]] = True
+    scale = np.abs(K1).max()
+    assert np.abs(K1 - K0)[:, ~T].max() < 1e-12 * scale
+    assert np.abs(K1 - K0)[:, T].max() > 1e-6 * scale          # far above round-off
+    cols = np.flatnonzero(T)[::7]
+    assert np.array_equal(statics.stiffness(m, 0.0, x1, p, z, columns=cols), K1[:, cols])
+    q = np.arange(0, n, 9)                     # rail modes and cars: the contact share too
+    assert np.allclose(statics.stiffness(m, 0.0, x1, p, z, columns=q), K1[:, q],
+                       rtol=0, atol=1e-12 * scale)

@@ -55,11 +55,13 @@ def wheel_dofs(model: Model) -> np.ndarray:
 
 
 def stiffness(model: Model, t: float, x: np.ndarray, p: np.ndarray,
-              z: np.ndarray | None = None, B: np.ndarray | None = None) -> np.ndarray:
+              z: np.ndarray | None = None, B: np.ndarray | None = None,
+              columns: np.ndarray | None = None) -> np.ndarray:
     """da/dd (1/s^2 in mass-normalised rail modes, else of the coordinates' units): the
     accelerations' exact derivatives with respect to the displacements at the state x (n_dof ×
-    n_dof). Those of the ode, or with the contact forces z (N) given, those of the DAE form,
-    which holds the contact forces at z (B: force_columns at t, p, if the caller has them).
+    n_dof, or n_dof × len(columns) for those displacements only). Those of the ode, or with the
+    contact forces z (N) given, those of the DAE form, which holds the contact forces at z (B:
+    force_columns at t, p, if the caller has them).
 
     From the directional derivatives (Model.ode_jacobian, Model.state_columns): for the DAE
     form the ode's minus the contact forces' share B dP/dd (B = da/dz, force_columns; dP/dd
@@ -68,12 +70,15 @@ def stiffness(model: Model, t: float, x: np.ndarray, p: np.ndarray,
     >>> K = stiffness(model, 0.0, state.x, p)        # doctest: +SKIP
     """
     n = model.n_dof
-    J = model.ode_jacobian(t, x, p, np.arange(n))[n:]
+    cols = np.arange(n) if columns is None else np.asarray(columns, int)
+    J = model.ode_jacobian(t, x, p, cols)[n:]
     if z is None:
         return J
-    on = np.concatenate([np.arange(n)[model.dof_slices["q"]], wheel_dofs(model)])
-    dP = np.zeros((z.size, n))
-    dP[:, on] = model.state_columns("outputs", t, x, p, on)["P_w"]
+    moved = np.isin(cols, np.concatenate([np.arange(n)[model.dof_slices["q"]], wheel_dofs(model)]))
+    if not moved.any():
+        return J
+    dP = np.zeros((z.size, cols.size))
+    dP[:, moved] = model.state_columns("outputs", t, x, p, cols[moved])["P_w"]
     return J - (force_columns(model, t, p) if B is None else B) @ dP
 
 
@@ -106,7 +111,10 @@ def _initial_guess(model: Model, p: np.ndarray, t0: float, P0: float) -> np.ndar
     """Track and cars under fixed wheel forces P0, wheels at the Hertz compression of P0.
 
     With the wheels held and their forces given, track, bodies and bogies form a nonsingular
-    system (the DAE form takes the contact forces as inputs)."""
+    system (the DAE form takes the contact forces as inputs). Its only nonlinear elements are
+    then the isolators, which act on the slab coordinates T: fasteners and suspensions are
+    linear springs and dampers, so the other columns of its Jacobian stay as they are at the
+    first iterate (tests/test_model_statics.py), and Newton recomputes only the slab columns."""
     n, nz = model.n_dof, model.n_z
     d = np.zeros(n)
     if not nz:
@@ -121,10 +129,16 @@ def _initial_guess(model: Model, p: np.ndarray, t0: float, P0: float) -> np.ndar
         return np.array(model["dae"](t0, _full(model, d), z, p)[0]).ravel()[n:][free]
 
     B = force_columns(model, t0, p)                 # the same at every iterate
+    K, T = None, np.arange(n)[model.dof_slices["T"]]
 
-    def jac(df):
+    def jac(df):           # every column at the first iterate, then the slab columns
+        nonlocal K
         d[free] = df
-        return stiffness(model, t0, _full(model, d), p, z, B)[np.ix_(free, free)]
+        if K is None:
+            K = stiffness(model, t0, _full(model, d), p, z, B)
+        else:
+            K[:, T] = stiffness(model, t0, _full(model, d), p, z, B, columns=T)
+        return K[np.ix_(free, free)]
     for _ in range(2):          # second pass: bodies and bogies consistent with the placed wheels
         d[free] = _newton(res, jac, d[free])[0]
         dz = _output(model, "dz", t0, _full(model, d), p)
