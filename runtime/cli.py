@@ -11,6 +11,7 @@ end so, and with which status, is `fstdyn.runtime.errors.describe`.
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import sys
 import warnings
@@ -68,7 +69,18 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in SUBCOMMANDS:
         importlib.import_module(name).register(sub)
+    parser.commands = sub.choices                   # name -> the command's parser
     return parser
+
+
+def _unrecognized(parser: argparse.ArgumentParser, extra: list[str]) -> _UsageError:
+    """The usage error for arguments `parser` does not know, naming its closest option."""
+    options = [o for a in parser._actions for o in a.option_strings]
+    near = [m for e in extra if e.startswith("--")
+            for m in difflib.get_close_matches(e.split("=")[0], options, n=1, cutoff=0.8)]
+    hint = f"; did you mean {', '.join(near)}?" if near else ""
+    return _UsageError(parser.prog, f"unrecognized arguments: {' '.join(extra)}{hint} "
+                                    f"(see '{parser.prog} --help')")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,7 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     args = None
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:                       # reported by the command they were given to
+            raise _unrecognized(parser.commands.get(args.command, parser), extra)
         if args.version:
             print(version_line())
             return 0

@@ -46,7 +46,14 @@ def _show(value) -> str:
 
 
 class FstdynError(Exception):
-    """Base class of errors the CLI reports as one line (exit status `exit_status`)."""
+    """Base class of the errors the user can act on: the CLI reports them as one line (exit
+    status `exit_status`), and the Python API raises them with that line as their message.
+
+    >>> try:
+    ...     fstdyn.Case.table4("case4").with_isolator(l_hat=1.2)
+    ... except fstdyn.FstdynError as exc:
+    ...     print(exc)         # l_hat = 1.2: allowed 0 < l_hat < 1 (open interval)
+    """
 
     exit_status = 1
 

@@ -55,8 +55,18 @@ def test_every_public_name_has_a_docstring_with_an_example():
                 fstdyn.Case.reduced, fstdyn.Result.series, fstdyn.Result.plot, fstdyn.Result.save,
                 fstdyn.Result.to_xarray, fstdyn.qzs.force, fstdyn.qzs.evaluate, fstdyn.modes,
                 fstdyn.modes_vs_load, fstdyn.frf, dynamics.check_load,
-                dynamics.ModalReport, dynamics.FrequencyResponse):
+                dynamics.ModalReport, dynamics.FrequencyResponse, fstdyn.FstdynError,
+                fstdyn.IncompleteRunWarning):
         assert ">>>" in (obj.__doc__ or ""), obj
+
+
+def test_the_errors_a_user_catches_are_public_names():
+    from fstdyn.runtime import errors
+    assert {"FstdynError", "InputError", "FileInputError", "OutputError", "RunError",
+            "IncompleteRunWarning"} <= set(dir(fstdyn))
+    assert fstdyn.InputError is errors.InputError and issubclass(fstdyn.RunError, fstdyn.FstdynError)
+    with pytest.raises(fstdyn.InputError, match="l_hat = 1.2"):
+        fstdyn.Case.table4("case4").with_isolator(l_hat=1.2)
 
 
 # ------------------------------------------------------------------------------ cases
@@ -157,6 +167,8 @@ def test_integrator_options_out_of_range_name_the_option():
         integrate.Options(dt=0.01).check()
     with pytest.raises(InputError, match=r"^method = 'rk4': allowed one of cvodes, idas, zhai"):
         integrate.Options(method="rk4").check()
+    with pytest.raises(InputError, match=r"^rtol = 2: allowed 0 < rtol < 1"):
+        integrate.Options(rtol=2.0).check()
 
 
 def test_plot_returns_axes_in_user_units(result4):

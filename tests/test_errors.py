@@ -67,6 +67,18 @@ def test_usage_error_is_one_line_and_status_2():
     assert rc == 2 and line.startswith("fstdyn simulate: error: ") and "--help" in line, line
 
 
+def test_an_unknown_option_is_reported_by_its_command_with_the_closest_one():
+    rc, _, err = run_cli(["simulate", "case4", "--durtion", "1"])
+    assert rc == 2 and one_line(err) == (
+        "fstdyn simulate: error: unrecognized arguments: --durtion 1; did you mean --duration? "
+        "(see 'fstdyn simulate --help')")
+    rc, _, err = run_cli(["compare", "case1", "case4", "--bogus"])
+    assert rc == 2 and one_line(err) == ("fstdyn compare: error: unrecognized arguments: "
+                                         "--bogus (see 'fstdyn compare --help')")
+    rc, _, err = run_cli(["--bogus"])
+    assert rc == 2 and one_line(err).startswith("fstdyn: error: unrecognized arguments: --bogus")
+
+
 @pytest.fixture(scope="module")
 def tiny_store(tmp_path_factory):
     """A store holding one tiny generated model (4 rail modes, 2 slabs, one moving load)."""

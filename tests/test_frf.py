@@ -183,3 +183,13 @@ def test_transmitted_force_objective_gradient_matches_central_differences(name, 
         down[j] -= h
         fd = (obj.evaluate(up).value_dB - obj.evaluate(down).value_dB) / (2 * h)
         assert abs(e.gradient[j] - fd) <= 1e-4 * max(abs(fd), 1e-3 / np.array([1e7, 1, 1])[j]), j
+
+
+def test_insertion_loss_is_per_band_and_a_wrong_name_is_one_line_naming_the_choices():
+    r = fstdyn.frf(fstdyn.Case.table4("case4").reduced(), f_min_hz=5, f_max_hz=40)
+    il = r.insertion_loss("invert_all", "force")
+    assert il.shape == r.bands.centre.shape and np.all(np.isfinite(il))
+    with pytest.raises(fstdyn.InputError, match=r"output = 'invert_al'.*'invert_all'"):
+        r.insertion_loss("invert_al")
+    with pytest.raises(fstdyn.InputError, match=r"input = 'forse'.*'force', 'roughness'"):
+        r.insertion_loss_spectrum("invert_all", "forse")

@@ -98,6 +98,12 @@ def test_modes_command_prints_the_paper_value_and_writes_the_sweep(tmp_path, cap
     folder = next((tmp_path / "modes_case1").glob("*/frequency_vs_load.csv")).parent
     rows = (folder / "frequency_vs_load.csv").read_text().splitlines()
     assert len(rows) == 3 and (folder / "provenance.json").is_file()
+    # --reduced is that model: the same tables, and the model named in the stage line
+    rc = main(["modes", "case1", "--reduced", "--loads", "0,1", "--no-plots",
+               "--out", str(tmp_path / "r")])
+    reduced_out = capsys.readouterr()
+    assert rc == 0 and reduced_out.out.split("results in")[0] == out.split("results in")[0]
+    assert "1 car(s), 13 slabs, 130 rail modes" in reduced_out.err
 
 
 def test_modes_command_refuses_a_bad_load_in_one_line(capsys):

@@ -189,6 +189,12 @@ def test_a_partial_profile_and_unusual_values_are_noted_not_refused(tmp_path):
     assert cfg.run.speed == pytest.approx(400 / 3.6) and len(notes) == 3, notes
     assert "covers 30.0-49.5 m, 2 % of the wheels' path" in notes[0]
     assert "speed_kmh = 400 km/h" in notes[1] and "Kv_kN_per_mm = 200 kN/mm" in notes[2]
+    # a loose tolerance is noted for the methods it steers, not for Zhai's fixed step
+    for method, n in (("cvodes", 1), ("zhai", 0)):
+        (tmp_path / "t.toml").write_text(f'[isolator]\nKv_kN_per_mm = 20\nalpha = 0\n'
+                                         f'[integrator]\nmethod = "{method}"\nrtol = 0.05\n')
+        notes = case_files.to_config(case_files.from_file(str(tmp_path / "t.toml")))[1]
+        assert sum(n.startswith("rtol = 0.05 is outside the usual") for n in notes) == n, notes
 
 
 @pytest.mark.parametrize("argv", [

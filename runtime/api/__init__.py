@@ -6,7 +6,10 @@ figures, files, xarray export); :func:`compare`, :func:`ensemble`, :func:`sweep`
 :func:`optimize` do what the commands of the same names do; :func:`modes` and
 :func:`modes_vs_load` give the loaded track's natural frequencies, :func:`frf` its frequency
 response; :mod:`fstdyn.qzs` is the isolator
-law. SI units inside; user units (mm, kN/mm, km/h) only in names that say so.
+law. SI units inside; user units (mm, kN/mm, km/h) only in names that say so. What the user
+can get wrong or what cannot run raises a :class:`FstdynError` with a one-line message:
+:class:`InputError` (a value out of range), :class:`FileInputError`, :class:`OutputError` (a
+results folder that cannot be used), :class:`RunError` (no usable static equilibrium).
 
 Examples
 --------
@@ -34,7 +37,11 @@ _EXPORTS = {
     "ensemble": "studies", "sweep": "studies", "optimize": "studies",
     "modes": "dynamics", "modes_vs_load": "dynamics", "frf": "dynamics",
     "design": "design", "tradeoff": "design", "write_design": "design",
-    "write_tradeoff": "design", "IncompleteRunWarning": "running",
+    "write_tradeoff": "design",
+    # what the API raises and warns (errors: every FstdynError is one line the user can act on)
+    "FstdynError": "fstdyn.runtime.errors", "InputError": "fstdyn.runtime.errors",
+    "FileInputError": "fstdyn.runtime.errors", "OutputError": "fstdyn.runtime.errors",
+    "RunError": "fstdyn.runtime.case.config", "IncompleteRunWarning": "fstdyn.runtime.errors",
 }
 __all__ = ["__version__", "qzs", *_EXPORTS]
 
@@ -43,7 +50,9 @@ def __getattr__(name: str):
     if name == "qzs":
         return importlib.import_module(".qzs", __name__)
     if name in _EXPORTS:
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        where = _EXPORTS[name]
+        value = getattr(importlib.import_module(where if where.startswith("fstdyn.")
+                                                else f".{where}", __name__), name)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'fstdyn' has no attribute {name!r}")

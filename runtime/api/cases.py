@@ -156,14 +156,18 @@ class Case:
         return (f"QZS Kv {iso['Kv_kN_per_mm']:g} kN/mm, alpha {iso['alpha']:g}, "
                 f"L {iso['L_mm']:g} mm, l_hat {iso['l_hat']:g}")
 
+    def model_text(self) -> str:
+        """The model in words, e.g. '4 car(s), 43 slabs, 430 rail modes'."""
+        s = self._config.spec
+        return f"{s.train.n_cars} car(s), {s.slab.n_slabs} slabs, {s.rail.n_modes} rail modes"
+
     def describe(self) -> str:
         """One line: isolator, model, run and irregularity."""
         c = self._config
         what = self.isolator_text()
         irr = (f"profile {c.profile_csv}" if c.profile_csv else
                f"FRA class {c.track_class}, seed {c.seed}")
-        return (f"{self.name}: {what}; {c.spec.train.n_cars} car(s), {c.spec.slab.n_slabs} slabs, "
-                f"{c.spec.rail.n_modes} rail modes; {c.run.speed * 3.6:g} km/h, "
+        return (f"{self.name}: {what}; {self.model_text()}; {c.run.speed * 3.6:g} km/h, "
                 f"{c.run.duration:g} s; {irr}; {c.integrator.method}")
 
     def __repr__(self) -> str:

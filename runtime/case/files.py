@@ -104,8 +104,10 @@ USUAL = {
                                  "a few tens of kN/mm"),
     "L_mm": (2.0, 100.0, "the negative-stiffness elements of Table 4 are 10 mm long"),
     "speed_kmh": (10.0, 350.0, "no scheduled service runs faster than 350 km/h"),
+    "rtol": (1e-8, 1e-3, "CVODES and IDAS meet the accuracy bounds of docs/integrators.md at "
+                         "the default 1e-4, and were measured to 1e-3"),
 }
-_UNITS = {"Kv_kN_per_mm": "kN/mm", "L_mm": "mm", "speed_kmh": "km/h"}
+_UNITS = {"Kv_kN_per_mm": "kN/mm", "L_mm": "mm", "speed_kmh": "km/h", "rtol": ""}
 
 
 def unusual(values: dict) -> list[str]:
@@ -113,9 +115,10 @@ def unusual(values: dict) -> list[str]:
     out = []
     for key, v in values.items():
         lo, hi, why = USUAL[key]
+        unit = f" {_UNITS[key]}" if _UNITS[key] else ""
         if v is not None and not lo <= v <= hi:
-            out.append(f"{key} = {v:g} {_UNITS[key]} is outside the usual {lo:g}-{hi:g} "
-                       f"{_UNITS[key]} ({why}): computed as given")
+            out.append(f"{key} = {v:g}{unit} is outside the usual {lo:g}-{hi:g}{unit} ({why}): "
+                       f"computed as given")
     return out
 
 
@@ -543,6 +546,8 @@ def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]
     if s.profile is not None:                     # a bad profile fails here, before any work
         notes += profile_coverage(s.profile, spec, run)
     usual = {"speed_kmh": run.speed * 3.6}
+    if opt.method != "zhai":                      # Zhai's step is not set by a tolerance
+        usual["rtol"] = opt.rtol
     if s.isolator is not None:                    # a shipped group is usual by definition
         usual.update(Kv_kN_per_mm=s.isolator["Kv"] / KN_PER_MM, L_mm=s.isolator["L"] / MM)
     notes += unusual(usual)

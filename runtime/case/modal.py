@@ -142,15 +142,27 @@ class FrequencyResponse:
     band_ms_ref: np.ndarray
 
     def insertion_loss(self, output: str = "invert_all", inp: str = "force") -> np.ndarray:
-        """Insertion loss per band (dB): the reference track's band level of the force into the
-        invert minus the floating slab track's (positive: the floating slab isolates)."""
-        o, i = self.outputs.index(output), self.inputs.index(inp)
+        """Insertion loss per band (dB), one value per band of self.bands (centres
+        self.bands.centre, Hz): the reference track's band level of `output` minus the
+        floating slab track's, for the input `inp` (positive: the floating slab isolates).
+
+        >>> il = r.insertion_loss("invert_all", "force")                # doctest: +SKIP
+        >>> dict(zip(r.bands.nominal, il.round(1)))                     # {band Hz: dB}
+        """
+        o, i = self._index(output, inp)
         return frf.db(self.band_ms_ref[:, o, i] / self.band_ms[:, o, i])
 
     def insertion_loss_spectrum(self, output: str = "invert_all", inp: str = "force") -> np.ndarray:
-        """The insertion loss on the frequency grid (dB), 20 log10 |H_ref / H|."""
-        o, i = self.outputs.index(output), self.inputs.index(inp)
+        """The insertion loss on the frequency grid self.f_hz (dB), 20 log10 |H_ref / H|."""
+        o, i = self._index(output, inp)
         return frf.db(np.abs(self.H_ref[:, o, i]) ** 2 / np.abs(self.H[:, o, i]) ** 2)
+
+    def _index(self, output: str, inp: str) -> tuple[int, int]:
+        from fstdyn.runtime.errors import InputError
+        for name, value, names in (("output", output, self.outputs), ("input", inp, self.inputs)):
+            if value not in names:
+                raise InputError(name, value, "one of " + ", ".join(map(repr, names)))
+        return self.outputs.index(output), self.inputs.index(inp)
 
 
 def frequency_response(model: Model, cfg: CaseConfig, load_factor: float = 1.0,

@@ -41,6 +41,7 @@ def register(sub) -> None:
                         "centred on the observed slab)")
     p.add_argument("--spec", default=None, metavar="SPEC.toml",
                    help="model spec tables ([model.rail] n_modes, [model.slab] n_slabs, ...)")
+    commands_options.add_reduced_flag(p)
     commands_options.add_output_flags(
         p, out_help="results folder (default: results); written to DIR/modes_<names>/<key>/")
     p.set_defaults(func=run)
@@ -66,6 +67,7 @@ def register(sub) -> None:
                    help="highest band centre, Hz (default 200)")
     r.add_argument("--spec", default=None, metavar="SPEC.toml",
                    help="model spec tables ([model.rail] n_modes, [model.slab] n_slabs, ...)")
+    commands_options.add_reduced_flag(r)
     commands_options.add_output_flags(
         r, out_help="results folder (default: results); written to DIR/frf_<case>/<key>/")
     r.set_defaults(func=run_frf)
@@ -78,8 +80,8 @@ def run_frf(args) -> int:
     dynamics.check_load(args.load)
     case = Case.from_settings(case_files.apply_flags(case_files.resolve(args.case), args))
     if not args.quiet:
-        print(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()})",
-              file=sys.stderr, flush=True)
+        print(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()}; "
+              f"{case.model_text()})", file=sys.stderr, flush=True)
     r = dynamics.frf(case, load_factor=args.load, x_front_m=args.x_front, f_min_hz=args.f_min,
                      f_max_hz=args.f_max)
     print(report_frf.frf_text(r))
@@ -112,7 +114,8 @@ def run(args) -> int:
     loads = [dynamics.check_load(k) for k in _loads(args.loads)]
     reports, sweeps = {}, {}
     for case in cases:
-        log(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()})")
+        log(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()}; "
+            f"{case.model_text()})")
         reports[case.name] = dynamics.modes(case, load_factor=args.load, x_front_m=args.x_front)
         print(report_modes.modes_text(reports[case.name]) + "\n")
         if loads:

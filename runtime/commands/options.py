@@ -22,13 +22,18 @@ def add_run_flags(p) -> None:
                    help="FRA track class of the irregularity (default 5)")
     p.add_argument("--spec", default=None, metavar="SPEC.toml",
                    help="model spec tables ([model.rail] n_modes, [model.slab] n_slabs, ...)")
-    p.add_argument("--reduced", action="store_true",
-                   help="the reduced model and run: one car over 13 slabs, 130 rail modes, "
+    add_reduced_flag(p, "the reduced model and run: one car over 13 slabs, 130 rail modes, "
                         "1.75 s (a quick look in seconds; not the paper's run)")
     p.add_argument("--duration", type=float, default=None, metavar="s",
                    help="simulated time, s (default 6.5)")
     p.add_argument("--speed", type=float, default=None, metavar="km/h",
                    help="train speed, km/h (default 80)")
+
+
+def add_reduced_flag(p, help: str = "the reduced model: one car over 13 slabs, 130 rail "
+                                    "modes (a quick look in seconds; not the paper's model)"):
+    """--reduced (case.files.apply_flags reads it)."""
+    p.add_argument("--reduced", action="store_true", help=help)
 
 
 def add_output_flags(p, out_help: str = "results folder (default: results)",

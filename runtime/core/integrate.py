@@ -96,6 +96,9 @@ class Options:
                 continue
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(name, v, f"a positive number{unit}")
+        if self.rtol >= 1:
+            raise InputError("rtol", self.rtol, "0 < rtol < 1 (a relative tolerance; the default "
+                             f"{Options().rtol:g})")
         if self.max_order not in (1, 2, 3, 4, 5):
             raise InputError("max_order", self.max_order, "1 to 5 (the BDF order)")
         if (self.method == "zhai" and self.dt is not None
