@@ -124,7 +124,18 @@ def bench_studies(n_runs: int = 4, workers: int = 2) -> dict:
     rep["speedup"] = c / s
     rep["speedup_with_startup"] = rep["local_cluster"]["runs_per_min_with_startup"] / s
     rep["compute_scaling"] = compute_scaling()
+    rep["speedup_bound"] = speedup_bound(rep)
     return rep
+
+
+def speedup_bound(rep: dict) -> float | None:
+    """What the machine lets two workers give this study, from two measurements: a serial run
+    that keeps `cores_used` cores busy on average can gain at most 2 / cores_used on two cores,
+    and two processes at once each run at (the right-hand side pair's speedup) / 2 of their
+    speed alone; so at most pair speedup / cores_used."""
+    pair = (rep.get("compute_scaling") or {}).get("rhs", {}).get("speedup_2")
+    used = rep.get("serial", {}).get("cores_used")
+    return pair / max(used, 1.0) if pair and used else None
 
 
 # ------------------------------------------------------------------------------ the page
@@ -154,6 +165,13 @@ def commands_markdown(report: dict) -> list[str]:
                 f"| {_s(lc['runs_per_min'])} ({_s(lc['runs_per_min_with_startup'])} with start-up) |",
                 "", f"Two workers against serial: {_s(st.get('speedup'), '.2f')}× "
                 f"({_s(st.get('speedup_with_startup'), '.2f')}× with the start-up)."]
+        if ser.get("cores_used") is not None:
+            out += ["", f"The serial runs kept {_s(ser['cores_used'], '.2f')} cores busy on "
+                    f"average ({_s(ser['cpu_s'])} s of CPU in {_s(ser['wall_s'])} s: Zhai's "
+                    "stability limit is found in a thread beside each run), so two workers on two "
+                    f"cores can gain at most 2 / {_s(ser['cores_used'], '.2f')}; with the machine's "
+                    "factor for two processes at once (the compiled right-hand side below), "
+                    f"at most {_s(st.get('speedup_bound'), '.2f')}× (`speedup_bound`)."]
         cs = st.get("compute_scaling") or {}
         if cs:
             out += ["", "What the machine gives two processes at once: each loop alone, then two "

@@ -1,6 +1,6 @@
 """The bench's target judgement (runtime/bench.py) on synthetic reports: an implicit run that is
 faster but outside the accuracy bounds does not count."""
-from fstdyn.runtime import bench
+from fstdyn.runtime import bench, bench_commands
 
 
 def _acc(force=0.001, slab=0.001, val=0.1):
@@ -118,3 +118,9 @@ def test_whole_command_targets_and_the_default_method():
     page = bench.performance_markdown(r)
     assert "| study on the default model: 2 workers / serial, runs per minute | 1.550 | ≥ 1.6 | no |" in page
     assert "## `make run` after the install" in page and "generated ... in 14.0 s" in page
+    # the bound on the studies' speedup: the pair's 1.6 over the serial runs' 1.25 cores
+    r["studies"]["serial"].update(cpu_s=35.0, cores_used=1.25)
+    assert abs(bench_commands.speedup_bound(r["studies"]) - 1.28) < 1e-12
+    r["studies"]["speedup_bound"] = bench_commands.speedup_bound(r["studies"])
+    assert "kept 1.25 cores busy" in bench.performance_markdown(r)
+    assert "at most 1.28×" in bench.performance_markdown(r)

@@ -46,10 +46,13 @@ def bench(n_runs: int = 8, workers: int = 2, method: str = "zhai", out: Path | N
               "model_prepare_s": t_gen}
     with tempfile.TemporaryDirectory() as tmp:
         forget_loaded()                             # the serial run pays its model load once, too
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_study(tasks, Path(tmp) / "serial", SerialBackend(), log=None)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        # cores_used > 1: the serial runs already keep a second core busy part of the time
+        # (Zhai's stability limit is found in a thread beside the run)
         report["serial"] = {"wall_s": wall, "runs_per_min": n_runs / wall * 60,
+                            "cpu_s": cpu, "cores_used": cpu / wall,
                             "time_split_s": time_split(res.records.values())}
         log(f"serial: {n_runs} runs in {wall:.1f} s = {n_runs / wall * 60:.1f} runs/min")
         t0 = time.perf_counter()
