@@ -274,10 +274,13 @@ def validate_run(model: ModelSpec, run: RunSpec) -> None:
     front_end = x0 + run.speed * run.duration
     lo, hi = run.margin, model.rail_length - run.margin
     if back < lo or front_end > hi:
+        longest = (f" (at {run.speed * 3.6:g} km/h at most {(hi - x0) / run.speed:.2f} s)"
+                   if back >= lo and run.speed > 0 and hi > x0 else "")
         raise SpecError(
             f"wheels leave the modelled rail: they span [{back:.1f}, {front_end:.1f}] m during the "
             f"run but must stay within [{lo:.1f}, {hi:.1f}] m (rail {model.rail_length:.1f} m, "
-            f"margin {run.margin} m); lengthen the track (slab.n_slabs) or shorten the run")
+            f"margin {run.margin} m); lengthen the track (slab.n_slabs) or shorten the "
+            f"run{longest}")
 
 
 _SECTIONS = {"rail": RailSpec, "slab": SlabSpec, "train": TrainSpec,

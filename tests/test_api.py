@@ -63,7 +63,9 @@ def test_every_public_name_has_a_docstring_with_an_example():
 def test_the_errors_a_user_catches_are_public_names():
     from fstdyn.runtime import errors
     assert {"FstdynError", "InputError", "FileInputError", "OutputError", "RunError",
-            "IncompleteRunWarning"} <= set(dir(fstdyn))
+            "SpecError", "IncompleteRunWarning"} <= set(dir(fstdyn))
+    with pytest.raises(fstdyn.SpecError, match="n_modes"):
+        fstdyn.Case.table4("case4").with_model(n_modes=0)
     assert fstdyn.InputError is errors.InputError and issubclass(fstdyn.RunError, fstdyn.FstdynError)
     with pytest.raises(fstdyn.InputError, match="l_hat = 1.2"):
         fstdyn.Case.table4("case4").with_isolator(l_hat=1.2)
@@ -144,7 +146,8 @@ def test_a_run_that_did_not_complete_warns_and_passes_no_safety_check(reduced4):
     testing all(ok) must not call it safe)."""
     with pytest.warns(fstdyn.IncompleteRunWarning, match="did not complete"):
         r = fstdyn.simulate(reduced4.with_integrator(dt=2.5e-4))
-    assert not r.complete and "above this model's stable step" in r.failure
+    assert not r.complete and "is above the stable step" in r.failure
+    assert "--method idas" in r.failure
     assert len(r.safety) == 3 and not any(c["ok"] for c in r.safety)
     assert all(c["value"] is None and "not judged" in c["note"] for c in r.safety)
 
@@ -193,6 +196,31 @@ def test_save_and_load_round_trip_with_provenance(result4, tmp_path):
     with pytest.raises(FstdynError):
         fstdyn.load(tmp_path / "nothing-here")
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # no temporary left
+
+
+def test_save_replaces_a_saved_result_but_never_deletes_anything_else(result4, tmp_path,
+                                                                        monkeypatch):
+    folder = result4.save(tmp_path / "r")
+    result4.figures(folder)
+    assert result4.save(folder) == folder                # a saved case folder: replaced
+    assert fstdyn.load(folder).key == result4.key
+    mine = tmp_path / "mine"
+    (mine / "keep").mkdir(parents=True)
+    (mine / "notes.txt").write_text("thesis")
+    (mine / "keep" / "a.txt").write_text("x")
+    with pytest.raises(fstdyn.OutputError, match=r"holds keep/, notes.txt, not only a saved"):
+        result4.save(mine)
+    (folder / "notes.txt").write_text("mine")           # a result with the user's file in it
+    with pytest.raises(fstdyn.OutputError, match="holds notes.txt"):
+        result4.save(folder)
+    assert (mine / "notes.txt").read_text() == "thesis" and (mine / "keep" / "a.txt").exists()
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(fstdyn.OutputError, match="a file, not a folder"):
+        result4.save(tmp_path / "afile")
+    monkeypatch.chdir(mine)
+    with pytest.raises(fstdyn.OutputError, match="the current folder"):
+        result4.save(".")
+    assert (tmp_path / "afile").read_text() == "x" and (folder / "notes.txt").exists()
 
 
 def test_simulate_with_out_reuses_by_key(reduced4, tmp_path):

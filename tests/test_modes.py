@@ -3,6 +3,7 @@ forms, the physics of the load sweep, and the command."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -110,3 +111,21 @@ def test_modes_command_refuses_a_bad_load_in_one_line(capsys):
     assert main(["modes", "case1", "--load", "-1", "--loads", "none", "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "load factor" in err
+
+
+def test_modes_at_two_operating_points_are_two_folders_and_a_bad_x_front_is_one_line(
+        tmp_path, capsys):
+    import json
+    folders = []
+    for load in ("0.5", "1"):
+        assert main(["modes", "case4", "--reduced", "--load", load, "--loads", "none",
+                     "--no-plots", "--quiet", "--out", str(tmp_path)]) == 0
+        folders.append(capsys.readouterr().out.split("results in ")[-1].strip().rstrip("/"))
+    assert folders[0] != folders[1]
+    prov = json.loads((Path(folders[0]) / "provenance.json").read_text())
+    assert prov["operating_points"]["case4"]["load_factor"] == 0.5
+    for x in ("nan", "1e6", "-5"):
+        assert main(["modes", "case4", "--reduced", "--x-front", x, "--loads", "none",
+                     "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "x_front_m" in err and "18.2-78.0 m" in err

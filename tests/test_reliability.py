@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import fstdyn
+
 from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.cli import main
@@ -187,7 +189,7 @@ def test_a_partial_profile_and_unusual_values_are_noted_not_refused(tmp_path):
                                      'speed_kmh = 400\n[irregularity]\nprofile = "p.csv"\n')
     cfg, notes = case_files.to_config(case_files.from_file(str(tmp_path / "c.toml")))
     assert cfg.run.speed == pytest.approx(400 / 3.6) and len(notes) == 3, notes
-    assert "covers 30.0-49.5 m, 2 % of the wheels' path" in notes[0]
+    assert "covers 30.0-49.5 m, 8 % of the wheels' path 10.0-241.0 m" in notes[0]   # 144 m run
     assert "speed_kmh = 400 km/h" in notes[1] and "Kv_kN_per_mm = 200 kN/mm" in notes[2]
     # a loose tolerance is noted for the methods it steers, not for Zhai's fixed step
     for method, n in (("cvodes", 1), ("zhai", 0)):
@@ -499,3 +501,28 @@ def test_ctrl_c_stops_a_study_with_one_line_and_exit_130(execution, work, tmp_pa
     done = list(tmp_path.glob(RECORDS))
     assert p.returncode == 130 and line.startswith("fstdyn ensemble: interrupted; "), err
     assert f"{len(done)} finished runs are kept" in line and 0 < len(done) < 8, line
+
+
+def test_another_speed_keeps_the_runs_distance_unless_a_duration_is_given(tmp_path):
+    import argparse
+    from fstdyn.runtime.case import files as case_files
+    f = tmp_path / "c.toml"
+    f.write_text('[isolator]\nKv_kN_per_mm = 20\nalpha = 0\n[run]\nspeed_kmh = 80\n'
+                 'duration_s = 6.5\n')
+
+    def run(**flags):
+        args = argparse.Namespace(**{"speed": None, "duration": None, "reduced": False, **flags})
+        return case_files.to_config(case_files.apply_flags(case_files.from_file(str(f)), args))
+    cfg, notes = run(speed=100.0)
+    assert cfg.run.duration == pytest.approx(5.2) and cfg.run.speed == pytest.approx(100 / 3.6)
+    assert any("covers the file's distance, 5.2 s instead of its duration_s = 6.5 s" in n
+               for n in notes), notes
+    assert run(speed=100.0, duration=4.0)[0].run.duration == 4.0          # as given
+    assert run(speed=100.0, reduced=True)[0].run.duration == pytest.approx(1.75 * 0.8)
+    assert fstdyn.Case.table4("case1").with_run(speed_kmh=120.0).config.run.duration == \
+        pytest.approx(6.5 * 80 / 120)
+    # too long for the rail: the message gives the longest run at that speed
+    from fstdyn.generated import spec as model_spec
+    cfg = run(speed=100.0, duration=7.0)[0]
+    with pytest.raises(model_spec.SpecError, match=r"at 100 km/h at most 5.45 s\)$"):
+        model_spec.validate_run(cfg.spec, cfg.run)

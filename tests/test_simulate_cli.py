@@ -217,14 +217,26 @@ def test_snap_through_design_is_one_line_exit_1(work, tmp_path):
     assert len(lines) == 1 and "snap-through" in lines[0] and "T1-4" in lines[0], err
 
 
+def test_a_divergence_at_the_own_step_names_the_whole_models_stable_step(tmp_path):
+    """A very light slab (rho_s 2.5 kg/m^3, a slip for 2500) is stiffer than the rail modes
+    and wheels that set the own step: the failure gives the whole model's stable step."""
+    f = tmp_path / "light.toml"
+    f.write_text('[isolator]\nKv_kN_per_mm = 12.0\nalpha = 0\n[model.rail]\nn_modes = 130\n'
+                 '[model.slab]\nn_slabs = 13\n[model.train]\nn_cars = 1\n[run]\n'
+                 'duration_s = 1.75\n[parameters]\nrho_s = 2.5\n')
+    rc, _, err = run(["simulate", f, "--out", tmp_path, "--no-plots", "--quiet"])
+    assert rc == 1 and "Traceback" not in err
+    assert "the model's own step is above the stable step" in err and "another part is stiffer" in err
+
+
 def test_integration_failure_is_kept_and_reported(work, tmp_path):
     rc, out, err = run(["simulate", "case1", *opts(work, tmp_path), "--dt", "5e-4", "--no-plots"])
     assert rc == 1 and "Traceback" not in err
-    assert "incomplete" in err and "above this model's stable step" in err  # why, with the limit
+    assert "incomplete" in err and "is above the stable step" in err  # why, with the limit
     (failed,) = (tmp_path / "case1").iterdir()           # beside the key's folder, not in it
     s = json.loads((failed / "summary.json").read_text())
     assert failed.name == s["key"] + ".failed" and f"{failed}" in out
-    assert s["complete"] is False and "leave dt unset" in s["integrator"]["failure"]
+    assert s["complete"] is False and "set dt to 0.0001 s" in s["integrator"]["failure"]
     assert "nothing to evaluate" in out and "nan" not in out
     assert (failed / "timeseries.npz").is_file()
 

@@ -41,7 +41,8 @@ _EXPORTS = {
     # what the API raises and warns (errors: every FstdynError is one line the user can act on)
     "FstdynError": "fstdyn.runtime.errors", "InputError": "fstdyn.runtime.errors",
     "FileInputError": "fstdyn.runtime.errors", "OutputError": "fstdyn.runtime.errors",
-    "RunError": "fstdyn.runtime.case.config", "IncompleteRunWarning": "fstdyn.runtime.errors",
+    "RunError": "fstdyn.runtime.case.config", "SpecError": "fstdyn.generated.spec",
+    "IncompleteRunWarning": "fstdyn.runtime.errors",
 }
 __all__ = ["__version__", "qzs", *_EXPORTS]
 

@@ -49,9 +49,32 @@ def check_load(load: float) -> float:
     return v
 
 
+def check_x_front(case: Case, x_front_m: float | None) -> float | None:
+    """The first wheel's position (m) if the whole train then stands on the case's modelled
+    rail, None for the default; else InputError.
+
+    >>> dynamics.check_x_front(fstdyn.Case.table4("case4"), 120.0)
+    120.0
+    """
+    if x_front_m is None:
+        return None
+    spec = case.config.spec
+    lo, hi = spec.train_span(), spec.rail_length
+    try:
+        v = float(x_front_m)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and lo <= v <= hi):
+        raise InputError("x_front_m", x_front_m,
+                         f"{lo:.1f}-{hi:.1f} m (the first wheel's position along the rail: the "
+                         f"whole train, {lo:.1f} m from first to last wheel, on the modelled "
+                         f"{hi:.1f} m)")
+    return v
+
+
 def _analyse(model, case: Case, load: float, x_front_m: float | None) -> ModalReport:
     try:
-        return modal.analyse(model, case.config, check_load(load), x_front_m)
+        return modal.analyse(model, case.config, check_load(load), check_x_front(case, x_front_m))
     except StaticError as exc:
         raise RunError(f"{case.name}: {exc}") from None
 
@@ -87,6 +110,7 @@ def modes(case: Case | str, *, load_factor: float = 1.0, x_front_m: float | None
     """
     case = Case.resolve(case)
     load_factor = check_load(load_factor)
+    check_x_front(case, x_front_m)
     model = model or case_run.load_model(case.config.spec, None)[0]
     return _analyse(model, case, load_factor, x_front_m)
 
@@ -103,8 +127,10 @@ def modes_vs_load(cases: Iterable[Case | str], *, load_factors: Iterable[float] 
     if not loads:
         raise InputError("load factors", "", "at least one load factor")
     out: dict[str, list[ModalReport]] = {}
-    for c in cases:
-        case = Case.resolve(c)
+    cases = [Case.resolve(c) for c in cases]
+    for case in cases:                              # every input checked before any work
+        check_x_front(case, x_front_m)
+    for case in cases:
         model = case_run.load_model(case.config.spec, None)[0]
         out[case.name] = [_analyse(model, case, k, x_front_m) for k in loads]
     return out
@@ -122,13 +148,15 @@ def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalRep
                 cases: Iterable[Case], out: str | Path, figures: bool = True) -> Path:
     """Write the modes (CSV per case), the load sweep (CSV, Markdown) and, with figures, the
     frequency-against-load figure (PNG, PDF) into ``out/modes_<names>/<key>/``, atomically,
-    with ``provenance.json`` (version, commit, the cases' configurations) beside them; the key
-    is a hash of the cases' keys, and ``out/modes_<names>/latest`` points at the folder.
+    with ``provenance.json`` (version, commit, the cases' configurations, the operating points:
+    load factor and first wheel's position, m) beside them; the key is a hash of the cases'
+    keys and operating points, and ``out/modes_<names>/latest`` points at the folder.
 
     >>> folder = dynamics.write_modes(reports, sweeps, cases, "results")   # doctest: +SKIP
     """
     cases = list(cases)
-    key = comparison_key([c.key for c in cases] + [repr(sorted(
+    points = {n: {"load_factor": r.load_factor, "x_front_m": r.x_front_m} for n, r in reports.items()}
+    key = comparison_key([c.key for c in cases] + [repr(sorted(points.items()))] + [repr(sorted(
         (n, [r.load_factor for r in rs], [r.x_front_m for r in rs]) for n, rs in sweeps.items()))])
 
     def write(tmp: Path) -> None:
@@ -143,7 +171,8 @@ def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalRep
                 from fstdyn.runtime.report.modes_figures import frequency_vs_load
                 frequency_vs_load(sweeps, tmp / "frequency_vs_load", figure_meta(cases))
     return write_keyed(out, "modes_" + "_".join(c.name for c in cases), key, write,
-                       {c.name: c.config.to_dict() for c in cases})
+                       {c.name: c.config.to_dict() for c in cases}, operating_points=points,
+                       load_factors=sorted({r.load_factor for rs in sweeps.values() for r in rs}))
 
 
 def frf(case: Case | str, *, load_factor: float = 1.0, x_front_m: float | None = None,
@@ -179,6 +208,7 @@ def frf(case: Case | str, *, load_factor: float = 1.0, x_front_m: float | None =
     if not (0 < float(f_min_hz) <= float(f_max_hz) <= 1000):
         raise InputError("frequency range", f"{f_min_hz}-{f_max_hz} Hz",
                          "0 < f_min <= f_max <= 1000 Hz")
+    x_front_m = check_x_front(case, x_front_m)
     model = model or case_run.load_model(case.config.spec, None)[0]
     try:
         return modal.frequency_response(model, case.config, load_factor, x_front_m,

@@ -190,11 +190,14 @@ class Result:
 
     # ---------------------------------------------------------------- files
     def save(self, folder: str | Path) -> Path:
-        """Write summary.json, timeseries.npz and the CSV tables into `folder`, atomically (a
-        folder already there is replaced only once the new one is whole); returns it.
+        """Write summary.json, timeseries.npz and the CSV tables into `folder`, atomically;
+        returns it. A folder already there is replaced (only once the new one is whole) if it
+        is empty or a saved case folder and nothing else; one holding anything else is
+        refused (OutputError), never deleted.
 
         >>> r.save("results/case4-mine")          # doctest: +SKIP
         """
+        case_results.check_replaceable(Path(folder))
         self.folder = case_results.save(self._raw, Path(folder))
         return self.folder
 

@@ -190,6 +190,17 @@ def positive(name: str, value, where: str | None = None, unit: str = "") -> floa
     return v
 
 
+def same_distance_duration(duration: float, speed: float, new_speed: float) -> float:
+    """The simulated time (s) that covers the travel distance of `duration` (s) at `speed` at
+    `new_speed` instead (the speeds in the same unit): a run at another speed keeps the track
+    it runs over and its analysis window.
+
+    >>> same_distance_duration(6.5, 80.0, 100.0)
+    5.2
+    """
+    return duration * speed / new_speed
+
+
 def speed_kmh(name: str, value, where: str | None = None) -> float:
     """A train speed in km/h: a positive number within the plausible range."""
     return plausible("speed_kmh", positive(name, value, where, "km/h"), name, where)
@@ -480,8 +491,19 @@ def apply_flags(s: Settings, args) -> Settings:
                         f"{REDUCED['n_cars']} car, {REDUCED['duration_s']:g} s)",)
         s.model = merge_tables(s.model, REDUCED_MODEL)
         s.duration_s = REDUCED["duration_s"]
+    default_kmh = model_spec.RunSpec().speed * 3.6
     if getattr(args, "speed", None) is not None:
+        was = s.speed_kmh if s.speed_kmh is not None else default_kmh
         s.speed_kmh = speed_kmh("--speed", args.speed)
+        if (s.duration_s is not None and getattr(args, "duration", None) is None
+                and not getattr(args, "reduced", False)):      # the file's run, at that speed
+            old = s.duration_s
+            s.duration_s = same_distance_duration(old, was, s.speed_kmh)
+            s.notes += (f"--speed {s.speed_kmh:g} km/h: the run covers the file's distance, "
+                        f"{s.duration_s:.4g} s instead of its duration_s = {old:g} s at "
+                        f"{was:g} km/h (--duration sets it)",)
+    if getattr(args, "reduced", False) and s.speed_kmh is not None:   # its run, at that speed
+        s.duration_s = same_distance_duration(REDUCED["duration_s"], default_kmh, s.speed_kmh)
     if getattr(args, "duration", None) is not None:
         s.duration_s = positive("--duration", args.duration, unit="s")
     cls, sd, prof = getattr(args, "track_class", None), getattr(args, "seed", None), \
@@ -532,8 +554,9 @@ def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]
     spec, notes = build_spec(s.model)
     notes = list(s.notes) + list(notes)
     run = model_spec.RunSpec()
-    if s.speed_kmh is not None:
-        run = replace(run, speed=s.speed_kmh / 3.6)
+    if s.speed_kmh is not None:           # without a duration: the default run's distance
+        run = replace(run, speed=s.speed_kmh / 3.6,
+                      duration=same_distance_duration(run.duration, run.speed, s.speed_kmh / 3.6))
     if s.duration_s is not None:
         run = replace(run, duration=s.duration_s)
     base = integrate.Options()

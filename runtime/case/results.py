@@ -182,6 +182,38 @@ def check_output(folder: Path, need_bytes: int = 0) -> None:
                           f"{free / 1e6:.1f} MB free on its disk")
 
 
+#: The files of a saved case folder (write_files), beside its figures (fig*.png, .pdf, .csv).
+RESULT_FILES = frozenset({"summary.json", "timeseries.npz", "bands.csv", "summary.csv",
+                          "maxima.csv"})
+
+
+def _result_entry(p: Path) -> bool:
+    return p.is_file() and not p.is_symlink() and (
+        p.name in RESULT_FILES or p.name.startswith("fig") and p.suffix in (".png", ".pdf", ".csv"))
+
+
+def check_replaceable(folder: Path) -> None:
+    """Refuse (OutputError) to replace a folder the user named unless it is absent, empty, or a
+    saved case folder and nothing else: a folder holding anything else (other files, other
+    results, subfolders) is never deleted, nor is the current folder.
+
+    >>> check_replaceable(Path("results/case4-mine"))      # doctest: +SKIP
+    """
+    folder = Path(folder)
+    check_output(folder)
+    if not folder.exists():
+        return
+    if folder.resolve() == Path.cwd().resolve():
+        raise OutputError(folder, "is the current folder: not replaced (save into a subfolder)")
+    entries = sorted(folder.iterdir())
+    if not entries or check_saved(folder) != (None, None) and all(map(_result_entry, entries)):
+        return
+    other = [p.name + ("/" if p.is_dir() else "") for p in entries if not _result_entry(p)]
+    shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")
+    raise OutputError(folder, f"holds {shown or 'files'}, not only a saved result: not replaced "
+                              f"(save into a new or empty folder)")
+
+
 def tagged_folder(root: Path, name: str, key: str) -> Path:
     """Where the command line keeps a case's result: ``root/<name>/<key>/``."""
     return Path(root) / name / key

@@ -79,6 +79,7 @@ def run_frf(args) -> int:
     from fstdyn.runtime.report import frf as report_frf
     dynamics.check_load(args.load)
     case = Case.from_settings(case_files.apply_flags(case_files.resolve(args.case), args))
+    dynamics.check_x_front(case, args.x_front)
     if not args.quiet:
         print(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()}; "
               f"{case.model_text()})", file=sys.stderr, flush=True)
@@ -112,6 +113,8 @@ def run(args) -> int:
              for c in args.cases]
     dynamics.check_load(args.load)
     loads = [dynamics.check_load(k) for k in _loads(args.loads)]
+    for case in cases:
+        dynamics.check_x_front(case, args.x_front)
     reports, sweeps = {}, {}
     for case in cases:
         log(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()}; "

@@ -598,19 +598,23 @@ def zhai_sensitivity_accelerations(model: Model, p: np.ndarray, E: np.ndarray):
 
 
 def _diverged(model: Model, p: np.ndarray, x0: np.ndarray, opt: Options) -> str:
-    """Why Zhai's method diverged, in words: a dt of the user's is measured against the
-    stability limit (computed now, only when a run has diverged)."""
-    if not opt.dt:
-        return "DIVERGED (non-finite state) at the model's own step"
-    limit = zhai_stability_limit(model, p, x0)
+    """Why Zhai's method diverged, in words: its step against the stable step of the whole
+    model linearised at the start (every mode, not only the rail modes and wheels that set the
+    model's own step; computed now, only when a run has diverged)."""
+    limit = eigenvalue_limit(np.linalg.eigvals(model.ode_jacobian(0.0, x0, p)))
     own = zhai_step_for(limit, opt.dt_out)
-    if opt.dt > limit:
-        return (f"DIVERGED: dt = {opt.dt:.4g} s is above this model's stable step {limit:.4g} s "
-                f"(zhai_stability_limit); leave dt unset ({own:.4g} s here) or set it below "
-                f"{limit:.4g} s")
-    return (f"DIVERGED (non-finite state) although dt = {opt.dt:.4g} s is below the stable step "
-            f"{limit:.4g} s of the model linearised at the start: reduce dt, or leave it unset "
-            f"({own:.4g} s here)")
+    dt, whose = (opt.dt, f"dt = {opt.dt:.4g} s") if opt.dt else \
+        (zhai_dt(model, p, x0, opt.dt_out), "the model's own step")
+    if dt > limit:
+        what = (f"{whose} is above the stable step {limit:.4g} s of the whole model linearised "
+                f"at the start")
+        if not opt.dt:
+            what += " (the own step follows its rail modes and wheels; another part is stiffer)"
+        return (f"DIVERGED: {what}; set dt to {own:.4g} s (--dt, [integrator] dt) or use an "
+                f"implicit method (--method idas)")
+    return (f"DIVERGED (non-finite state) although {whose} ({dt:.4g} s) is below the stable step "
+            f"{limit:.4g} s of the model linearised at the start (a nonlinearity grew); reduce "
+            f"dt or use an implicit method (--method idas)")
 
 
 def simulate(model: Model, p: np.ndarray, x0: np.ndarray, t0: float, duration: float,

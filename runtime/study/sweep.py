@@ -197,7 +197,8 @@ def point_config(sw: Sweep, i: int, seed: int | None = None) -> case_config.Case
     run = base.run
     if "speed_kmh" in pt:            # same travel distance as the base run: T scales with 1/v
         v = case_files.positive("speed_kmh", pt["speed_kmh"], f"sweep point {i}", "km/h") / 3.6
-        run = replace(run, speed=v, duration=run.duration * run.speed / v)
+        run = replace(run, speed=v, duration=case_files.same_distance_duration(run.duration,
+                                                                               run.speed, v))
     return replace(base, case="point", isolator={"Kv": g.Kv, "alpha": g.alpha, "L": g.L,
                                                  "l_hat": g.l_hat},
                    overrides=over, run=run,
