@@ -201,7 +201,7 @@ def test_save_and_load_round_trip_with_provenance(result4, tmp_path):
 def test_save_replaces_a_saved_result_but_never_deletes_anything_else(result4, tmp_path,
                                                                         monkeypatch):
     folder = result4.save(tmp_path / "r")
-    result4.figures(folder)
+    (folder / "fig12_displacement.png").write_bytes(b"")    # as Result.figures names them
     assert result4.save(folder) == folder                # a saved case folder: replaced
     assert fstdyn.load(folder).key == result4.key
     mine = tmp_path / "mine"
