@@ -148,4 +148,4 @@ def test_wheel_runs_from_another_folder_and_writes_nothing_into_site_packages(tm
                    cwd=work, env=env).stdout.strip()
     assert Path(located).is_relative_to(purelib)                # the wheel, not this checkout
     assert list((home / ".cache" / "fstdyn" / "generated").glob("isolator-*/manifest.json"))
-    assert (work / "q" / "qzs_groups.csv").is_file()
+    assert (work / "q" / "qzs" / "latest" / "qzs_groups.csv").is_file()

@@ -54,6 +54,8 @@ BAD_FLAGS = [
     ({"alpha": None}, ["--alpha", "(missing)", "required"]),
     ({"L": None}, ["--L", "(missing)", "required"]),
     ({"l_hat": None}, ["--l-hat", "(missing)", "required"]),
+    ({"Kv": "1e7"}, ["--Kv", "1e+07", "<= 1000 kN/mm", "N/m"]),      # plausible, as in a case file
+    ({"L": "0.01"}, ["--L", "0.01", "0.1 mm <="]),
 ]
 
 
@@ -154,9 +156,9 @@ def test_console_script_exit_status_and_no_traceback(tmp_path):
 
 @pytest.mark.slow
 def test_default_run_writes_table_csv_markdown_and_figures(capsys, tmp_path):
-    out_dir = tmp_path / "qzs"
-    rc, out, err = run_cli(["qzs", "--out", str(out_dir)], capsys)
+    rc, out, err = run_cli(["qzs", "--out", str(tmp_path)], capsys)
     assert rc == 0, err
+    out_dir = tmp_path / "qzs" / "latest"
     for stem in ("fig02_table1_cases1-3", "fig03_table1_cases3-5", "fig04_table1_cases5-10",
                  "fig06_table4_cases1-5"):
         png, pdf = out_dir / f"{stem}.png", out_dir / f"{stem}.pdf"
@@ -185,11 +187,12 @@ def test_default_run_writes_table_csv_markdown_and_figures(capsys, tmp_path):
 
 def test_user_groups_file_flags_and_aliases(capsys, tmp_path):
     path = write(tmp_path, GOOD_TOML)
-    out_dir = tmp_path / "o"
     rc, out, err = run_cli(["qzs", "m1", "steel8", "T4-4", "--groups-file", path,
                             *flags(), "--name", "flagged",
-                            "--limit", "2.5", "--mass", "3000", "--out", str(out_dir)], capsys)
+                            "--limit", "2.5", "--mass", "3000", "--out", str(tmp_path / "o")],
+                           capsys)
     assert rc == 0, err
+    out_dir = tmp_path / "o" / "qzs" / "latest"
     with open(out_dir / "qzs_groups.csv", newline="") as fh:
         rows = {r["group"]: r for r in csv.DictReader(fh)}
     assert list(rows) == ["mine", "steel8", "case4", "flagged"]
@@ -205,7 +208,18 @@ def test_groups_file_alone_evaluates_its_groups(capsys, tmp_path):
                             str(tmp_path)], capsys)
     assert rc == 0, err
     assert "mine" in out and "steel8" in out and "T1-1 " not in out
-    assert not list(tmp_path.glob("*.png"))
+    assert not list(tmp_path.rglob("*.png"))
+
+
+def test_two_selections_are_two_folders_never_mixed(capsys, tmp_path):
+    folders = []
+    for argv in (["table1"], ["table4"], ["table4", "--limit", "2.5"]):
+        assert run_cli(["qzs", *argv, "--no-plots", "--out", str(tmp_path)], capsys)[0] == 0
+        folders.append((tmp_path / "qzs" / "latest").resolve())
+    assert len(set(folders)) == 3
+    with open(folders[1] / "qzs_groups.csv", newline="") as fh:
+        assert [r["group"] for r in csv.DictReader(fh)] == [f"case{i}" for i in range(1, 6)]
+    assert (folders[1] / "provenance.json").is_file()
 
 
 def test_sets_and_help(capsys, tmp_path):

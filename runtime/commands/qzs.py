@@ -45,7 +45,8 @@ def register(subparsers) -> None:
     p.add_argument("--mass", type=float, default=DEFAULT_MASS, metavar="kg",
                    help=f"supported mass per isolator, kg (default {DEFAULT_MASS:g}: half slab "
                         f"1.6 x 0.5 x 6 m at 2500 kg/m^3 over 5 isolators)")
-    p.add_argument("--out", default="results/qzs", metavar="DIR", help="output folder (default results/qzs)")
+    p.add_argument("--out", default="results", metavar="DIR",
+                   help="results folder (default: results); written to DIR/qzs/<key>/")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(func=run)
 
@@ -69,6 +70,10 @@ def select(args) -> list[Group]:
         flag_group = make_group(
             args.name, *flag_vals, source="command-line flags", where="command-line flags",
             labels={"Kv": "--Kv", "alpha": "--alpha", "L": "--L", "l_hat": "--l-hat"})
+        from fstdyn.runtime.case.files import plausible        # as a case file's values are
+        for key, flag, v in (("Kv_kN_per_mm", "--Kv", args.Kv), ("L_mm", "--L", args.L)):
+            if v is not None:
+                plausible(key, v, flag, "command-line flags")
         allg = allg.merged(GroupSet([flag_group], origin="command-line flags"))
     if args.groups:
         chosen = [g for name in args.groups for g in allg.resolve(name)]
@@ -99,17 +104,25 @@ def run(args) -> int:
     evs = [evaluate(g, limit, mass, K_ref) for g in groups]
     print(format_table(evs))
 
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        written = [write_csv(evs, out / "qzs_groups.csv")]
-        md = out / "qzs_groups.md"
-        md.write_text(format_markdown(evs), encoding="utf-8")
-        written.append(md)
+    from fstdyn.runtime.case.results import check_output
+    from fstdyn.running import comparison_key, write_keyed
+    check_output(Path(args.out))
+    record = {g.name: {"Kv_N_per_m": g.Kv, "alpha": g.alpha, "L_m": g.L, "l_hat": g.l_hat,
+                       "source": g.source} for g in groups}
+    key = comparison_key([repr(list(record.items())), repr((limit, mass))])
+    written: list[str] = []
+
+    def write(tmp: Path) -> None:
+        files = [write_csv(evs, tmp / "qzs_groups.csv"), tmp / "qzs_groups.md"]
+        files[1].write_text(format_markdown(evs), encoding="utf-8")
         if not args.no_plots:
             from fstdyn.runtime.report.qzs_figures import write_figures
-            written += write_figures(evs, curves(evs), out)
+            files += write_figures(evs, curves(evs), tmp)
+        written.extend(Path(f).name for f in files)
+    try:                    # DIR/qzs/<key>/: another selection never mixes with this one
+        folder = write_keyed(args.out, "qzs", key, write, record, limit_m=limit, mass_kg=mass)
     except OSError as exc:
-        raise FileInputError(out, f"cannot write output ({exc.strerror or exc})") from None
+        raise FileInputError(args.out, f"cannot write output ({exc.strerror or exc})") from None
+    written = [str(folder / name) for name in written]
     print("\nWrote:\n" + "\n".join(f"  {p}" for p in written))
     return 0
