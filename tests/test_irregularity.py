@@ -294,9 +294,18 @@ def test_plot_profile_writes_png_and_pdf(tmp_path):
 def test_a_profile_header_unit_is_honoured(header, sx, se, tmp_path):
     p = tmp_path / "p.csv"
     sep = ";" if ";" in header else "\t" if "\t" in header else ","
-    p.write_text(header + "\n" + "".join(f"{i}{sep}{0.5 * (i % 2)}\n" for i in range(1, 6)))
+    p.write_text(header + "\n" + "".join(f"{i}{sep}{0.05 * (i % 2)}\n" for i in range(1, 6)))
     x, eta = ir.load_csv(p)
-    assert np.allclose(x, np.arange(1, 6) * sx) and np.allclose(eta, 0.5 * (np.arange(1, 6) % 2) * se)
+    assert np.allclose(x, np.arange(1, 6) * sx) and np.allclose(eta, 0.05 * (np.arange(1, 6) % 2) * se)
+
+
+def test_a_profile_rougher_than_any_track_is_refused_naming_the_likely_unit(tmp_path):
+    p = tmp_path / "p.csv"
+    p.write_text("x,eta\n" + "".join(f"{i},{2000.0 * (i % 2)}\n" for i in range(1, 6)))
+    with pytest.raises(ir.FileInputError, match=r"up to 2000 mm, above 100 mm.*eta_um"):
+        ir.load_csv(p)
+    p.write_text("x,eta_um\n" + "".join(f"{i},{2000.0 * (i % 2)}\n" for i in range(1, 6)))
+    assert np.max(ir.load_csv(p)[1]) == pytest.approx(2e-3)
 
 
 @pytest.mark.parametrize("header, words", [("x_ft,eta_mm", ["x (position)", "'ft'"]),

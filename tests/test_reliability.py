@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import fstdyn
+from fstdyn.runtime.errors import InputError
 
 from fstdyn.runtime.case import results as case_results
 from fstdyn.runtime.case import run as case_run
@@ -526,3 +527,18 @@ def test_another_speed_keeps_the_runs_distance_unless_a_duration_is_given(tmp_pa
     cfg = run(speed=100.0, duration=7.0)[0]
     with pytest.raises(model_spec.SpecError, match=r"at 100 km/h at most 5.45 s\)$"):
         model_spec.validate_run(cfg.spec, cfg.run)
+
+
+def test_a_parameter_far_from_its_default_is_refused_and_one_farther_than_tenfold_noted(tmp_path):
+    from fstdyn.runtime.case import files as case_files
+    f = tmp_path / "c.toml"
+    for text, outcome in (("M_c = 25.44", "refused"), ("E_s = 35.0", "refused"),
+                          ("K_f = 1e9", "noted"), ("C_f = 0.0", "quiet"), ("t_s = 0.3", "quiet")):
+        f.write_text(f"[isolator]\nKv_kN_per_mm = 20\nalpha = 0\n[parameters]\n{text}\n")
+        name = text.split()[0]
+        if outcome == "refused":
+            with pytest.raises(InputError, match=rf"\[parameters\] {name} = .*another unit"):
+                case_files.from_file(str(f))
+            continue
+        notes = case_files.to_config(case_files.from_file(str(f)))[1]
+        assert any(n.startswith(f"[parameters] {name}") for n in notes) == (outcome == "noted")

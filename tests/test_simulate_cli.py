@@ -218,12 +218,12 @@ def test_snap_through_design_is_one_line_exit_1(work, tmp_path):
 
 
 def test_a_divergence_at_the_own_step_names_the_whole_models_stable_step(tmp_path):
-    """A very light slab (rho_s 2.5 kg/m^3, a slip for 2500) is stiffer than the rail modes
+    """A very light slab (rho_s 10 kg/m^3) is stiffer than the rail modes
     and wheels that set the own step: the failure gives the whole model's stable step."""
     f = tmp_path / "light.toml"
     f.write_text('[isolator]\nKv_kN_per_mm = 12.0\nalpha = 0\n[model.rail]\nn_modes = 130\n'
                  '[model.slab]\nn_slabs = 13\n[model.train]\nn_cars = 1\n[run]\n'
-                 'duration_s = 1.75\n[parameters]\nrho_s = 2.5\n')
+                 'duration_s = 1.75\n[parameters]\nrho_s = 10.0\n')
     rc, _, err = run(["simulate", f, "--out", tmp_path, "--no-plots", "--quiet"])
     assert rc == 1 and "Traceback" not in err
     assert "the model's own step is above the stable step" in err and "another part is stiffer" in err

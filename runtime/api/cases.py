@@ -288,7 +288,9 @@ class Case:
 
     def with_parameters(self, **values: float) -> "Case":
         """The case with track or vehicle parameters changed, by name, in SI (the names of
-        runtime/data/track.toml, e.g. ``Cv`` in N s/m, ``zeta_s`` -).
+        runtime/data/track.toml, e.g. ``Cv`` in N s/m, ``zeta_s`` -). Any finite positive value
+        (dampings also 0), unlike a case file's, which must lie within 300 times the default:
+        a script may decouple a part on purpose (``K_f=1e-6``: the slab alone).
 
         >>> Case.table4("case1").with_parameters(Cv=2400.0).config.overrides["Cv"]
         2400.0
@@ -298,7 +300,8 @@ class Case:
         for name, v in values.items():
             if name not in known:
                 raise InputError("parameter", name, f"one of {', '.join(known)}")
-            params[name] = case_files.parameter_value(name, v, "Case.with_parameters")
+            params[name] = case_files.parameter_value(name, v, "Case.with_parameters",
+                                                      plausible_only=False)
         return self._with(parameters=params)
 
     def reduced(self) -> "Case":

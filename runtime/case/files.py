@@ -273,19 +273,46 @@ def isolator_value(key: str, value, where: str | None = None, label: str | None 
     return plausible(key, v, label, where) if key in PLAUSIBLE else v
 
 
-def parameter_value(name: str, value, where: str, label: str | None = None) -> float:
-    """A physical parameter in SI: finite; >= 0 for dampings and damping ratios, else > 0;
-    `label` names it in the message (default: [parameters] name)."""
+def parameter_value(name: str, value, where: str, label: str | None = None,
+                    plausible_only: bool = True) -> float:
+    """A physical parameter in SI: finite; >= 0 for dampings and damping ratios, else > 0; and,
+    with plausible_only, within PARAMETER_FACTOR of its default (the typed inputs: case files,
+    sweeps); `label` names it in the message (default: [parameters] name)."""
     label = label or f"[parameters] {name}"
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise InputError(label, value, "a finite number (SI units)", where)
     v = float(value)
-    if name.startswith(("C_", "Cv", "zeta")):
+    damping = name.startswith(("C_", "Cv", "zeta"))
+    if damping:
         if v < 0:
             raise InputError(label, v, f"{name} >= 0 (SI units)", where)
     elif v <= 0:
         raise InputError(label, v, f"{name} > 0 (SI units)", where)
+    d = default_values().get(name, 0.0)
+    if (plausible_only and d > 0 and not (damping and v == 0)
+            and not d / PARAMETER_FACTOR <= v <= d * PARAMETER_FACTOR):
+        raise InputError(label, v, f"{d / PARAMETER_FACTOR:.4g} <= {name} <= "
+                         f"{d * PARAMETER_FACTOR:.4g} (SI units: within {PARAMETER_FACTOR:g} times "
+                         f"the default {d:g}; is it in another unit, t for kg, kN for N, GPa for "
+                         f"Pa?)", where)
     return v
+
+
+#: [parameters] values are refused beyond this factor of their default (a unit slip is 1000) and
+#: noted beyond USUAL_FACTOR of it.
+PARAMETER_FACTOR = 300.0
+USUAL_FACTOR = 10.0
+
+
+def unusual_parameters(values: dict) -> list[str]:
+    """Notes on [parameters] values (SI) more than USUAL_FACTOR from their defaults."""
+    out = []
+    for name, v in values.items():
+        d = default_values().get(name, 0.0)
+        if d > 0 and v > 0 and not d / USUAL_FACTOR <= v <= d * USUAL_FACTOR:
+            out.append(f"[parameters] {name} = {v:g} is {v / d:.3g} times its default {d:g} (SI "
+                       f"units): computed as given")
+    return out
 
 
 def check_table(label: str, t, allowed, where: str | None) -> dict:
@@ -573,7 +600,7 @@ def to_config(s: Settings, progress: bool = True) -> tuple[CaseConfig, list[str]
         usual["rtol"] = opt.rtol
     if s.isolator is not None:                    # a shipped group is usual by definition
         usual.update(Kv_kN_per_mm=s.isolator["Kv"] / KN_PER_MM, L_mm=s.isolator["L"] / MM)
-    notes += unusual(usual)
+    notes += unusual(usual) + unusual_parameters(s.parameters)
     # the isolator settled in SI here, once: a shipped group is not looked up again per use
     iso = s.isolator if s.isolator is not None else dict(zip(PARAMETERS, groups.shipped().get(
         s.group or s.name).params))

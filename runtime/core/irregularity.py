@@ -361,7 +361,18 @@ def load_csv(path):
     if len(xs) < 4:
         where = f" (last data line {last_line})" if last_line else ""
         raise FileInputError(p, f"only {len(xs)} data points{where}: at least 4 needed")
-    return np.array(xs) * sx, np.array(es) * se
+    eta = np.array(es) * se
+    peak = float(np.max(np.abs(eta)))
+    if peak > MAX_PROFILE_ETA:
+        raise FileInputError(p, f"an irregularity of up to {peak * 1e3:.4g} mm, above "
+                                f"{MAX_PROFILE_ETA * 1e3:g} mm: no track stays in service so rough "
+                                f"(FRA class 1 stays within a few tens of mm); is eta in µm where "
+                                f"mm is read? Name its unit in the header (e.g. 'x_m,eta_um')")
+    return np.array(xs) * sx, eta
+
+
+#: The largest |eta| (m) a measured profile may hold: above it the column's unit is wrong.
+MAX_PROFILE_ETA = 0.1
 
 
 def save_csv(path, x, eta) -> Path:
