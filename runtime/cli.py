@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import difflib
 import importlib
+import os
 import sys
 import warnings
 
@@ -46,6 +47,10 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise _UsageError(self.prog, f"{message} (see '{self.prog} --help')")
+
+
+#: The shell's status of a command whose output pipe closed (128 + SIGPIPE).
+EXIT_BROKEN_PIPE = 141
 
 
 def version_line() -> str:
@@ -101,6 +106,12 @@ def main(argv: list[str] | None = None) -> int:
         with warnings.catch_warnings():      # the commands report an incomplete run themselves
             warnings.simplefilter("ignore", IncompleteRunWarning)
             return int(args.func(args) or 0)
+    except BrokenPipeError:                 # the reader went away (`fstdyn qzs | head`)
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return EXIT_BROKEN_PIPE
     except (Exception, KeyboardInterrupt) as exc:
         known = describe(exc)
         if known is None:

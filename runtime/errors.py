@@ -12,6 +12,7 @@ with which exit status; `fstdyn.runtime.cli.main` uses it:
     RunError, OptimizeError (any FstdynError)          1   the run or optimisation failed
     StaleArtefactError (a stale or damaged artefact)   1   names the folder and what to do
     OSError (a full disk, a folder that vanished)      1   names the path and the cause
+    MemoryError (a model too large for the machine)    1   says what to make smaller
     KeyboardInterrupt (or an error it caused)          130
     anything else                                      None: a bug, its traceback shows
 
@@ -169,6 +170,9 @@ def describe(exc: BaseException) -> tuple[str, int] | None:
         return _stale_artefact(exc), EXIT_FAILURE
     if isinstance(exc, OSError):
         return os_error_line(exc), EXIT_FAILURE
+    if isinstance(exc, MemoryError):
+        return (f"out of memory ({one_line(exc) or 'MemoryError'}): the model or run is too large "
+                f"for this machine; fewer rail modes or slabs, or a shorter run"), EXIT_FAILURE
     return None
 
 

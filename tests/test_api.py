@@ -135,6 +135,9 @@ def test_simulate_returns_a_result_with_units_and_series(result4):
     assert r.summary["max_slab_mid_mm"] <= 1e3 * np.max(np.abs(z)) + 1e-9
     assert r.series("wheel_rail_force").shape == (r.t.size, 4)     # one car: four wheels
     assert r.unit("wheel_rail_force") == "N" and "mid-point" in r.describe("slab_displacement")
+    assert r.unit("max_slab_mid_mm") == "mm" and r.unit("Z_s") == "m"
+    with pytest.raises(InputError, match="unit of = 'nope'"):
+        r.unit("nope")
     with pytest.raises(InputError):
         r.series("no_such_series")
     assert [c["ok"] for c in r.safety] == [c["ok"] for c in r.summary["safety"]]

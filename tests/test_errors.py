@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import contextlib
 import io
+import os
 import json
 import shutil
 import subprocess
@@ -171,6 +172,9 @@ def test_an_interrupted_generation_leaves_nothing_a_later_one_keeps(tiny_store, 
      "error: no static equilibrium: snap-through"),
     (OptimizeError("no feasible start"), 1, "error: no feasible start"),
     (KeyboardInterrupt(), 130, "interrupted"),
+    (MemoryError("Unable to allocate 74.5 GiB"), 1, "error: out of memory (Unable to allocate "
+     "74.5 GiB): the model or run is too large for this machine; fewer rail modes or slabs, or "
+     "a shorter run"),
 ])
 def test_each_class_through_the_cli_is_one_line_with_its_status(exc, status, text, monkeypatch,
                                                                 tmp_path):
@@ -273,3 +277,12 @@ def test_a_weak_spec_is_one_note_line_not_a_python_warning(tmp_path, monkeypatch
     notes = [ln for ln in err.splitlines() if "resolves half-wavelengths" in ln]
     assert rc == 0 and len(notes) == 1 and notes[0].startswith("note: rail.n_modes = 4 "), err
     assert not [w for w in caught if "half-wavelengths" in str(w.message)]
+
+
+def test_a_closed_output_pipe_ends_quietly(monkeypatch, tmp_path):
+    def fail(args):
+        raise BrokenPipeError(32, "Broken pipe")
+    monkeypatch.setattr(simulate_command, "run_simulate", fail)
+    monkeypatch.setattr(os, "dup2", lambda *a: None)          # keep pytest's own stdout
+    rc, _, err = run_cli(["simulate", "case1", "--out", tmp_path])
+    assert rc == 141 and err == ""

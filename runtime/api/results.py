@@ -152,10 +152,19 @@ class Result:
         return [n for n, spec in SERIES.items() if spec[0] in have] + sorted(have)
 
     def unit(self, name: str) -> str:
-        """The SI unit of a series or the unit of a summary scalar."""
+        """The SI unit of a series or the unit of a summary scalar ('' for a dimensionless
+        one); InputError for a name that is neither.
+
+        >>> r.unit("slab_displacement"), r.unit("max_slab_mid_mm")        # doctest: +SKIP
+        ('m', 'mm')
+        """
         if name in SERIES:
             return SERIES[name][2]
-        return ARRAY_UNITS.get(name, UNITS.get(name, ""))
+        for table in (ARRAY_UNITS, UNITS):
+            if name in table:
+                return table[name]
+        raise InputError("unit of", name, f"a series ({', '.join(self.names())}), an array of "
+                         f"timeseries.npz or a summary scalar")
 
     def describe(self, name: str) -> str:
         """What a series holds."""

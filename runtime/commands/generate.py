@@ -73,7 +73,8 @@ def run(args) -> int:
     m, lay = model.manifest, model.layout
     path = artefact_path("model", spec)
     print(f"model artefact: {path}  ({'found' if existed else 'generated'} in {dt:.1f} s)")
-    print(f"  generation time    {m.generation_seconds:.1f} s")
+    print(f"  derivation         {m.generation_seconds:.1f} s when generated (SymPy and CasADi; "
+          f"the rest of a generation compiles the C)")
     print(f"  size on disk       {_size(path) / 1e6:.1f} MB")
     print(f"  states             {lay.n_states} ({lay.n_rail_modes} rail modes, "
           f"{lay.n_slabs} slabs × {lay.modes_per_slab} modes, {lay.n_cars} cars × 10 DOF) "

@@ -56,7 +56,7 @@ def register(sub) -> None:
     e = sub.add_parser(
         "ensemble", help="N irregularity seeds per case: statistics and confidence intervals",
         description="Simulate every case on N seeded irregularity samples (the same seeds for "
-                    "every case) and report mean, standard deviation and 95 %% confidence "
+                    "every case) and report mean, standard deviation and 95 % confidence "
                     "intervals of every metric and of the changes against the baseline.")
     e.add_argument("cases", nargs="+", metavar="CASE",
                    help="case1..case5, another shipped group, or a TOML case file")
