@@ -285,6 +285,8 @@ def test_qzs_law_steel_spring_is_linear_and_qzs_matches_the_closed_form():
     K = Kv + alpha * Kv * (1.0 - L * l**2 / (x**2 + l**2) ** 1.5)          # dF/dx
     Kq = fstdyn.qzs.stiffness(x, Kv=Kv, alpha=alpha, L=L, l_hat=l_hat)
     assert np.allclose(Kq, K, rtol=1e-12)
+    with pytest.raises(InputError, match=r"^Kv = -1: allowed Kv > 0 N/m"):   # as passed, in SI
+        fstdyn.qzs.force(x, Kv=-1, alpha=alpha, L=L, l_hat=l_hat)
     ev = fstdyn.qzs.evaluate("case4")
     assert ev.usable and ev.K0 == pytest.approx(Kq[3], rel=1e-12)
     assert not fstdyn.qzs.evaluate(fstdyn.Case.table4("case4").with_isolator(l_hat=0.3)).usable

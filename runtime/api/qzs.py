@@ -15,12 +15,16 @@ array([...])
 """
 from __future__ import annotations
 
+import math
+import numbers
+
 import numpy as np
 
 from fstdyn.runtime.core import groups
 from fstdyn.runtime.core import isolator as core_isolator
 from fstdyn.runtime.core.groups import MM
 from fstdyn.runtime.core.isolator import DEFAULT_MASS, Evaluation
+from fstdyn.runtime.errors import InputError
 
 from .cases import Case
 
@@ -28,6 +32,9 @@ __all__ = ["force", "stiffness", "evaluate", "Evaluation", "DEFAULT_MASS"]
 
 
 def _group(Kv: float, alpha: float, L: float, l_hat: float) -> groups.Group:
+    for name, v, unit in (("Kv", Kv, "N/m"), ("L", L, "m")):      # named as the caller gave them
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and v > 0):
+            raise InputError(name, v, f"{name} > 0 {unit} (a finite number, SI)")
     return groups.make_group("law", Kv / groups.KN_PER_MM, alpha, L / MM, l_hat,
                              source="Python API")
 
