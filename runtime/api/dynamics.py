@@ -155,7 +155,8 @@ def write_modes(reports: dict[str, ModalReport], sweeps: dict[str, list[ModalRep
     >>> folder = dynamics.write_modes(reports, sweeps, cases, "results")   # doctest: +SKIP
     """
     cases = list(cases)
-    points = {n: {"load_factor": r.load_factor, "x_front_m": r.x_front_m} for n, r in reports.items()}
+    points = {n: {"load_factor": r.load_factor, "x_front_m": r.x_front_m}
+              for n, r in reports.items()}
     key = comparison_key([c.key for c in cases] + [repr(sorted(points.items()))] + [repr(sorted(
         (n, [r.load_factor for r in rs], [r.x_front_m for r in rs]) for n, rs in sweeps.items()))])
 

@@ -33,7 +33,8 @@ __all__ = ["force", "stiffness", "evaluate", "Evaluation", "DEFAULT_MASS"]
 
 def _group(Kv: float, alpha: float, L: float, l_hat: float) -> groups.Group:
     for name, v, unit in (("Kv", Kv, "N/m"), ("L", L, "m")):      # named as the caller gave them
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and v > 0):
+        real = isinstance(v, numbers.Real) and not isinstance(v, bool)
+        if not (real and math.isfinite(v) and v > 0):
             raise InputError(name, v, f"{name} > 0 {unit} (a finite number, SI)")
     return groups.make_group("law", Kv / groups.KN_PER_MM, alpha, L / MM, l_hat,
                              source="Python API")
