@@ -11,10 +11,12 @@ import pytest
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
-@pytest.mark.parametrize("script, outputs", [
-    ("isolator_design_space.py", ["isolator_design_space.png"]),
+@pytest.mark.parametrize("script, outputs", [      # make test runs one, make test-all all
+    pytest.param("isolator_design_space.py", ["isolator_design_space.png"],
+                 marks=pytest.mark.slow),
     ("case1_vs_case4.py", ["case1_vs_case4_slab_displacement.png"]),
-    ("stiffness_sweep.py", ["stiffness_sweep.csv", "stiffness_sweep.png"]),
+    pytest.param("stiffness_sweep.py", ["stiffness_sweep.csv", "stiffness_sweep.png"],
+                 marks=pytest.mark.slow),
 ])
 def test_example_runs(script, outputs, tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg"}

@@ -405,6 +405,7 @@ def test_bands_from_few_fft_bins_are_drawn_open_with_one_legend_entry():
     plt.close(fig)
 
 
+@pytest.mark.slow            # make test-all: drawing every figure twice
 def test_case_figures_side_by_side_are_the_serial_ones(tmp_path):
     """Drawn in two forked processes, the figures are the same files as drawn one after the
     other in this one: the same paths, in the same order, the CSVs byte for byte."""

@@ -117,7 +117,7 @@ def test_dae_derivatives_match_central_differences_and_ode(one_car_model):
 
 
 @pytest.mark.filterwarnings("ignore:rail.n_modes = .* resolves:UserWarning")
-@pytest.mark.parametrize("layout", ["uniform", "table3"])
+@pytest.mark.parametrize("layout", ["uniform", pytest.param("table3", marks=pytest.mark.slow)])
 def test_slab_acceleration_output_is_the_odes_slab_accelerations(one_car_model, layout):
     """The outputs' A_s (from the observed slab's own columns of A, generator/assemble.py
     slab_accelerations) is the slab mode shapes at the output points times the observed slab's
