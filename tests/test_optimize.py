@@ -253,9 +253,9 @@ def test_optimize_command_static(fstdyn, tmp_path, capsys):
     assert "K(x_op)" in err and "iter" in err                   # one line per Ipopt iteration
     assert re.search(r"iter +0 .* Kv [0-9.]+ kN/mm", err) and "report failed" not in err
     assert "9.3333" in out
-    r = json.loads((tmp_path / "lin" / "latest" / "result.json").read_text())
+    r = json.loads((tmp_path / "optimize_lin" / "latest" / "result.json").read_text())
     assert r["success"] and r["optimum"]["values"]["Kv"] == pytest.approx(28e3 / LIMIT)
-    assert (tmp_path / "lin" / "latest" / "stiffness.png").is_file()
+    assert (tmp_path / "optimize_lin" / "latest" / "stiffness.png").is_file()
     assert "results in" in out and "result.json, report.txt, stiffness.png" in out
     prov = r["provenance"]
     assert prov["fstdyn"] == provenance.version() and prov["commit"] == provenance.git_commit()
@@ -289,7 +289,7 @@ def test_optimize_api_returns_the_result_and_its_files(tmp_path):
                     'alpha = 0.0\n[operating_point]\nF_op_kN = 15.0\n')
     res = studies.optimize(spec, out=tmp_path, plots=False, progress=False)
     assert isinstance(res, optimize_static.StaticResult) and res.ok
-    assert res.folder.parent == tmp_path / "lin" and (tmp_path / "lin" / "latest").resolve() == res.folder.resolve() and res.files == ["result.json", "report.txt"]
+    assert res.folder.parent == tmp_path / "optimize_lin" and (tmp_path / "optimize_lin" / "latest").resolve() == res.folder.resolve() and res.files == ["result.json", "report.txt"]
     assert "9.3333" in (res.folder / "report.txt").read_text()
     with pytest.raises(InputError, match="max_iter"):
         studies.optimize(spec, out=tmp_path, max_iter=0)
@@ -309,7 +309,7 @@ def test_optimize_command_dynamic_records_model_run_and_integrator(fstdyn, tmp_p
     out, err = capsys.readouterr()
     assert "note: rail.n_modes = 40" in err and "iter   1" not in err
     assert "results in" in out and "result.json, report.txt" in out
-    r = json.loads((tmp_path / "dynamic_tiny" / "latest" / "result.json").read_text())
+    r = json.loads((tmp_path / "optimize_dynamic_tiny" / "latest" / "result.json").read_text())
     assert r["ipopt"]["iter_count"] == 1
     conf = r["provenance"]["configuration"]
     assert conf["optimisation"] == "dynamic" and conf["problem"]["max_iter"] == 1

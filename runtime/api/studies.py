@@ -303,7 +303,8 @@ def optimize(path: str | Path, out: str | Path = "results", plots: bool = True,
         extras = {**extras, "full_model": False}
     iterations = _err if progress else None
     config = optimize_results.configuration(kind, name, prob, extras)
-    folder = study_folder(out, name, {k: v for k, v in config.items() if k != "file"})
+    folder = study_folder(out, f"optimize_{name}",      # never a case's folder
+                          {k: v for k, v in config.items() if k != "file"})
     check_study_output(folder)
     if kind == "static":
         res = optimize_static.solve_static(prob, progress=iterations, log=_err)
@@ -369,7 +370,7 @@ def gradient_check(path: str | Path, out: str | Path = "results") -> dict:
     >>> gradient_check("runtime/data/optimize_dynamic_tiny.toml")["max_relative_error"]  # doctest: +SKIP
     """
     kind, name, prob, extras = _load(path, None)
-    check_study_output(study_folder(out, name + "_gradient_check", {}))
+    check_study_output(study_folder(out, f"optimize_{name}_gradient_check", {}))
     if kind != "dynamic":
         raise InputError("kind", kind, "\"dynamic\" for a sensitivity check (a static "
                          "optimisation simulates nothing)", f"file {str(path)!r}")
@@ -377,7 +378,7 @@ def gradient_check(path: str | Path, out: str | Path = "results") -> dict:
     ev = optimize_dynamic.DynamicEvaluator(prob, log=_err)
     chk = optimize_dynamic.sensitivity_check(ev)
     config = optimize_results.configuration(kind, name, prob, extras)
-    folder = study_folder(out, name + "_gradient_check",
+    folder = study_folder(out, f"optimize_{name}_gradient_check",
                           {k: v for k, v in config.items() if k != "file"})
     written = optimize_results.write_gradient_check(folder, chk, config)
     mark_latest(folder)

@@ -44,7 +44,7 @@ def register(sub) -> None:
                                           "design spec (case, limit_mm, ...)")
     p.add_argument("--no-verify", action="store_true", help="skip the time-domain check")
     commands_options.add_output_flags(
-        p, out_help="results folder (default: results); writes DIR/<name>/<key>/",
+        p, out_help="results folder (default: results); writes DIR/design_<name>/<key>/",
         plots_help="tables only", quiet_help="no progress lines")
     p.set_defaults(func=run)
 
@@ -98,7 +98,8 @@ def run(args) -> int:
     from fstdyn.runtime.case.results import check_output
     from fstdyn.runtime.report.design import design_text, tradeoff_markdown
     kw = read(args.spec)
-    name = kw.pop("name")
+    name = kw.pop("name")                     # design_...: never a case's folder
+    name = name if name.startswith("design") else f"design_{name}"
     if args.no_verify:
         kw["verify"] = False
     check_output(Path(args.out) / name)
