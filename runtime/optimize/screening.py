@@ -200,7 +200,8 @@ def screen(obj: TransmittedForce, design: Design, limit: float = 3.0 * MM,
                   iterations=int(st.get("iter_count", 0)), wall_s=time.perf_counter() - t0)
         runs.append(r)
         if log:
-            log(f"start {k + 1}/{n_starts}: {r.start} -> {r.end}, J {r.objective_dB:.3f} dB, "
+            log(f"start {k + 1}/{n_starts}: {_text(r.start)} -> {_text(r.end)}, "
+                f"J {r.objective_dB:.3f} dB, "
                 f"deflection {r.deflection_mm:.3f} mm, {r.status} ({r.iterations} it, "
                 f"{r.wall_s:.0f} s)")
     res = Screening(limit=limit, starts=runs, wall_s=time.perf_counter() - t_all)
@@ -217,3 +218,8 @@ def _distinct(design: Design, a: dict, b: dict, tol: float = 1e-3) -> bool:
     if a["alpha"] < tol and b["alpha"] < tol:
         names = tuple(n for n in names if n == "Kv")
     return any(abs(a[n] - b[n]) / NLP_SCALE[n] > tol for n in names)
+
+
+def _text(values: dict) -> str:
+    """A design in user units for a progress line: 'Kv_kN_per_mm 12.3, alpha 0.456, ...'."""
+    return ", ".join(f"{k} {v:.4g}" for k, v in values.items())
