@@ -522,6 +522,8 @@ def test_another_speed_keeps_the_runs_distance_unless_a_duration_is_given(tmp_pa
     assert run(speed=100.0, reduced=True)[0].run.duration == pytest.approx(1.75 * 0.8)
     assert fstdyn.Case.table4("case1").with_run(speed_kmh=120.0).config.run.duration == \
         pytest.approx(6.5 * 80 / 120)
+    assert fstdyn.Case.table4("case1").reduced().with_run(speed_kmh=100.0).config.run.duration \
+        == pytest.approx(1.4)                                  # the reduced run's distance
     # too long for the rail: the message gives the longest run at that speed
     from fstdyn.generated import spec as model_spec
     cfg = run(speed=100.0, duration=7.0)[0]

@@ -230,14 +230,20 @@ class Case:
         return self._with(model=model)
 
     def with_run(self, *, speed_kmh: float | None = None, duration_s: float | None = None) -> "Case":
-        """The case at another train speed (km/h) or simulated time (s).
+        """The case at another train speed (km/h) or simulated time (s). Another speed without a
+        duration keeps the run's distance (the duration scales with 1 / speed), as --speed does.
 
         >>> Case.table4("case1").with_run(speed_kmh=120.0).config.run.speed
         33.333333333333336
         """
         out = {}
+        s = self._settings
         if speed_kmh is not None:
             out["speed_kmh"] = case_files.speed_kmh("speed_kmh", speed_kmh)
+            if duration_s is None and s.duration_s is not None:
+                was = s.speed_kmh if s.speed_kmh is not None else self.config.run.speed * 3.6
+                out["duration_s"] = case_files.same_distance_duration(s.duration_s, was,
+                                                                      out["speed_kmh"])
         if duration_s is not None:
             out["duration_s"] = case_files.positive("duration_s", duration_s, unit="s")
         return self._with(**out)
