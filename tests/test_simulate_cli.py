@@ -224,9 +224,10 @@ def test_a_divergence_at_the_own_step_names_the_whole_models_stable_step(tmp_pat
     f.write_text('[isolator]\nKv_kN_per_mm = 12.0\nalpha = 0\n[model.rail]\nn_modes = 130\n'
                  '[model.slab]\nn_slabs = 13\n[model.train]\nn_cars = 1\n[run]\n'
                  'duration_s = 1.75\n[parameters]\nrho_s = 10.0\n')
-    rc, _, err = run(["simulate", f, "--out", tmp_path, "--no-plots", "--quiet"])
+    rc, _, err = run(["simulate", f, "--out", tmp_path, "--no-plots"])
     assert rc == 1 and "Traceback" not in err
     assert "the model's own step is above the stable step" in err and "another part is stiffer" in err
+    assert "light: incomplete (the integration failed); results in" in err
 
 
 def test_integration_failure_is_kept_and_reported(work, tmp_path):

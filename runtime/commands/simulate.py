@@ -93,7 +93,8 @@ def _announce(args):
             print(f"{res.name}: reusing the saved result in {res.folder} (same configuration, "
                   f"key {res.key}); --force simulates again")
         elif not args.quiet:
-            print(f"{res.name}: done; results in {res.folder}", file=sys.stderr, flush=True)
+            what = "done" if res.complete else "incomplete (the integration failed)"
+            print(f"{res.name}: {what}; results in {res.folder}", file=sys.stderr, flush=True)
     return on_result
 
 
