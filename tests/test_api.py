@@ -201,8 +201,8 @@ def test_save_and_load_round_trip_with_provenance(result4, tmp_path):
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # no temporary left
 
 
-def test_save_replaces_a_saved_result_but_never_deletes_anything_else(result4, tmp_path,
-                                                                        monkeypatch):
+def test_save_replaces_a_saved_result_but_never_deletes_anything_else(result4, reduced4,
+                                                                        tmp_path, monkeypatch):
     folder = result4.save(tmp_path / "r")
     (folder / "fig12_displacement.png").write_bytes(b"")    # as Result.figures names them
     assert result4.save(folder) == folder                # a saved case folder: replaced
@@ -224,6 +224,14 @@ def test_save_replaces_a_saved_result_but_never_deletes_anything_else(result4, t
     with pytest.raises(fstdyn.OutputError, match="the current folder"):
         result4.save(".")
     assert (tmp_path / "afile").read_text() == "x" and (folder / "notes.txt").exists()
+    kept = result4.save(tmp_path / "kept")                  # another key's result: kept
+    seed7 = fstdyn.simulate(reduced4.with_irregularity(seed=7))
+    with pytest.raises(fstdyn.OutputError, match="another configuration"):
+        seed7.save(kept)
+    assert fstdyn.load(kept).key == result4.key
+    (tmp_path / "link").symlink_to(kept, target_is_directory=True)
+    with pytest.raises(fstdyn.OutputError, match="is a link"):
+        result4.save(tmp_path / "link")
 
 
 def test_simulate_with_out_reuses_by_key(reduced4, tmp_path):

@@ -201,12 +201,13 @@ class Result:
     def save(self, folder: str | Path) -> Path:
         """Write summary.json, timeseries.npz and the CSV tables into `folder`, atomically;
         returns it. A folder already there is replaced (only once the new one is whole) if it
-        is empty or a saved case folder and nothing else; one holding anything else is
-        refused (OutputError), never deleted.
+        is empty or holds this configuration's saved result (same key) and nothing else; one
+        holding anything else, another key's result or a link is refused (OutputError), never
+        deleted.
 
         >>> r.save("results/case4-mine")          # doctest: +SKIP
         """
-        case_results.check_replaceable(Path(folder))
+        case_results.check_replaceable(Path(folder), str(self.key))
         self.folder = case_results.save(self._raw, Path(folder))
         return self.folder
 

@@ -192,21 +192,30 @@ def _result_entry(p: Path) -> bool:
         p.name in RESULT_FILES or p.name.startswith("fig") and p.suffix in (".png", ".pdf", ".csv"))
 
 
-def check_replaceable(folder: Path) -> None:
+def check_replaceable(folder: Path, key: str) -> None:
     """Refuse (OutputError) to replace a folder the user named unless it is absent, empty, or a
-    saved case folder and nothing else: a folder holding anything else (other files, other
-    results, subfolders) is never deleted, nor is the current folder.
+    saved case folder of the same configuration `key` (or a damaged one) and nothing else: a
+    folder holding anything else (other files, other results, subfolders, another key's result)
+    is never deleted, nor is a link (`latest`) or the current folder.
 
-    >>> check_replaceable(Path("results/case4-mine"))      # doctest: +SKIP
+    >>> check_replaceable(Path("results/case4-mine"), result.summary["key"])   # doctest: +SKIP
     """
     folder = Path(folder)
+    if folder.is_symlink():
+        raise OutputError(folder, "is a link (such as latest): not replaced (save into a "
+                                  "folder of its own)")
     check_output(folder)
     if not folder.exists():
         return
     if folder.resolve() == Path.cwd().resolve():
         raise OutputError(folder, "is the current folder: not replaced (save into a subfolder)")
     entries = sorted(folder.iterdir())
-    if not entries or check_saved(folder) != (None, None) and all(map(_result_entry, entries)):
+    saved, damage = check_saved(folder)
+    if saved is not None and str(saved.summary.get("key")) != key:
+        raise OutputError(folder, f"holds the saved result of another configuration (key "
+                                  f"{saved.summary.get('key')}): not replaced (save into a new "
+                                  f"or empty folder)")
+    if not entries or (saved is not None or damage) and all(map(_result_entry, entries)):
         return
     other = [p.name + ("/" if p.is_dir() else "") for p in entries if not _result_entry(p)]
     shown = ", ".join(other[:3]) + (f" and {len(other) - 3} more" if len(other) > 3 else "")

@@ -22,6 +22,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.statics import StaticError
 from fstdyn.runtime.optimize.design import (NLP_SCALE, USER, Design, point_name, user_value)
@@ -188,7 +189,10 @@ def screen(obj: TransmittedForce, design: Design, limit: float = 3.0 * MM,
     for k, s in enumerate(starts[:n_starts]):
         w0 = np.clip(np.array(s, float)[idx], lbx, ubx)
         t0 = time.perf_counter()
-        sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        with case_run.interrupts_noted() as ctrl_c:    # Ipopt would take it for a failed start
+            sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        if ctrl_c.seen:
+            raise KeyboardInterrupt
         st = solver.stats()
         x = np.array(sol["x"]).ravel()
         v = design.unscaled(x)
