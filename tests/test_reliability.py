@@ -535,11 +535,13 @@ def test_a_parameter_far_from_its_default_is_refused_and_one_farther_than_tenfol
     from fstdyn.runtime.case import files as case_files
     f = tmp_path / "c.toml"
     for text, outcome in (("M_c = 25.44", "refused"), ("E_s = 35.0", "refused"),
+                          ("zeta_s = 2.0", "refused"), ("Cv = 1.0", "refused"),
                           ("K_f = 1e9", "noted"), ("C_f = 0.0", "quiet"), ("t_s = 0.3", "quiet")):
         f.write_text(f"[isolator]\nKv_kN_per_mm = 20\nalpha = 0\n[parameters]\n{text}\n")
         name = text.split()[0]
         if outcome == "refused":
-            with pytest.raises(InputError, match=rf"\[parameters\] {name} = .*another unit"):
+            with pytest.raises(InputError, match=rf"\[parameters\] {name} = .*(another unit|"
+                                                 rf"0.02 for 2 %)"):
                 case_files.from_file(str(f))
             continue
         notes = case_files.to_config(case_files.from_file(str(f)))[1]

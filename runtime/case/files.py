@@ -289,12 +289,14 @@ def parameter_value(name: str, value, where: str, label: str | None = None,
     elif v <= 0:
         raise InputError(label, v, f"{name} > 0 (SI units)", where)
     d = default_values().get(name, 0.0)
+    if plausible_only and name.startswith("zeta") and v > 1:
+        raise InputError(label, v, f"0 <= {name} <= 1 (a damping ratio: 0.02 for 2 %)", where)
     if (plausible_only and d > 0 and not (damping and v == 0)
             and not d / PARAMETER_FACTOR <= v <= d * PARAMETER_FACTOR):
-        raise InputError(label, v, f"{d / PARAMETER_FACTOR:.4g} <= {name} <= "
-                         f"{d * PARAMETER_FACTOR:.4g} (SI units: within {PARAMETER_FACTOR:g} times "
-                         f"the default {d:g}; is it in another unit, t for kg, kN for N, GPa for "
-                         f"Pa?)", where)
+        raise InputError(label, v, f"{'0 or ' if damping else ''}{d / PARAMETER_FACTOR:.4g} <= "
+                         f"{name} <= {d * PARAMETER_FACTOR:.4g} (SI units: within "
+                         f"{PARAMETER_FACTOR:g} times the default {d:g}; is it in another unit, "
+                         f"t for kg, kN for N, GPa for Pa?)", where)
     return v
 
 
