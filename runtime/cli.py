@@ -14,6 +14,7 @@ import argparse
 import difflib
 import importlib
 import os
+import re
 import sys
 import warnings
 
@@ -46,6 +47,11 @@ class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (with a pointer to --help), not usage + exit."""
 
     def error(self, message):
+        bad = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if bad:                                      # a mistyped command: name the closest
+            choices = re.findall(r"'([^']*)'", bad.group(2))
+            near = difflib.get_close_matches(bad.group(1), choices, n=1)
+            message += f"; did you mean {near[0]}?" if near else ""
         raise _UsageError(self.prog, f"{message} (see '{self.prog} --help')")
 
 

@@ -78,6 +78,8 @@ def test_an_unknown_option_is_reported_by_its_command_with_the_closest_one():
                                          "--bogus (see 'fstdyn compare --help')")
     rc, _, err = run_cli(["--bogus"])
     assert rc == 2 and one_line(err).startswith("fstdyn: error: unrecognized arguments: --bogus")
+    rc, _, err = run_cli(["simulat", "case4"])
+    assert rc == 2 and "invalid choice: 'simulat'" in err and "did you mean simulate?" in err
 
 
 @pytest.fixture(scope="module")

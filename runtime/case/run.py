@@ -54,7 +54,9 @@ def check_run(spec: ModelSpec, run: RunSpec) -> None:
     need = required_duration(spec, run)
     if run.duration < need - 1e-9:
         raise InputError("duration", run.duration,
-                         f">= {need:.3f} s: the last wheel must pass one slab length beyond the "
+                         f">= {need:.3f} s at {run.speed * 3.6:g} km/h (a speed given without a "
+                         f"duration scales the run's to the same distance): the last wheel must "
+                         f"pass one slab length beyond the "
                          f"observed slab (slab {spec.observed_slab}, "
                          f"{spec.observed_slab * spec.slab.length:g}–"
                          f"{(spec.observed_slab + 1) * spec.slab.length:g} m) within the run")
