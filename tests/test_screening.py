@@ -55,6 +55,12 @@ def test_design_spec_errors_are_one_line(tmp_path, capsys):
     assert main(["design", str(spec)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "isolator" in err[0] and "qzs" in err[0]
+    spec.write_text('case = "case4"\nlimit_mm = 3.0\nlimits_mm = [2, 3]\n')   # which one?
+    assert main(["design", str(spec)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "limit_mm = 3" in err[0] and "limits_mm" in err[0]
+    with pytest.raises(fstdyn.InputError, match="n_starts = 0: allowed an integer from 1 to 7"):
+        fstdyn.design("case4", n_starts=0, verify=False)
 
 
 @pytest.mark.slow

@@ -18,7 +18,7 @@ from fstdyn.runtime.core.model import Model
 from fstdyn.runtime.errors import InputError
 from fstdyn.runtime.optimize.design import default_design, fmt_design
 from fstdyn.runtime.optimize.frequency import DESIGN, TransmittedForce
-from fstdyn.runtime.optimize.screening import Screening, screen
+from fstdyn.runtime.optimize.screening import STARTS, Screening, screen
 from fstdyn.runtime.report import design as report_design
 from fstdyn.runtime.report.modes import write_csv
 from fstdyn.runtime.study.tables import spec_summary
@@ -155,6 +155,9 @@ def design(case: Case | str = "case4", *, limit_mm: float = 3.0, qzs: bool = Tru
                          f"{limit_mm:g}")
     if screen_on not in ("reduced", "case"):
         raise InputError("screen_on", screen_on, "\"reduced\" or \"case\"")
+    if isinstance(n_starts, bool) or not isinstance(n_starts, int) or \
+            not 1 <= n_starts <= len(STARTS):
+        raise InputError("n_starts", n_starts, f"an integer from 1 to {len(STARTS)}")
     sc = case.reduced() if screen_on == "reduced" else case
     model = Model.load(sc.config.spec)
     values = parameter_values(sc.config)

@@ -82,6 +82,9 @@ def read(path) -> dict:
     kw = {"name": safe_name(name), "case": groups.shipped().get(case).name, "n_starts": n,
           "screen_on": on, "verify": flags["verify"]}
     if "limits_mm" in d:
+        if "limit_mm" in d or "static_limit_mm" in d:
+            raise InputError("limit_mm", d.get("limit_mm", d.get("static_limit_mm")),
+                             "left out with limits_mm (the trade-off's limits are those)", where)
         lims = d["limits_mm"]
         if not isinstance(lims, list) or not lims or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < 50

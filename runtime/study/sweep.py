@@ -221,7 +221,7 @@ def point_inputs(i: int, cfg: case_config.CaseConfig, role: str = "point") -> di
     vals = case_run.parameter_values(cfg)
     return {"point": i if role == "point" else "baseline", "Kv_kN_per_mm": iso["Kv"] / 1e6,
             "alpha": iso["alpha"], "L_mm": iso["L"] * 1e3, "l_hat": iso["l_hat"],
-            "Cv": vals["Cv"], "speed_kmh": cfg.run.speed * 3.6, "class": cfg.track_class,
+            "Cv": vals["Cv"], "speed_kmh": round(cfg.run.speed * 3.6, 9), "class": cfg.track_class,
             **{k: v for k, v in cfg.overrides.items() if k != "Cv"}}
 
 

@@ -97,7 +97,7 @@ def config_cells(cfg: case_config.CaseConfig, key: str | None = None) -> dict:
     """The CONFIG_COLUMNS of a run's row (user units: s, km/h); `key`: cfg.key() if known."""
     return {"key": key or cfg.key(), "model": spec_summary(cfg.spec),
             "model_key": core_model.artefact_key("model", cfg.spec)[:16],
-            "duration_s": cfg.run.duration, "speed_kmh": cfg.run.speed * 3.6,
+            "duration_s": cfg.run.duration, "speed_kmh": round(cfg.run.speed * 3.6, 9),
             "method": cfg.integrator.method}
 
 
