@@ -276,6 +276,7 @@ def test_state_columns_without_a_compiled_library_use_the_interpreted_functions(
     assert np.max(np.abs(got - ref)) <= 1e-10 * np.max(np.abs(ref))
 
 
+@pytest.mark.slow            # make test-all: a second model generated beside the first
 def test_each_models_deferred_library_finds_its_own_ode(one_car_model):
     """Every model's libraries have the same file names; the deferred one links its model's
     compiled.so by path, so that with two models loaded in one process each finds its own ode

@@ -194,6 +194,7 @@ def sweep_points(n_x: int, n_y: int, n_seeds: int) -> dict:
 
 
 # ------------------------------------------------------------------------------ the tests
+@pytest.mark.slow            # make test-all: every paper figure drawn and checked for print
 def test_case_figures_print_ready_named_by_paper_figure(checked, tmp_path, monkeypatch):
     drawn = {}
     original = figures.save_figure
