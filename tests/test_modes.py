@@ -110,7 +110,7 @@ def test_modes_command_prints_the_paper_value_and_writes_the_sweep(tmp_path, cap
 def test_modes_command_refuses_a_bad_load_in_one_line(capsys):
     assert main(["modes", "case1", "--load", "-1", "--loads", "none", "--no-plots"]) == 2
     err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "load factor" in err
+    assert len(err.strip().splitlines()) == 1 and "--load = -1" in err
 
 
 def test_modes_at_two_operating_points_are_two_folders_and_a_bad_x_front_is_one_line(
@@ -128,4 +128,4 @@ def test_modes_at_two_operating_points_are_two_folders_and_a_bad_x_front_is_one_
         assert main(["modes", "case4", "--reduced", "--x-front", x, "--loads", "none",
                      "--quiet"]) == 2
         err = capsys.readouterr().err
-        assert len(err.strip().splitlines()) == 1 and "x_front_m" in err and "18.2-78.0 m" in err
+        assert len(err.strip().splitlines()) == 1 and "--x-front = " in err and "18.2-78.0 m" in err

@@ -77,9 +77,8 @@ def run_frf(args) -> int:
     from fstdyn import dynamics
     from fstdyn.cases import Case
     from fstdyn.runtime.report import frf as report_frf
-    dynamics.check_load(args.load)
     case = Case.from_settings(case_files.apply_flags(case_files.resolve(args.case), args))
-    dynamics.check_x_front(case, args.x_front)
+    _check_flags(args, [case])
     if not args.quiet:
         print(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()}; "
               f"{case.model_text()})", file=sys.stderr, flush=True)
@@ -89,6 +88,19 @@ def run_frf(args) -> int:
     folder = dynamics.write_frf(r, case, args.out, figures=not args.no_plots)
     print(f"\nresults in {folder}/")
     return 0
+
+
+def _check_flags(args, cases) -> None:
+    """--load and --x-front checked before any work, named as the user typed them."""
+    from fstdyn import dynamics
+    from fstdyn.runtime.errors import InputError
+    try:
+        dynamics.check_load(args.load)
+        for case in cases:
+            dynamics.check_x_front(case, args.x_front)
+    except InputError as exc:
+        flag = {"x_front_m": "--x-front"}.get(exc.parameter, "--load")
+        raise InputError(flag, exc.value, exc.allowed) from None
 
 
 def _loads(text: str | None) -> list[float]:
@@ -111,10 +123,8 @@ def run(args) -> int:
     log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     cases = [Case.from_settings(case_files.apply_flags(case_files.resolve(c), args))
              for c in args.cases]
-    dynamics.check_load(args.load)
+    _check_flags(args, cases)
     loads = [dynamics.check_load(k) for k in _loads(args.loads)]
-    for case in cases:
-        dynamics.check_x_front(case, args.x_front)
     reports, sweeps = {}, {}
     for case in cases:
         log(f"{case.name}: linearising at load factor {args.load:g} ({case.isolator_text()}; "
