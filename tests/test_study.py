@@ -348,6 +348,11 @@ def test_failed_run_is_recorded_and_the_study_goes_on(work, monkeypatch):
     res = study_ensemble.ensemble_result(cfgs, "case1", [31, 32], fewer)
     assert res.missing == 1 and [r["status"] for r in res.rows].count("not run") == 1
     assert "1 runs not run (a plain re-run does these)" in study_ensemble.ensemble_text(res)
+    res.configuration = {"cases": {c: cfg.to_dict() for c, cfg in cfgs.items()}}
+    study_ensemble.write_ensemble(res, work / "partial")          # the file says so too
+    md = (work / "partial" / "summary.md").read_text()
+    assert "**Partial:** 2 failed runs and 1 runs not run are left out" in md
+    assert "## case1 (1 of 2 runs ok)" in md and "## T1-4 (0 of 2 runs ok)" in md
     # failed runs are kept on a restart (deterministic), simulated again on request
     calls = []
     real = study_tasks.execute

@@ -319,8 +319,14 @@ def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
            "are formed on log ratios: the mean is the geometric mean change, the spread is that "
            "of 20 log10(F_case / F_ref) in dB, the interval back-transformed to %. Intervals "
            f"from fewer than {MIN_SEEDS} seeds are marked *.", ""]
+    if res.missing or res.failed:                   # the same words as the printed summary
+        md += [f"**Partial:** {res.failed} failed runs and {res.missing} runs not run are left "
+               "out (a plain re-run does these); each case's n says how many runs it rests on.",
+               ""]
     for c in res.cases:
-        md += [f"## {c}", "", "| metric | unit | n | mean | std | 95 % interval |",
+        n_ok = sum(1 for r in res.rows if r["case"] == c and r["status"] == "ok")
+        md += [f"## {c} ({n_ok} of {len(res.seeds)} runs ok)", "",
+               "| metric | unit | n | mean | std | 95 % interval |",
                "|---|---|---:|---:|---:|---|"]
         for col in headline_columns(c != res.baseline):
             d = res.stats[c].get(col)
