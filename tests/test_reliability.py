@@ -478,8 +478,9 @@ def test_kill_9_at_random_moments_leaves_nothing_a_later_run_trips_on(work, tmp_
     rc = kill_check.main([str(tmp_path), "--n", "20"])
     out = capsys.readouterr().out
     reports = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
-    assert rc == 0 and [r["command"] for r in reports] == ["simulate", "ensemble", "generate"]
+    assert [r["command"] for r in reports] == ["simulate", "ensemble", "generate"], out
     assert all(r["problems"] == [] and r["while_running"] > 0 for r in reports), out
+    assert rc == 0, out                     # the problems found, in the report, when it fails
 
 
 @pytest.mark.slow
