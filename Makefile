@@ -14,18 +14,19 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 # Byte-compiled by compileall on every core rather than by pip one file at a time (the
 # installed packages are about 500 MB, CasADi's half of it), leaving out the packages' own test
-# folders (a quarter of the compile time). Left to compile on first import instead, the first
+# folders (a quarter of the compile time) and pip and setuptools, which nothing here imports
+# (2 s more). Left to compile on first import instead, the first
 # `make run` took 15 s longer (53.7 s against 36.7 s, paired), though `make test` was faster.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -e ".[test]"
-	$(PY) -m compileall -q -j 0 -x '/tests?/' $(VENV)/lib > /dev/null
+	$(PY) -m compileall -q -j 0 -x '/tests?/|/site-packages/(pip|setuptools|pkg_resources)/' $(VENV)/lib > /dev/null
 	touch $(STAMP)
 
 # The optional xarray/NetCDF export and its tests (make test-all)
 $(XSTAMP): $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -e ".[test,xarray]"
-	$(PY) -m compileall -q -j 0 -x '/tests?/' $(VENV)/lib > /dev/null
+	$(PY) -m compileall -q -j 0 -x '/tests?/|/site-packages/(pip|setuptools|pkg_resources)/' $(VENV)/lib > /dev/null
 	touch $(XSTAMP)
 
 setup: $(STAMP)
