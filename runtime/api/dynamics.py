@@ -74,7 +74,7 @@ def check_x_front(case: Case, x_front_m: float | None) -> float | None:
 
 def _analyse(model, case: Case, load: float, x_front_m: float | None) -> ModalReport:
     try:
-        return modal.analyse(model, case.config, check_load(load), check_x_front(case, x_front_m))
+        return modal.analyse(model, case.config, check_load(load), x_front_m)
     except StaticError as exc:
         raise RunError(f"{case.name}: {exc}") from None
 
@@ -110,7 +110,7 @@ def modes(case: Case | str, *, load_factor: float = 1.0, x_front_m: float | None
     """
     case = Case.resolve(case)
     load_factor = check_load(load_factor)
-    check_x_front(case, x_front_m)
+    x_front_m = check_x_front(case, x_front_m)
     model = model or case_run.load_model(case.config.spec, None)[0]
     return _analyse(model, case, load_factor, x_front_m)
 
@@ -128,11 +128,10 @@ def modes_vs_load(cases: Iterable[Case | str], *, load_factors: Iterable[float] 
         raise InputError("load factors", "", "at least one load factor")
     out: dict[str, list[ModalReport]] = {}
     cases = [Case.resolve(c) for c in cases]
-    for case in cases:                              # every input checked before any work
-        check_x_front(case, x_front_m)
-    for case in cases:
+    x_fronts = [check_x_front(case, x_front_m) for case in cases]   # all before any work
+    for case, x_front in zip(cases, x_fronts):
         model = case_run.load_model(case.config.spec, None)[0]
-        out[case.name] = [_analyse(model, case, k, x_front_m) for k in loads]
+        out[case.name] = [_analyse(model, case, k, x_front) for k in loads]
     return out
 
 

@@ -16,6 +16,7 @@ from fstdyn.runtime.case.run import parameter_values
 from fstdyn.runtime.core import frf, linear, metrics, statics
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.model import Model
+from fstdyn.runtime.errors import InputError
 
 #: Load factors of the sweep: the static wheel load over the nominal P0 (0 = empty track).
 LOAD_FACTORS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
@@ -158,7 +159,6 @@ class FrequencyResponse:
         return frf.db(np.abs(self.H_ref[:, o, i]) ** 2 / np.abs(self.H[:, o, i]) ** 2)
 
     def _index(self, output: str, inp: str) -> tuple[int, int]:
-        from fstdyn.runtime.errors import InputError
         for name, value, names in (("output", output, self.outputs), ("input", inp, self.inputs)):
             if value not in names:
                 raise InputError(name, value, "one of " + ", ".join(map(repr, names)))

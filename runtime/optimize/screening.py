@@ -25,7 +25,8 @@ import numpy as np
 from fstdyn.runtime.case import run as case_run
 from fstdyn.runtime.core.groups import KN_PER_MM, MM
 from fstdyn.runtime.core.statics import StaticError
-from fstdyn.runtime.optimize.design import (NLP_SCALE, USER, Design, point_name, user_value)
+from fstdyn.runtime.optimize.design import (NLP_SCALE, USER, Design, fmt_free, point_name,
+                                            user_value)
 from fstdyn.runtime.optimize.dynamic import static_guard
 from fstdyn.runtime.optimize.frequency import DESIGN, TransmittedForce
 from fstdyn.runtime.optimize.ipopt import ipopt_options, violation
@@ -204,8 +205,8 @@ def screen(obj: TransmittedForce, design: Design, limit: float = 3.0 * MM,
                   iterations=int(st.get("iter_count", 0)), wall_s=time.perf_counter() - t0)
         runs.append(r)
         if log:
-            log(f"start {k + 1}/{n_starts}: {_text(r.start)} -> {_text(r.end)}, "
-                f"J {r.objective_dB:.3f} dB, "
+            log(f"start {k + 1}/{n_starts}: {fmt_free(design.names, design.unscaled(w0))} -> "
+                f"{fmt_free(design.names, v)}, J {r.objective_dB:.3f} dB, "
                 f"deflection {r.deflection_mm:.3f} mm, {r.status} ({r.iterations} it, "
                 f"{r.wall_s:.0f} s)")
     res = Screening(limit=limit, starts=runs, wall_s=time.perf_counter() - t_all)
@@ -222,8 +223,3 @@ def _distinct(design: Design, a: dict, b: dict, tol: float = 1e-3) -> bool:
     if a["alpha"] < tol and b["alpha"] < tol:
         names = tuple(n for n in names if n == "Kv")
     return any(abs(a[n] - b[n]) / NLP_SCALE[n] > tol for n in names)
-
-
-def _text(values: dict) -> str:
-    """A design in user units for a progress line: 'Kv_kN_per_mm 12.3, alpha 0.456, ...'."""
-    return ", ".join(f"{k} {v:.4g}" for k, v in values.items())
