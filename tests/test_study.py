@@ -324,6 +324,44 @@ def test_interrupted_study_resumes_without_redoing_runs(work, monkeypatch):
     assert out.executed == 0 and calls == [23, 24]
 
 
+def test_a_study_asked_for_more_seeds_takes_the_runs_it_shares_with_an_earlier_one(
+        work, monkeypatch):
+    calls = []
+
+    def fake_execute(cfg):
+        calls.append(cfg.seed)
+        return {"record_version": study_tasks.RECORD_VERSION, "key": cfg.key(),
+                "status": "failed" if cfg.seed == 43 else "ok", "seed": cfg.seed,
+                "error": "RunError: bistable"}
+    monkeypatch.setattr(study_execution, "execute", fake_execute)
+    monkeypatch.setattr(study_execution, "prepare_models", lambda specs, log: None)
+    cfgs = {"case1": base_cfg()}
+    name = work / "more_seeds" / "ensemble_case1"
+    serial = study_execution.SerialBackend
+
+    first = study_ensemble.ensemble_tasks(cfgs, [41, 42, 43])
+    study_execution.run_study(first, name / "three", serial(), log=None)
+    assert calls == [41, 42, 43]
+    (name / "latest").symlink_to("three")            # a link to a folder is not a second one
+    calls.clear()
+    lines = []
+    more = study_ensemble.ensemble_tasks(cfgs, [41, 42, 43, 44])
+    out = study_execution.run_study(more, name / "four", serial(), log=lines.append)
+    # 41 and 42 come from the earlier study; its failed 43 is simulated again, and 44 is new
+    assert calls == [43, 44] and out.reused == 2 and out.executed == 2
+    assert "2 runs taken from other studies of the same name" in lines[0]
+    for t in first[:2]:                   # copied whole: this folder stands on its own
+        assert (name / "four" / "runs" / t.filename).read_bytes() == \
+            (name / "three" / "runs" / t.filename).read_bytes()
+    assert sorted(f.name for f in (name / "four" / "runs").iterdir()) == \
+        sorted(t.filename for t in more)
+    # another case's runs (other keys) are never taken
+    other = study_ensemble.ensemble_tasks({"case4": base_cfg("case4")}, [41])
+    calls.clear()
+    study_execution.run_study(other, name / "case4", serial(), log=None)
+    assert calls == [41]
+
+
 def test_failed_run_is_recorded_and_the_study_goes_on(work, monkeypatch):
     # T1-4 (l_hat = 0.3) is bistable: no usable static equilibrium (RunError in the task)
     cfgs = {"case1": base_cfg("case1"), "T1-4": base_cfg("T1-4")}
