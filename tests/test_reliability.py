@@ -505,6 +505,34 @@ def test_ctrl_c_stops_a_study_with_one_line_and_exit_130(execution, work, tmp_pa
     assert f"{len(done)} finished runs are kept" in line and 0 < len(done) < 8, line
 
 
+HELD_CTRL_C = """
+import os, signal, subprocess, sys
+from fstdyn.runtime.study.execution import holding_interrupts
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal, whatever started us
+def blocked(pid):                      # SIGINT (2) in the SigBlk mask of /proc/<pid>/status
+    line = next(l for l in open(f"/proc/{pid}/status") if l.startswith("SigBlk:"))
+    return bool(int(line.split()[1], 16) & (1 << (signal.SIGINT - 1)))
+try:
+    with holding_interrupts():
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+        os.kill(os.getpid(), signal.SIGINT)            # a Ctrl-C while the workers start
+        print("held", flush=True)
+    print("lost", flush=True)
+except KeyboardInterrupt:
+    print("delivered", blocked(child.pid), blocked(os.getpid()), flush=True)
+child.kill()
+"""
+
+
+def test_a_ctrl_c_while_study_workers_start_is_held_for_the_study_and_not_passed_on():
+    """Study workers start with SIGINT blocked (inherited: Ctrl-C is the study's to act on), and
+    a Ctrl-C meanwhile reaches the study when they are up, instead of being lost (the cluster
+    start-up once swallowed it: the study ran on to the end)."""
+    p = subprocess.run([sys.executable, "-c", HELD_CTRL_C], capture_output=True, text=True,
+                       timeout=60)
+    assert p.stdout.split("\n")[:2] == ["held", "delivered True False"], p.stdout + p.stderr
+
+
 def test_another_speed_keeps_the_runs_distance_unless_a_duration_is_given(tmp_path):
     import argparse
     from fstdyn.runtime.case import files as case_files

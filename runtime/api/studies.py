@@ -160,7 +160,10 @@ def ensemble(cases, seeds: int = 12, seed0: int = irregularity.DEFAULT_SEED, bas
     mark_latest(folder)
     if plots and res.runs > res.missing:
         from fstdyn.runtime.report import study_figures     # matplotlib only when drawing
-        res.files += [p.name for p in study_figures.ensemble_figures(res, folder)]
+        try:
+            res.files += [p.name for p in study_figures.ensemble_figures(res, folder)]
+        except KeyboardInterrupt:     # the runs and tables are on disk: a re-run draws them
+            res.interrupted = True
     return res
 
 
@@ -237,9 +240,13 @@ def sweep(path: str | Path | Sweep, out: str | Path = "results", workers: int = 
     mark_latest(folder)
     if plots and any(p["n_ok"] for p in result["points"]):
         from fstdyn.runtime.report import study_figures     # matplotlib only when drawing
-        paths = study_figures.design_map(result, sw.plot,
-                                         sw.baseline.case if sw.baseline else None, folder)
-        result["files"] += [p.name for p in paths or []]
+        try:
+            paths = study_figures.design_map(result, sw.plot,
+                                             sw.baseline.case if sw.baseline else None, folder)
+        except KeyboardInterrupt:     # the runs and tables are on disk: a re-run draws them
+            result["interrupted"] = True
+        else:
+            result["files"] += [p.name for p in paths or []]
     return result
 
 

@@ -11,6 +11,7 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass
+from multiprocessing import resource_tracker
 from pathlib import Path
 
 import numpy as np
@@ -79,20 +80,25 @@ def check_scheduler_address(address: str) -> str:
     return str(address).strip()
 
 
-class _ignoring_interrupts:
-    """SIGINT ignored while worker processes start, so that they inherit it ignored: Ctrl-C
-    at the terminal reaches the whole process group, and only this process must act on it
-    (it cancels the work and closes the cluster) rather than every worker printing its
-    traceback."""
+class holding_interrupts:
+    """SIGINT blocked while worker processes start, so that they inherit it blocked: Ctrl-C at
+    the terminal reaches the whole process group, and only this process must act on it (it
+    cancels the work and closes the cluster) rather than every worker printing its traceback.
+    Blocked rather than ignored, a Ctrl-C in the meantime is held, not lost: it reaches this
+    process when the block ends."""
 
     def __enter__(self):
-        in_main = threading.current_thread() is threading.main_thread()
-        self.old = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main else None
+        self.held = threading.current_thread() is threading.main_thread()
+        if self.held:
+            # multiprocessing's resource tracker, started with the workers' first lock, blocks
+            # and then unblocks SIGINT around its own start: started before, it leaves ours be
+            resource_tracker.ensure_running()
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         return self
 
     def __exit__(self, *exc):
-        if self.old is not None:
-            signal.signal(signal.SIGINT, self.old)
+        if self.held:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         return False
 
 
@@ -125,14 +131,18 @@ class DaskBackend:
             # workers see the same artefact store; one BLAS thread each (one task per core)
             env = {"FSTDYN_GENERATED": str(store_location()), "OMP_NUM_THREADS": "1",
                    "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-            with _ignoring_interrupts():
-                self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
-                                            # any free port: the scheduler's HTTP server starts
-                                            # even without a dashboard, and a fixed one may be
-                                            # taken
-                                            processes=True, dashboard_address=":0",
-                                            silence_logs=logging.ERROR, env=env)
-            self.client = Client(self.cluster)
+            try:
+                with holding_interrupts():
+                    self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
+                                                # any free port: the scheduler's HTTP server
+                                                # starts even without a dashboard, and a fixed
+                                                # one may be taken
+                                                processes=True, dashboard_address=":0",
+                                                silence_logs=logging.ERROR, env=env)
+                self.client = Client(self.cluster)
+            except BaseException:             # a Ctrl-C while the workers started: close them
+                self.__exit__(None, None, None)
+                raise
         return self
 
     def __exit__(self, *exc):
