@@ -22,7 +22,8 @@ from fstdyn.runtime.case.config import CaseResult  # noqa: E402
 from fstdyn.runtime.core import groups, metrics  # noqa: E402
 from fstdyn.runtime.core.isolator import PARAMETERS, evaluate, reference_stiffness  # noqa: E402
 from fstdyn.runtime.report import case as case_report  # noqa: E402
-from fstdyn.runtime.report import figures, optimize_figures, qzs_figures, study_figures  # noqa: E402
+from fstdyn.runtime.report import design_figures, figures, optimize_figures, qzs_figures  # noqa: E402
+from fstdyn.runtime.report import study_figures  # noqa: E402
 from fstdyn.runtime.report.qzs import curves  # noqa: E402
 from fstdyn.runtime.study.ensemble import EnsembleResult  # noqa: E402
 from fstdyn.runtime.study.stats import MIN_SEEDS, describe, describe_ratio  # noqa: E402
@@ -297,6 +298,32 @@ def test_design_map(checked, tmp_path, grid, monkeypatch):
     study_figures.design_map(result, {"x": "Kv_kN_per_mm", "y": None, "z": "dVAL_peak_dB"},
                              "case1", tmp_path)
     assert_clean(checked, ["design_map.png"])
+
+
+def _design_record(limit_mm: float, kind: str = "QZS", safe: bool = True) -> dict:
+    """A design.json record as `fstdyn design` writes it, with values of the width it prints."""
+    f = metrics.third_octave_bands().nominal
+    fs = [x for x in f if 5 <= x <= 80]
+    return {"kind": kind, "static_limit_mm": limit_mm,
+            "screening": {"best": {"values": {"Kv": 30e6, "alpha": 0.2635228323970855,
+                                              "L": 0.01, "l_hat": 0.3},
+                                   "objective_dB": 100.0 + limit_mm}},
+            "properties": {"bands_hz": fs, "invert_force_dB": list(np.linspace(5, -30, len(fs))),
+                           "insertion_loss_dB": list(np.linspace(0, -25, len(fs))),
+                           "f_natural_hz": 12.0 / limit_mm, "f_eq5_hz": 11.0 / limit_mm},
+            "verification": {"bands_hz": list(f), "isolator_force_band_N": list(1e4 / f),
+                             "safe": safe, "max_slab_mm": 2.97, "max_rail_mm": 3.38}}
+
+
+def test_design_figures_print_ready(checked, tmp_path):
+    meta = {"setup": "design on case4", "key": "1e43fc80331b9486",
+            "model": "screening 1 car; 13 slabs (3 bending modes); 130 rail modes; time domain "
+                     "4 cars; 43 slabs (3 bending modes); 430 rail modes"}
+    design_figures.design_figure(_design_record(2.35), tmp_path / "design", meta)
+    design_figures.tradeoff_figure([_design_record(x, k) for x in (1.0, 2.0, 3.0)
+                                    for k in ("steel spring", "QZS")], tmp_path / "tradeoff", meta)
+    assert_clean(checked, ["design.png", "tradeoff.png"])
+    assert_metadata(tmp_path / "design.png", fields=("setup", "key", "model"))
 
 
 @pytest.mark.slow

@@ -147,6 +147,13 @@ def test_tradeoff_asks_the_steel_spring_and_the_qzs_isolator_at_each_limit_and_t
     table = tradeoff_markdown([x.to_dict() for x in rows]).splitlines()
     assert len(table) == 2 + 4 and "IL 10 Hz [dB]" in table[0] and "| — |" in table[2]
     assert table[2].startswith("| 2.50 | steel spring | steel spring Kv ")
+    assert table[0].endswith("| time domain |") and table[2].endswith("| — |")   # not simulated
+    from fstdyn.runtime.report.design import tradeoff_rows
+    checked = rows[0].to_dict()
+    for safe, verdict in ((True, "safe"), (False, "NOT SAFE")):
+        checked["verification"] = {"safe": safe, "max_slab_mm": 3.84, "max_rail_mm": 3.99,
+                                   "wheel_load_reduction": 0.28}
+        assert tradeoff_rows([checked])[0]["time domain"] == verdict
     folder = fstdyn.write_tradeoff(rows, case, tmp_path, figures=False)
     csv_rows = (folder / "tradeoff.csv").read_text().splitlines()
     assert len(csv_rows) == 1 + 4 and csv_rows[0].startswith("static limit [mm],isolator,")

@@ -235,7 +235,7 @@ def _meta(case: Case, asked: dict) -> dict:
     model = f"screening {spec_summary(screened.config.spec)}"
     if asked["verify"]:
         model += f"; time domain {spec_summary(case.config.spec)}"
-    return {"key": f"{case.name} {case.key}", "model": model}
+    return {"setup": f"design on {case.name}", "key": case.key, "model": model}
 
 
 def write_design(r: DesignResult, case: Case | str, out: str | Path, name: str = "design",

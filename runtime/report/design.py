@@ -66,7 +66,8 @@ def _band(p: dict, band: float) -> float:
 def tradeoff_rows(results: list[dict]) -> list[dict]:
     """One row per design: limit (mm), isolator, best design, J (dB), natural frequency under
     load and Eq. 5 (Hz), insertion loss in TRADEOFF_BANDS_HZ (dB) and, where simulated, the
-    time-domain maxima (mm) and wheel-load reduction."""
+    time-domain maxima (mm), wheel-load reduction and verdict against the safety limits (safe,
+    NOT SAFE; — where not simulated)."""
     rows = []
     for r in sorted(results, key=lambda r: (r["static_limit_mm"], r["kind"] != "steel spring")):
         best, p, v = r["screening"]["best"], r["properties"], r["verification"] or {}
@@ -79,7 +80,8 @@ def tradeoff_rows(results: list[dict]) -> list[dict]:
                     for b in TRADEOFF_BANDS_HZ})
         row.update({"slab max [mm]": v.get("max_slab_mm", float("nan")),
                     "rail max [mm]": v.get("max_rail_mm", float("nan")),
-                    "wheel-load reduction [-]": v.get("wheel_load_reduction", float("nan"))})
+                    "wheel-load reduction [-]": v.get("wheel_load_reduction", float("nan")),
+                    "time domain": ("safe" if v["safe"] else "NOT SAFE") if v else "—"})
         rows.append(row)
     return rows
 

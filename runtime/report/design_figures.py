@@ -55,9 +55,9 @@ def design_figure(r: dict, path: Path, meta: Mapping | None = None) -> list[Path
         b.grid(alpha=0.3, which="both")
     report_figures.figure_legend(fig, axes.ravel().tolist())
     title = (f"Design for the force into the invert, static deflection <= "
-             f"{r['static_limit_mm']:.3g} mm: {_design(r)}")
+             f"{r['static_limit_mm']:.3g} mm\n{_design(r)}")          # two lines: it fits
     fig.suptitle(title)
-    return save_figure(fig, Path(path), {"title": title, **(meta or {})})
+    return save_figure(fig, Path(path), {"title": title.replace("\n", ": "), **(meta or {})})
 
 
 def _design(r: dict) -> str:
