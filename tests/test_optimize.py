@@ -348,3 +348,17 @@ def test_shipped_example_specs_parse():
     for n in names:
         kind, name, prob, _ = optimize_files.load(str(data / n))
         assert kind in ("static", "dynamic") and prob.design.names
+
+
+def test_a_trial_point_where_the_model_is_nan_prints_nothing_mid_progress(capfd):
+    """Ipopt backtracks from a NaN trial point; CasADi's per-evaluation warning would print a
+    line into the design's progress for each. The solve's status still says what happened."""
+    import casadi as ca
+    from fstdyn.runtime.optimize.ipopt import ipopt_options
+    x = ca.MX.sym("x")
+    f = ca.if_else(x > 2, ca.sqrt(x - 1e9), (x - 1) ** 2)          # NaN beyond x = 2
+    solver = ca.nlpsol("nan_trial", "ipopt", {"x": x, "f": f}, ipopt_options(50, 1e-10))
+    solver(x0=3.0)
+    out, err = capfd.readouterr()
+    assert "NaN detected" not in out + err
+    assert solver.stats()["return_status"] == "Invalid_Number_Detected"

@@ -57,7 +57,10 @@ class IterationPrinter(ca.Callback):
 
 def ipopt_options(max_iter: int, tol: float, extra: dict | None = None,
                    callback=None) -> dict:
+    # show_eval_warnings off: a trial point where the model gives NaN (Ipopt backtracks from
+    # it) printed CasADi's "NaN detected" lines mid-progress; a failed solve says so in its status
     o = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+         "show_eval_warnings": False,
          "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
          "ipopt.honor_original_bounds": "yes"}
     if callback is not None:
