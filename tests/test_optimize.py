@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -265,6 +266,16 @@ def test_optimize_command_static(fstdyn, tmp_path, capsys):
     assert conf["file_sha256"] == hashlib.sha256(spec.read_bytes()).hexdigest()
     assert conf["problem"]["F_op"] == 15e3 and conf["problem"]["F_req"] == 28e3
     assert conf["problem"]["design"]["fixed"]["alpha"] == 0.0
+
+
+def test_progress_shows_each_iterate_within_its_bounds(fstdyn, tmp_path, capsys):
+    """The shipped static problem: Ipopt's iterates stray up to 1e-8 past alpha >= 0 (it
+    relaxes the bounds), and the progress printed 'alpha -1e-08'."""
+    spec = Path(optimize_files.__file__).parent.parent / "data" / "optimize_static.toml"
+    assert fstdyn(["optimize", str(spec), "--out", str(tmp_path)]) == 0
+    _, err = capsys.readouterr()
+    alphas = [float(a) for a in re.findall(r"alpha (\S+?),", err)]
+    assert len(alphas) > 10 and min(alphas) >= 0.0 and min(alphas) < 1e-6, alphas
 
 
 def test_a_run_stopped_at_its_iteration_limit_is_a_last_iterate_and_exits_1(fstdyn, tmp_path,

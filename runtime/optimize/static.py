@@ -337,8 +337,8 @@ def solve_static(prob: StaticProblem, progress: Callable[[str], None] | None = N
                 _h.append({"iter": k, "objective_kN_mm": f, "x_op_mm": float(x[-1]),
                            "violation": viol,
                            "design": {USER[n][0]: user_value(n, vv[n]) for n in names}})
-                if progress:
-                    d = fmt_free(names, vv)
+                if progress:      # shown within the bounds Ipopt relaxes by 1e-8 (alpha -1e-08)
+                    d = fmt_free(names, dsn.unscaled(np.clip(x, lbx, ubx)[:-1]))
                     progress(f"[{_label}] iter {k:3d}  K(x_op) {f:10.6f} kN/mm  x_op "
                              f"{x[-1]:8.5f} mm  viol {viol:8.2e}  {d}")
             cb = IterationPrinter("static_iter", len(lbx), len(lbg), 0, report)
