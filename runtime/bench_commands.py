@@ -168,8 +168,9 @@ def commands_markdown(report: dict) -> list[str]:
         if ser.get("cores_used") is not None:
             out += ["", f"The serial runs kept {_s(ser['cores_used'], '.2f')} cores busy on "
                     f"average ({_s(ser['cpu_s'])} s of CPU in {_s(ser['wall_s'])} s: Zhai's "
-                    "stability limit is found in a thread beside each run), so two workers on two "
-                    f"cores can gain at most 2 / {_s(ser['cores_used'], '.2f')}; with the machine's "
+                    "stability limit is found in a thread beside a process's first run), so two "
+                    f"workers on two cores can gain at most 2 / {_s(ser['cores_used'], '.2f')}; "
+                    "with the machine's "
                     "factor for two processes at once (the compiled right-hand side below), "
                     f"at most {_s(st.get('speedup_bound'), '.2f')}× (`speedup_bound`)."]
         cs = st.get("compute_scaling") or {}

@@ -153,6 +153,40 @@ def test_eigenvalue_limit_is_the_minimum_over_every_mode():
         assert integrate.eigenvalue_limit(lam) == float(np.min(integrate.zhai_limit(z) / om))
 
 
+def _case_state(m, spec, run, case, **overrides):
+    cfg = case_config.CaseConfig(case=case, spec=spec, run=run, overrides=overrides)
+    p = case_run.parameters(m, cfg)[0]
+    P0 = m.static_wheel_load(case_run.parameter_values(cfg))
+    return p, statics.solve(m, p, P0=P0).x
+
+
+def test_a_process_finds_the_stable_step_of_a_block_once():
+    """Case 1 and case 4 differ in the isolators, which the block of rail modes and wheels does
+    not hold, and their wheel loads are the same: their blocks differ by round-off, and after
+    case 4 the process knows case 1's step at once. It is the step of case 1's own block's
+    eigenvalues, unquantised; stiffer fasteners are another block, found anew."""
+    spec, run = reduced_run()
+    m = Model.load(spec)
+    integrate.forget_stability_limits()
+    p4, x4 = _case_state(m, spec, run, "case4")
+    first = integrate.ZhaiStep(m, p4, x4)
+    assert first.limit is None or first.ready()            # being found, unless already known
+    dt4 = first.result()
+    p1, x1 = _case_state(m, spec, run, "case1")
+    J1 = integrate.zhai_block(m, p1, x1)
+    assert not np.array_equal(J1, integrate.zhai_block(m, p4, x4))         # round-off apart
+    second = integrate.ZhaiStep(m, p1, x1)
+    assert second.limit is not None and second.ready() and second.guess == second.result()
+    own = integrate.eigenvalue_limit(np.linalg.eigvals(J1))               # not quantised
+    assert abs(second.limit - own) < 1e-6 * own                        # BLOCK_BITS
+    assert second.result() == integrate.zhai_step_for(own) == dt4
+    pf, xf = _case_state(m, spec, run, "case1", K_f=4 * 4.0e7)
+    stiff = integrate.ZhaiStep(m, pf, xf)
+    assert stiff.limit is None                                           # found anew
+    stiff.result()
+    assert stiff.limit < second.limit
+
+
 def test_zhai_predicted_step_is_checked_and_a_wrong_one_restarts(runs, monkeypatch):
     """The run starts with the step diagonal_limit predicts while zhai_dt's eigenvalues are found
     beside it. On the reduced model the prediction is zhai_dt's step. With a prediction twice
@@ -168,6 +202,7 @@ def test_zhai_predicted_step_is_checked_and_a_wrong_one_restarts(runs, monkeypat
     true_limit = integrate.diagonal_limit
     for factor in (2.0, 0.5):
         monkeypatch.setattr(integrate, "diagonal_limit", lambda J, f=factor: f * true_limit(J))
+        integrate.forget_stability_limits()       # else the process knows the step at once
         r = integrate.simulate(m, p, x0, 0.0, DURATION,
                                integrate.Options(method="zhai", progress=False, chunk=DURATION))
         assert r.failure is None and r.stats["restarts"] == 1

@@ -7,6 +7,7 @@ earlier chunks computed.
 """
 from __future__ import annotations
 
+import hashlib
 import re
 import sys
 import threading
@@ -453,6 +454,65 @@ def zhai_block(model: Model, p: np.ndarray, x0: np.ndarray) -> np.ndarray:
     return model.ode_jacobian(0.0, x0, p, keep)[keep]
 
 
+#: zhai_block's four quarters are rounded to this power of two below each quarter's largest
+#: entry (2**-20, about 1e-6) before their eigenvalues are found: blocks that differ by round-off
+#: (the static states of other seeds or isolators, whose wheel loads are the same) are then one
+#: block, whose limit a process finds once (block_limit). The limit moves by less than 1e-6
+#: of itself (1.5e-10 on the default model, 7e-8 on the reduced one; tests/test_integrators.py).
+BLOCK_BITS = 20
+#: block_limit's memory: quantised block's digest -> limit (s), the newest last
+_LIMITS: dict[str, float] = {}
+_LIMITS_KEPT = 16
+_LIMITS_LOCK = threading.Lock()
+
+
+def quantised(J: np.ndarray) -> np.ndarray:
+    """J with each of its four quarters (displacements and velocities, rows and columns) rounded
+    to a multiple of 2**-BLOCK_BITS times the quarter's largest entry, rounded up to a power of
+    two (so that the rounding is exact)."""
+    n = J.shape[0] // 2
+    out = np.empty_like(J)
+    for rows in (slice(0, n), slice(n, None)):
+        for cols in (slice(0, n), slice(n, None)):
+            q = J[rows, cols]
+            top = float(np.max(np.abs(q))) if q.size else 0.0
+            if top == 0.0 or not np.isfinite(top):
+                out[rows, cols] = q
+                continue
+            step = 2.0 ** (np.ceil(np.log2(top)) - BLOCK_BITS)
+            out[rows, cols] = np.round(q / step) * step
+    return out
+
+
+def _digest(Jq: np.ndarray) -> str:
+    return hashlib.sha1(np.ascontiguousarray(Jq).tobytes()).hexdigest()
+
+
+def block_limit(J: np.ndarray) -> float:
+    """eigenvalue_limit of the quantised block J (s), remembered per process: the runs of a
+    study or a design find it once. Thread-safe (ZhaiStep calls it from a thread)."""
+    Jq = quantised(J)
+    key = _digest(Jq)
+    limit = _LIMITS.get(key)
+    if limit is None:
+        limit = eigenvalue_limit(np.linalg.eigvals(Jq))
+        with _LIMITS_LOCK:
+            _LIMITS[key] = limit
+            while len(_LIMITS) > _LIMITS_KEPT:
+                del _LIMITS[next(iter(_LIMITS))]
+    return limit
+
+
+def known_block_limit(J: np.ndarray) -> float | None:
+    """block_limit of J if this process has found it already, else None (nothing computed)."""
+    return _LIMITS.get(_digest(quantised(J)))
+
+
+def forget_stability_limits() -> None:
+    """Forget the limits block_limit remembers (the next run finds its own again)."""
+    _LIMITS.clear()
+
+
 def eigenvalue_limit(lam: np.ndarray) -> float:
     """min over the eigenvalues lambda of zhai_limit(zeta) / omega (s), each taken as a mode of
     omega = |lambda|, zeta = -Re(lambda) / |lambda| (1 if real). A conjugate pair is one mode,
@@ -490,7 +550,7 @@ def zhai_stability_limit(model: Model, p: np.ndarray, x0: np.ndarray) -> float:
 
     >>> zhai_stability_limit(model, p, x0)        # 1.24e-4 s on the default model
     """
-    return eigenvalue_limit(np.linalg.eigvals(zhai_block(model, p, x0)))
+    return block_limit(zhai_block(model, p, x0))
 
 
 def zhai_step_for(limit: float, dt_out: float = 5e-4, safety: float = ZHAI_SAFETY) -> float:
@@ -509,13 +569,15 @@ def zhai_dt(model: Model, p: np.ndarray, x0: np.ndarray, dt_out: float = 5e-4,
 
 
 class ZhaiStep:
-    """zhai_dt's step, found beside the run's first steps.
+    """zhai_dt's step, found beside the run's first steps (or known at once).
 
     The eigenvalues behind zhai_dt take about 0.35 s on the default model, as long as 0.9 s of
-    the run. They are computed in a thread (NumPy's eigenvalue routine releases the GIL) while
-    the run starts with the step diagonal_limit predicts; once they are known the run goes on
-    if the step is the same, and starts again from t0 with zhai_dt's step if not. Either way
-    the results are those of zhai_dt's step, bit for bit.
+    the run. A process remembers them per block (block_limit): a later run on the same block
+    (another seed or isolator of a study, another design) knows its step at once. Otherwise
+    they are computed in a thread (NumPy's eigenvalue routine releases the GIL) while the run
+    starts with the step diagonal_limit predicts; once they are known the run goes on if the
+    step is the same, and starts again from t0 with zhai_dt's step if not. Either way the
+    results are those of zhai_dt's step, bit for bit.
 
     >>> step = ZhaiStep(model, p, x0)      # step.guess: 1e-4 s on the default model
     >>> step.result()                      # zhai_dt's step (s), waiting for it
@@ -523,26 +585,31 @@ class ZhaiStep:
 
     def __init__(self, model: Model, p: np.ndarray, x0: np.ndarray, dt_out: float = 5e-4):
         J = zhai_block(model, p, x0)
-        self.guess = zhai_step_for(diagonal_limit(J), dt_out)
-        self.limit: float | None = None          # zhai_stability_limit (s), once known
-        self._dt: float | None = None
+        self.limit: float | None = known_block_limit(J)   # zhai_stability_limit (s), if known
         self._error: BaseException | None = None
+        self._thread = None
+        if self.limit is not None:
+            self.guess = self._dt = zhai_step_for(self.limit, dt_out)
+            return
+        self.guess = zhai_step_for(diagonal_limit(J), dt_out)
+        self._dt: float | None = None
         self._thread = threading.Thread(target=self._settle, args=(J, dt_out), daemon=True)
         self._thread.start()
 
     def _settle(self, J: np.ndarray, dt_out: float) -> None:
         try:
-            self.limit = eigenvalue_limit(np.linalg.eigvals(J))
+            self.limit = block_limit(J)
             self._dt = zhai_step_for(self.limit, dt_out)
         except BaseException as exc:      # re-raised in the caller's thread by result()
             self._error = exc
 
     def ready(self) -> bool:
-        return not self._thread.is_alive()
+        return self._thread is None or not self._thread.is_alive()
 
     def result(self) -> float:
         """zhai_dt's step (s), once its eigenvalues are known (waits for them)."""
-        self._thread.join()
+        if self._thread is not None:
+            self._thread.join()
         if self._error is not None:
             raise self._error
         return self._dt

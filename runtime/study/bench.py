@@ -50,7 +50,7 @@ def bench(n_runs: int = 8, workers: int = 2, method: str = "zhai", out: Path | N
         res = run_study(tasks, Path(tmp) / "serial", SerialBackend(), log=None)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         # cores_used > 1: the serial runs already keep a second core busy part of the time
-        # (Zhai's stability limit is found in a thread beside the run)
+        # (Zhai's stability limit is found in a thread beside the process's first run)
         report["serial"] = {"wall_s": wall, "runs_per_min": n_runs / wall * 60,
                             "cpu_s": cpu, "cores_used": cpu / wall,
                             "time_split_s": time_split(res.records.values())}
