@@ -107,11 +107,19 @@ class DaskBackend:
     thread each (no dashboard), or the existing cluster at `scheduler`. Results are yielded
     as they finish."""
 
+    #: Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536, to hand freed memory
+    #: back to the system at once. Setting it also stops glibc from raising its mmap threshold,
+    #: so that each large temporary array comes as fresh pages: nine times the page faults of
+    #: a static solve and a second of Zhai here, and the static solve 1.3 times slower in a
+    #: worker alone. A run's memory is small and freed at its end: glibc's own rule serves.
+    GLIBC_MALLOC = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
     def __init__(self, scheduler: str | None = None, n_workers: int = 2):
         self.scheduler, self.n_workers = scheduler, int(n_workers)
         self.cluster = self.client = None
 
     def __enter__(self):
+        import dask
         from distributed import Client, LocalCluster
         # Dask's own log lines (a lost scheduler logs its reconnection tracebacks): the study
         # says in one line what became of each run instead
@@ -132,7 +140,7 @@ class DaskBackend:
             env = {"FSTDYN_GENERATED": str(store_location()), "OMP_NUM_THREADS": "1",
                    "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
             try:
-                with holding_interrupts():
+                with dask.config.set(self.GLIBC_MALLOC), holding_interrupts():
                     self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
                                                 # any free port: the scheduler's HTTP server
                                                 # starts even without a dashboard, and a fixed
