@@ -363,13 +363,17 @@ def test_a_study_asked_for_more_seeds_takes_the_runs_it_shares_with_an_earlier_o
 
 
 def test_local_workers_keep_glibcs_own_memory_rule():
-    """Not Dask's MALLOC_TRIM_THRESHOLD_ (execution.DaskBackend.GLIBC_MALLOC): with it a
-    static solve took nine times the page faults in a worker, and 1.3 times as long."""
+    """Not Dask's MALLOC_TRIM_THRESHOLD_ (execution.DaskBackend.WORKER_CONFIG): with it a
+    static solve took nine times the page faults in a worker, and 1.3 times as long. Nor the
+    stack sampling of Dask's profile."""
     before = os.environ.get("MALLOC_TRIM_THRESHOLD_")        # the user's own, if any
     with study_execution.DaskBackend(n_workers=1) as be:
         seen = be.client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")
         assert list(seen.values()) == [before], seen
         assert be.client.run(os.environ.get, "OPENBLAS_NUM_THREADS").popitem()[1] == "1"
+        import dask
+        profiled = be.client.run(dask.config.get, "distributed.worker.profile.enabled")
+        assert list(profiled.values()) == [False], profiled
     # the nanny sets it in this process's environment too, for every process started later
     assert os.environ.get("MALLOC_TRIM_THRESHOLD_") == before
 

@@ -112,7 +112,10 @@ class DaskBackend:
     #: so that each large temporary array comes as fresh pages: nine times the page faults of
     #: a static solve and a second of Zhai here, and the static solve 1.3 times slower in a
     #: worker alone. A run's memory is small and freed at its end: glibc's own rule serves.
-    GLIBC_MALLOC = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+    #: Nor do they sample their threads' stacks every 10 ms for the dashboard's profile
+    #: (there is no dashboard here).
+    WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                     "distributed.worker.profile.enabled": False}
 
     def __init__(self, scheduler: str | None = None, n_workers: int = 2):
         self.scheduler, self.n_workers = scheduler, int(n_workers)
@@ -140,7 +143,7 @@ class DaskBackend:
             env = {"FSTDYN_GENERATED": str(store_location()), "OMP_NUM_THREADS": "1",
                    "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
             try:
-                with dask.config.set(self.GLIBC_MALLOC), holding_interrupts():
+                with dask.config.set(self.WORKER_CONFIG), holding_interrupts():
                     self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
                                                 # any free port: the scheduler's HTTP server
                                                 # starts even without a dashboard, and a fixed
