@@ -312,7 +312,8 @@ def test_interrupted_study_resumes_without_redoing_runs(work, monkeypatch):
     stamp = {f.name: f.read_bytes() for f in files}
 
     calls.clear()
-    monkeypatch.setattr(study_execution, "execute", lambda cfg: (calls.append(cfg.seed), real(cfg))[1])
+    monkeypatch.setattr(study_execution, "execute",
+                        lambda cfg: (calls.append(cfg.seed), real(cfg))[1])
     out = study_execution.run_study(tasks, folder, study_execution.SerialBackend(), max_runs=1, log=None)
     assert calls == [23] and out.reused == 2 and out.remaining == 1
     out = study_execution.run_study(tasks, folder, study_execution.SerialBackend(), log=None)
@@ -340,13 +341,13 @@ def test_a_study_asked_for_more_seeds_takes_the_runs_it_shares_with_an_earlier_o
     serial = study_execution.SerialBackend
 
     first = study_ensemble.ensemble_tasks(cfgs, [41, 42, 43])
-    study_execution.run_study(first, name / "three", serial(), log=None)
+    study_execution.run_study(first, name / "three", serial(), others=name, log=None)
     assert calls == [41, 42, 43]
     (name / "latest").symlink_to("three")            # a link to a folder is not a second one
     calls.clear()
     lines = []
     more = study_ensemble.ensemble_tasks(cfgs, [41, 42, 43, 44])
-    out = study_execution.run_study(more, name / "four", serial(), log=lines.append)
+    out = study_execution.run_study(more, name / "four", serial(), others=name, log=lines.append)
     # 41 and 42 come from the earlier study; its failed 43 is simulated again, and 44 is new
     assert calls == [43, 44] and out.reused == 2 and out.executed == 2
     assert "2 runs taken from other studies of the same name" in lines[0]
@@ -358,8 +359,26 @@ def test_a_study_asked_for_more_seeds_takes_the_runs_it_shares_with_an_earlier_o
     # another case's runs (other keys) are never taken
     other = study_ensemble.ensemble_tasks({"case4": base_cfg("case4")}, [41])
     calls.clear()
-    study_execution.run_study(other, name / "case4", serial(), log=None)
+    study_execution.run_study(other, name / "case4", serial(), others=name, log=None)
     assert calls == [41]
+    calls.clear()                          # without `others`, nothing is looked for beside it
+    study_execution.run_study(more, name / "alone", serial(), log=None)
+    assert calls == [41, 42, 43, 44]
+
+
+def test_an_ensemble_asked_for_more_seeds_simulates_only_the_new_ones(work, monkeypatch):
+    calls = []
+    real = study_execution.execute
+    monkeypatch.setattr(study_execution, "execute",
+                        lambda cfg: (calls.append(cfg.seed), real(cfg))[1])
+    case = Case.table4("case1").reduced().with_integrator(method="zhai")
+    one = studies.ensemble(case, seeds=1, seed0=51, out=work / "grow", serial=True, plots=False,
+                           progress=False)
+    two = studies.ensemble(case, seeds=2, seed0=51, out=work / "grow", serial=True, plots=False,
+                           progress=False)
+    assert calls == [51, 52] and two.folder != one.folder and two.complete
+    first, both = ({f.name for f in (r.folder / "runs").iterdir()} for r in (one, two))
+    assert len(first) == 1 and len(both) == 2 and first < both          # seed 51's run copied
 
 
 def test_local_workers_keep_glibcs_own_memory_rule():

@@ -156,7 +156,7 @@ def ensemble(cases, seeds: int = 12, seed0: int = irregularity.DEFAULT_SEED, bas
     res = study_ensemble.run_ensemble(
         configs, base, seed_list, folder, backend,
         max_runs=max_runs, retry_failed=retry_failed, precision_db=precision_dB,
-        precision_pct=precision_pct, log=log_stderr if progress else None)
+        precision_pct=precision_pct, others=folder.parent, log=log_stderr if progress else None)
     mark_latest(folder)
     if plots and res.runs > res.missing:
         from fstdyn.runtime.report import study_figures     # matplotlib only when drawing
@@ -235,7 +235,7 @@ def sweep(path: str | Path | Sweep, out: str | Path = "results", workers: int = 
                            "plot": sw.plot})
     check_study_output(folder, len(points) + len(bases))
     result = study_sweep.run_sweep(sw, folder, backend, max_runs=max_runs,
-                                   retry_failed=retry_failed,
+                                   retry_failed=retry_failed, others=folder.parent,
                                    log=log_stderr if progress else None)
     mark_latest(folder)
     if plots and any(p["n_ok"] for p in result["points"]):

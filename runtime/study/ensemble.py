@@ -348,14 +348,16 @@ def write_ensemble(res: EnsembleResult, folder: Path) -> list[Path]:
 def run_ensemble(configs: dict, baseline: str, seeds, folder: Path, backend, *,
                  max_runs: int | None = None, retry_failed: bool = False,
                  precision_db: float = 0.5, precision_pct: float = 5.0,
-                 log=None) -> EnsembleResult:
+                 others: Path | None = None, log=None) -> EnsembleResult:
     """Simulate the runs of an ensemble not yet on disk (configs and baseline as from
-    :func:`ensemble_configs`), then write its tables into `folder`: runs/, runs.csv,
+    :func:`ensemble_configs`; with `others`, runs finished in the studies under it are copied
+    in: execution.run_study), then write its tables into `folder`: runs/, runs.csv,
     timing.csv, summary.csv / .json / .md, provenance.json. Missing runs (max_runs, Ctrl-C)
     and failed ones are left out of the statistics and counted in the result."""
     folder = Path(folder)
     tasks = ensemble_tasks(configs, seeds)
     out = run_study(tasks, folder, backend, max_runs=max_runs, retry_failed=retry_failed,
+                    others=others,
                     log=log)
     res = ensemble_result(configs, baseline, seeds, out.records, precision_db, precision_pct)
     paths = write_ensemble(res, folder)

@@ -293,13 +293,13 @@ def unique_tasks(tasks) -> list[RunTask]:
     return list(out.values())
 
 
-def earlier_record(folder: Path, task: RunTask) -> dict | None:
-    """A finished (ok) record of `task` in another study folder beside `folder`
+def earlier_record(others: Path, folder: Path, task: RunTask) -> dict | None:
+    """A finished (ok) record of `task` in a study folder under `others` other than `folder`
     (out/<name>/<other key>/runs/), or None. A run's key covers everything that defines it
     (configuration and seed), so an ensemble asked for more seeds, or a sweep for more points,
     reuses the runs it shares with the earlier one instead of simulating them again."""
     try:
-        others = sorted(d for d in folder.parent.iterdir()
+        others = sorted(d for d in others.iterdir()
                         if d.is_dir() and not d.is_symlink() and d != folder)
     except OSError:                                   # no earlier study of this name
         return None
@@ -311,10 +311,11 @@ def earlier_record(folder: Path, task: RunTask) -> dict | None:
 
 
 def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
-              retry_failed: bool = False, log=log_stderr) -> Outcome:
+              retry_failed: bool = False, others: Path | None = None,
+              log=log_stderr) -> Outcome:
     """Run the tasks not yet on disk under folder/runs/ (each record written as it finishes;
-    a run finished in another study beside it is copied in, earlier_record) and return every
-    record of the tasks. Failed runs on disk are kept (a snap-through design
+    with `others`, the folder of the other studies of this name, a run finished in one of them
+    is copied in: earlier_record) and return every record of the tasks. Failed runs on disk are kept (a snap-through design
     fails again) unless `retry_failed`. `max_runs` caps the runs simulated by this call.
     A KeyboardInterrupt stops the study; what finished is on disk (Outcome.interrupted)."""
     log = log or (lambda m: None)
@@ -325,7 +326,8 @@ def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
     records, pending, copied = {}, [], 0
     for t in tasks:
         rec = read_record(runs / t.filename, t.key)
-        if rec is None and (rec := earlier_record(Path(folder), t)) is not None:
+        if rec is None and others is not None and \
+                (rec := earlier_record(Path(others), Path(folder), t)) is not None:
             write_record(runs / t.filename, rec)      # this study's folder stays whole alone
             copied += 1
         if rec is not None and (rec["status"] == "ok" or not retry_failed):
@@ -334,7 +336,7 @@ def run_study(tasks, folder: Path, backend, *, max_runs: int | None = None,
             pending.append(t)
     if copied:
         log(f"study: {copied} runs taken from other studies of the same name in "
-            f"{Path(folder).parent}/ (same run keys)")
+            f"{others}/ (same run keys)")
     out = Outcome(records=records, reused=len(records))
     todo = pending if max_runs is None else pending[:max(0, int(max_runs))]
     out.remaining = len(pending)

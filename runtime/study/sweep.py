@@ -304,8 +304,9 @@ def sweep_configuration(sw: Sweep) -> dict:
 
 
 def run_sweep(sw: Sweep, folder: Path, backend, *, max_runs: int | None = None,
-              retry_failed: bool = False, log=None) -> dict:
-    """Simulate the runs of a sweep not yet on disk, then write its tables into `folder`:
+              retry_failed: bool = False, others: Path | None = None, log=None) -> dict:
+    """Simulate the runs of a sweep not yet on disk (with `others`, runs finished in the
+    studies under it are copied in: execution.run_study), then write its tables into `folder`:
     runs/, sweep.csv (one row per run), points.csv (per point: means and 95 % half-widths),
     timing.csv, sweep.json (the design, counts, timing and provenance) and provenance.json.
 
@@ -315,6 +316,7 @@ def run_sweep(sw: Sweep, folder: Path, backend, *, max_runs: int | None = None,
     pts, bases = sweep_tasks(sw)
     tasks = unique_tasks(bases + pts)
     out = run_study(tasks, folder, backend, max_runs=max_runs, retry_failed=retry_failed,
+                    others=others,
                     log=log)
     result = sweep_result(sw, out.records)
     paths = [write_table(folder / "sweep.csv", result["rows"], result["columns"]),
