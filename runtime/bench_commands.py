@@ -113,16 +113,25 @@ def compute_scaling(loops: dict | None = None, rounds: int = 3) -> dict:
     return out
 
 
-def bench_studies(n_runs: int = 4, workers: int = 2) -> dict:
+def bench_studies(n_runs: int = 4, workers: int = 2, rounds: int = 3) -> dict:
     """A study of n_runs seeds of case 4 on the default model, serial against `workers` Dask
-    workers (runtime/study/bench.py), and compute_scaling beside it."""
+    workers (runtime/study/bench.py), `rounds` times (two serial or parallel passes on this
+    shared machine differed by up to 1.4 times), and compute_scaling beside it. The report is
+    the round of the median speedup, with every round's speedup beside it."""
     from fstdyn.generated.spec import ModelSpec, RunSpec
     from fstdyn.runtime.study import bench as study_bench
-    rep = study_bench.bench(n_runs=n_runs, workers=workers, spec=ModelSpec(), run=RunSpec(),
-                            model="the default model and run (4 cars, 43 slabs, 430 rail modes, 6.5 s)")
-    s, c = rep["serial"]["runs_per_min"], rep["local_cluster"]["runs_per_min"]
-    rep["speedup"] = c / s
-    rep["speedup_with_startup"] = rep["local_cluster"]["runs_per_min_with_startup"] / s
+    reps = []
+    for _ in range(rounds):
+        rep = study_bench.bench(n_runs=n_runs, workers=workers, spec=ModelSpec(), run=RunSpec(),
+                                model="the default model and run (4 cars, 43 slabs, 430 rail "
+                                      "modes, 6.5 s)")
+        s, c = rep["serial"]["runs_per_min"], rep["local_cluster"]["runs_per_min"]
+        rep["speedup"] = c / s
+        rep["speedup_with_startup"] = rep["local_cluster"]["runs_per_min_with_startup"] / s
+        reps.append(rep)
+    speedups = [r["speedup"] for r in reps]
+    rep = sorted(reps, key=lambda r: r["speedup"])[(len(reps) - 1) // 2]
+    rep["speedups"] = speedups
     rep["compute_scaling"] = compute_scaling()
     rep["speedup_bound"] = speedup_bound(rep)
     return rep
@@ -164,14 +173,17 @@ def commands_markdown(report: dict) -> list[str]:
                 f"| {st['workers']} workers | {_s(lc['wall_s'])} s (+ {_s(lc['startup_s'])} s start-up) "
                 f"| {_s(lc['runs_per_min'])} ({_s(lc['runs_per_min_with_startup'])} with start-up) |",
                 "", f"Two workers against serial: {_s(st.get('speedup'), '.2f')}× "
-                f"({_s(st.get('speedup_with_startup'), '.2f')}× with the start-up)."]
+                f"({_s(st.get('speedup_with_startup'), '.2f')}× with the start-up)"
+                + (f", the median of {len(st['speedups'])} rounds (the table is that round's; "
+                   f"every round: {', '.join(_s(x, '.2f') for x in st['speedups'])})."
+                   if st.get("speedups") else ".")]
         if ser.get("cores_used") is not None:
             out += ["", f"The serial runs kept {_s(ser['cores_used'], '.2f')} cores busy on "
                     f"average ({_s(ser['cpu_s'])} s of CPU in {_s(ser['wall_s'])} s: Zhai's "
                     "stability limit is found in a thread beside a process's first run), so two "
                     f"workers on two cores can gain at most 2 / {_s(ser['cores_used'], '.2f')}; "
-                    "with the machine's "
-                    "factor for two processes at once (the compiled right-hand side below), "
+                    "with the machine's factor for two processes at once (the compiled "
+                    "right-hand side below), "
                     f"at most {_s(st.get('speedup_bound'), '.2f')}× (`speedup_bound`)."]
         cs = st.get("compute_scaling") or {}
         if cs:

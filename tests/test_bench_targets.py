@@ -124,3 +124,6 @@ def test_whole_command_targets_and_the_default_method():
     r["studies"]["speedup_bound"] = bench_commands.speedup_bound(r["studies"])
     assert "kept 1.25 cores busy" in bench.performance_markdown(r)
     assert "at most 1.28×" in bench.performance_markdown(r)
+    r["studies"]["speedups"] = [1.3, 1.55, 1.7]
+    assert "1.55× (1.40× with the start-up), the median of 3 rounds" in bench.performance_markdown(r)
+    assert "every round: 1.30, 1.55, 1.70" in bench.performance_markdown(r)

@@ -357,8 +357,7 @@ def run_ensemble(configs: dict, baseline: str, seeds, folder: Path, backend, *,
     folder = Path(folder)
     tasks = ensemble_tasks(configs, seeds)
     out = run_study(tasks, folder, backend, max_runs=max_runs, retry_failed=retry_failed,
-                    others=others,
-                    log=log)
+                    others=others, log=log)
     res = ensemble_result(configs, baseline, seeds, out.records, precision_db, precision_pct)
     paths = write_ensemble(res, folder)
     paths.insert(1, write_timing(folder / "timing.csv", tasks, out.records))

@@ -112,8 +112,8 @@ class DaskBackend:
     #: so that each large temporary array comes as fresh pages: nine times the page faults of
     #: a static solve and a second of Zhai here, and the static solve 1.3 times slower in a
     #: worker alone. A run's memory is small and freed at its end: glibc's own rule serves.
-    #: Nor do they sample their threads' stacks every 10 ms for the dashboard's profile
-    #: (there is no dashboard here).
+    #: And the workers do not sample their threads' stacks every 10 ms for the profile of a
+    #: dashboard (there is none here).
     WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
                      "distributed.worker.profile.enabled": False}
 

@@ -316,8 +316,7 @@ def run_sweep(sw: Sweep, folder: Path, backend, *, max_runs: int | None = None,
     pts, bases = sweep_tasks(sw)
     tasks = unique_tasks(bases + pts)
     out = run_study(tasks, folder, backend, max_runs=max_runs, retry_failed=retry_failed,
-                    others=others,
-                    log=log)
+                    others=others, log=log)
     result = sweep_result(sw, out.records)
     paths = [write_table(folder / "sweep.csv", result["rows"], result["columns"]),
              write_table(folder / "points.csv", result["points"], result["point_columns"]),
