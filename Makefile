@@ -48,7 +48,7 @@ test-all: $(XSTAMP)
 
 # The JSON report, then docs/performance.md rendered from it (the page is never edited by hand),
 # the target values of the earlier report BEFORE beside the new ones.
-BEFORE ?= docs/bench-2026-12-18b.json
+BEFORE ?= docs/bench-2026-12-18c.json
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m fstdyn.runtime.bench --out $(OUT)/bench.json
 	$(PY) -m fstdyn.runtime.bench --from $(OUT)/bench.json --markdown docs/performance.md \

@@ -639,7 +639,7 @@ def _targets_section(targets: dict, before: dict | None = None) -> list[str]:
     rows = [_target_row(k, v, old) for k, v in targets.items() if k in TARGET_NAMES]
     head = ["target", "value", "limit", "met"]
     if before is not None:
-        head.insert(1, f"before ({before.get('date', 'earlier')})")
+        head.insert(1, f"before ({before.get('source') or before.get('date', 'earlier')})")
     out = ["## Targets", ""] + _md_table(head, rows)
     acc = targets.get("within_accuracy_bounds")
     if acc:
@@ -798,6 +798,8 @@ def main(argv=None) -> int:
                     help="with --markdown: an earlier report, its target values beside the new")
     a = ap.parse_args(argv)
     before = json.loads(Path(a.before).read_text(encoding="utf-8")) if a.before else None
+    if before is not None:               # its column is named by its file (several a day)
+        before["source"] = Path(a.before).name
     if a.from_json is not None:
         if a.markdown is None:
             ap.error("--from needs --markdown PATH")

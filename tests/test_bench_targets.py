@@ -86,6 +86,8 @@ def test_the_page_puts_an_earlier_reports_target_values_beside_the_new():
     assert "| target | before (2026-12-13) | value | limit | met |" in page
     idas_row = next(ln for ln in page.splitlines() if ln.startswith("| default run: IDAS"))
     assert "| 1.380 | 1.510 | 0.8 | no |" in idas_row, idas_row
+    old["source"] = "bench-2026-12-13b.json"       # as the command names it: by its file
+    assert "| target | before (bench-2026-12-13b.json) |" in bench.performance_markdown(new, before=old)
 
 
 def test_whole_command_targets_and_the_default_method():
