@@ -269,9 +269,14 @@ def test_optimize_command_static(fstdyn, tmp_path, capsys):
 
 
 def test_progress_shows_each_iterate_within_its_bounds(fstdyn, tmp_path, capsys):
-    """The shipped static problem: Ipopt's iterates stray up to 1e-8 past alpha >= 0 (it
-    relaxes the bounds), and the progress printed 'alpha -1e-08'."""
-    spec = Path(optimize_files.__file__).parent.parent / "data" / "optimize_static.toml"
+    """The shipped static problem (its operating load as a number: no model to load), whose
+    optimum is a steel spring: Ipopt's iterates stray up to 1e-8 past alpha >= 0 (it relaxes
+    the bounds), and the progress printed 'alpha -1e-08'."""
+    shipped = Path(optimize_files.__file__).parent.parent / "data" / "optimize_static.toml"
+    text = shipped.read_text().replace('F_op_kN = "model"', "F_op_kN = 39.6572")
+    spec = tmp_path / "s.toml"
+    spec.write_text(text.replace('case = "case4"\n', "").replace(
+        'cases = ["case1", "case2", "case3", "case4", "case5"]', 'cases = ["case1"]'))
     assert fstdyn(["optimize", str(spec), "--out", str(tmp_path)]) == 0
     _, err = capsys.readouterr()
     alphas = [float(a) for a in re.findall(r"alpha (\S+?),", err)]
