@@ -147,7 +147,8 @@ def free_free_characteristic() -> dict[str, sp.Expr]:
     X = slab_bending_expr()
     d2, d3 = sp.diff(X, s.xi, 2), sp.diff(X, s.xi, 3)
     at_0 = (sp.simplify(d2.subs(s.xi, 0)), sp.simplify(d3.subs(s.xi, 0)))
-    (C_sol,) = sp.solve(sp.Eq(d2.subs(s.xi, s.L_s), 0), s.C)
+    at_L = d2.subs(s.xi, s.L_s)                 # linear in C: its root without sp.solve (0.9 s)
+    C_sol = -at_L.subs(s.C, 0) / sp.diff(at_L, s.C)
     rest = sp.numer(sp.together(d3.subs(s.xi, s.L_s).subs(s.C, C_sol) / s.beta**3))
     to_z = {s.beta: s.z / s.L_s}
     char = sp.simplify(sp.simplify(rest).subs(to_z) / -2)

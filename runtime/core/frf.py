@@ -261,10 +261,14 @@ def steady_state(ss: StateSpace, f_hz: float, amplitude: float, inp: str = "forc
 
 def harmonic_run(model: Model, op: linear.OperatingPoint, b: np.ndarray, amplitude: float,
                  f_hz: float, duration: float, x0: np.ndarray | None = None, dt_out: float = 2.5e-4,
-                 rtol: float = 1e-8, atol: float = 1e-12) -> tuple[np.ndarray, dict]:
+                 rtol: float = 1e-6, atol: float = 1e-10) -> tuple[np.ndarray, dict]:
     """The nonlinear model under the extra state derivative b * amplitude * sin(2 pi f t) (b over
     the full state: a harmonic force), from x0 (default the operating point), CVODES on the
-    generated ode with its exact Jacobian; (t, outputs) every dt_out seconds."""
+    generated ode with its exact Jacobian; (t, outputs) every dt_out seconds.
+
+    The tolerances hold the response amplitudes to 1e-4 dB of those at rtol 1e-8, atol 1e-12
+    (case 4 reduced, 1 kN on the rail at 10 Hz: rail and invert force), in a fifth of the time.
+    """
     x = ca.MX.sym("x", model.n_x)
     t = ca.MX.sym("t")
     rhs = model.fast("ode", derivatives=True)(t, x, op.p) + ca.DM(b) * (amplitude * ca.sin(2 * np.pi * f_hz * t))
