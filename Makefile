@@ -12,6 +12,9 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: setup run test test-all bench convergence clean
 
+# The build requirements of pyproject.toml ([build-system]) go into the environment itself and
+# the package is built there (--no-build-isolation): pip's separate build environment took 3 s
+# of each clean install.
 # Byte-compiled by compileall on every core rather than by pip one file at a time (the
 # installed packages are about 500 MB, CasADi's half of it), leaving out the packages' own test
 # folders (a quarter of the compile time) and pip and setuptools, which nothing here imports
@@ -19,13 +22,14 @@ export OPENBLAS_NUM_THREADS ?= 1
 # `make run` took 15 s longer (53.7 s against 36.7 s, paired), though `make test` was faster.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -e ".[test]"
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile "setuptools>=77" wheel
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile --no-build-isolation -e ".[test]"
 	$(PY) -m compileall -q -j 0 -x '/tests?/|/site-packages/(pip|setuptools|pkg_resources)/' $(VENV)/lib > /dev/null
 	touch $(STAMP)
 
 # The optional xarray/NetCDF export and its tests (make test-all)
 $(XSTAMP): $(STAMP)
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile -e ".[test,xarray]"
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-compile --no-build-isolation -e ".[test,xarray]"
 	$(PY) -m compileall -q -j 0 -x '/tests?/|/site-packages/(pip|setuptools|pkg_resources)/' $(VENV)/lib > /dev/null
 	touch $(XSTAMP)
 
