@@ -160,11 +160,21 @@ def ensemble(cases, seeds: int = 12, seed0: int = irregularity.DEFAULT_SEED, bas
     mark_latest(folder)
     if plots and res.runs > res.missing:
         from fstdyn.runtime.report import study_figures     # matplotlib only when drawing
-        try:
-            res.files += [p.name for p in study_figures.ensemble_figures(res, folder)]
-        except KeyboardInterrupt:     # the runs and tables are on disk: a re-run draws them
+        paths = _drawn(lambda: study_figures.ensemble_figures(res, folder))
+        if paths is None:
             res.interrupted = True
+        else:
+            res.files += [p.name for p in paths]
     return res
+
+
+def _drawn(draw) -> list[Path] | None:
+    """The files draw() wrote, or None when Ctrl-C came while it drew (the runs and tables
+    are on disk then: a re-run draws them)."""
+    try:
+        return list(draw() or [])
+    except KeyboardInterrupt:
+        return None
 
 
 def study_folder(out: str | Path, name: str, identity) -> Path:
@@ -240,13 +250,12 @@ def sweep(path: str | Path | Sweep, out: str | Path = "results", workers: int = 
     mark_latest(folder)
     if plots and any(p["n_ok"] for p in result["points"]):
         from fstdyn.runtime.report import study_figures     # matplotlib only when drawing
-        try:
-            paths = study_figures.design_map(result, sw.plot,
-                                             sw.baseline.case if sw.baseline else None, folder)
-        except KeyboardInterrupt:     # the runs and tables are on disk: a re-run draws them
+        paths = _drawn(lambda: study_figures.design_map(
+            result, sw.plot, sw.baseline.case if sw.baseline else None, folder))
+        if paths is None:
             result["interrupted"] = True
         else:
-            result["files"] += [p.name for p in paths or []]
+            result["files"] += [p.name for p in paths]
     return result
 
 

@@ -484,28 +484,25 @@ def quantised(J: np.ndarray) -> np.ndarray:
     return out
 
 
-def _digest(Jq: np.ndarray) -> str:
-    return hashlib.sha1(np.ascontiguousarray(Jq).tobytes()).hexdigest()
-
-
-def block_limit(J: np.ndarray) -> float:
-    """eigenvalue_limit of the quantised block J (s), remembered per process: the runs of a
-    study or a design find it once. Thread-safe (ZhaiStep calls it from a thread)."""
+def block_key(J: np.ndarray) -> tuple[np.ndarray, str]:
+    """(quantised(J), its digest): what block_limit remembers a limit by."""
     Jq = quantised(J)
-    key = _digest(Jq)
-    limit = _LIMITS.get(key)
+    return Jq, hashlib.sha1(np.ascontiguousarray(Jq).tobytes()).hexdigest()
+
+
+def block_limit(J: np.ndarray, key: tuple[np.ndarray, str] | None = None) -> float:
+    """eigenvalue_limit of the quantised block J (s), remembered per process: the runs of a
+    study or a design find it once. `key`: block_key(J), if already at hand. Thread-safe
+    (ZhaiStep calls it from a thread)."""
+    Jq, digest = key or block_key(J)
+    limit = _LIMITS.get(digest)
     if limit is None:
         limit = eigenvalue_limit(np.linalg.eigvals(Jq))
         with _LIMITS_LOCK:
-            _LIMITS[key] = limit
+            _LIMITS[digest] = limit
             while len(_LIMITS) > _LIMITS_KEPT:
                 del _LIMITS[next(iter(_LIMITS))]
     return limit
-
-
-def known_block_limit(J: np.ndarray) -> float | None:
-    """block_limit of J if this process has found it already, else None (nothing computed)."""
-    return _LIMITS.get(_digest(quantised(J)))
 
 
 def forget_stability_limits() -> None:
@@ -585,7 +582,8 @@ class ZhaiStep:
 
     def __init__(self, model: Model, p: np.ndarray, x0: np.ndarray, dt_out: float = 5e-4):
         J = zhai_block(model, p, x0)
-        self.limit: float | None = known_block_limit(J)   # zhai_stability_limit (s), if known
+        key = block_key(J)
+        self.limit: float | None = _LIMITS.get(key[1])    # zhai_stability_limit (s), if known
         self._error: BaseException | None = None
         self._thread = None
         if self.limit is not None:
@@ -593,12 +591,12 @@ class ZhaiStep:
             return
         self.guess = zhai_step_for(diagonal_limit(J), dt_out)
         self._dt: float | None = None
-        self._thread = threading.Thread(target=self._settle, args=(J, dt_out), daemon=True)
+        self._thread = threading.Thread(target=self._settle, args=(J, key, dt_out), daemon=True)
         self._thread.start()
 
-    def _settle(self, J: np.ndarray, dt_out: float) -> None:
+    def _settle(self, J: np.ndarray, key: tuple[np.ndarray, str], dt_out: float) -> None:
         try:
-            self.limit = block_limit(J)
+            self.limit = block_limit(J, key)
             self._dt = zhai_step_for(self.limit, dt_out)
         except BaseException as exc:      # re-raised in the caller's thread by result()
             self._error = exc
